@@ -1,0 +1,35 @@
+# Everything a fresh machine needs: `make demo`, `make test`. Each sets itself up first.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+DEMO_OUT ?= out/demo
+
+.PHONY: setup test lint demo bench schemas clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	$(PY) -m pytest
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+schemas: setup
+	$(PY) -m hitchview.msgs.build
+
+demo: setup
+	$(VENV)/bin/hitchview demo --out $(DEMO_OUT)
+
+bench: setup
+	$(VENV)/bin/hitchview bench bev
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""CLI subcommands, thin over the library."""

@@ -1,0 +1,18 @@
+"""`hitchview bench NAME`: benchmarks that print figures (the last line of --json is one object)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+# Each module exposes `register(subparsers)` adding one benchmark.
+BENCHES: tuple[str, ...] = (
+    "hitchview.bev.bench",
+)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("bench", help="run a benchmark and print its figures")
+    benches = parser.add_subparsers(dest="bench", metavar="NAME", required=True)
+    for module_name in BENCHES:
+        importlib.import_module(module_name).register(benches)

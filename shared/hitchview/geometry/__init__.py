@@ -1,0 +1,1 @@
+"""Geometry: rotations, rigid transforms and camera models, with frame-carrying names."""
