@@ -6,9 +6,7 @@ import argparse
 import importlib
 
 # Each module exposes `register(subparsers)` adding one benchmark.
-BENCHES: tuple[str, ...] = (
-    "hitchview.bev.bench",
-)
+BENCHES: tuple[str, ...] = ()
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

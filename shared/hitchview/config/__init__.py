@@ -1,0 +1,1 @@
+"""Typed configuration, loaded explicitly from files (never at import time)."""
