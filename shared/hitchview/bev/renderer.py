@@ -1,0 +1,387 @@
+"""The BEV renderer: six raw camera images + two body orientations -> one metric bird's-eye view.
+
+Per frame: body poses and ground planes (poses.py), adaptive seams (seams.py), per camera one remap
+of the raw image over only the part of the grid it contributes to (lut.py, cached while its pose
+moves less than a threshold), photometric gains from the blend zones, one-camera copies outside
+the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from hitchview.bev.lut import CameraLut, Roi, compute_lut
+from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
+from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
+from hitchview.config.vehicle import CameraConfig, VehicleConfig
+from hitchview.geometry.camera import CameraModel, make_camera
+from hitchview.geometry.rotations import angle_between
+from hitchview.geometry.transforms import transform_points
+
+# Label of blend-zone pixels in the region label image (cameras are 1..N).
+BAND_LABEL = 255
+# Region bounding boxes are rounded outwards to this many pixels so small seam motions reuse tables.
+ROI_QUANTUM_PX = 32
+# Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
+TRACTOR_BGR = (0, 0, 255)
+TRAILER_BGR = (255, 0, 0)
+OUTLINE_THICKNESS_PX = 2
+# Brown & Lowe's gain compensation: intensity noise and gain prior standard deviations.
+GAIN_SIGMA_INTENSITY = 10.0
+GAIN_SIGMA_GAIN = 0.1
+GAIN_LIMITS = (0.5, 2.0)
+# Band pixels with fewer common samples than this give no gain constraint.
+GAIN_MIN_OVERLAP_PX = 50
+
+
+@dataclass(frozen=True)
+class BevSettings:
+    """Renderer settings; every field has a unit in its name or is a count/flag."""
+
+    plane_mode: PlaneMode = "tilted"
+    auto_tilt_threshold_deg: float = 2.0
+    blend_width_m: float = 0.6
+    lut_step_px: int = 8
+    recompute_threshold_deg: float = 0.02
+    gain_compensation: bool = True
+    gain_smoothing: float = 0.3
+    draw_vehicle: bool = True
+
+    def __post_init__(self) -> None:
+        if self.plane_mode not in PLANE_MODES:
+            raise ValueError(f"plane_mode: expected one of {PLANE_MODES}, got {self.plane_mode!r}")
+        if self.blend_width_m < 0.0:
+            raise ValueError("blend_width_m: expected >= 0")
+        if self.lut_step_px < 1:
+            raise ValueError("lut_step_px: expected >= 1")
+        if not 0.0 < self.gain_smoothing <= 1.0:
+            raise ValueError("gain_smoothing: expected a weight in (0, 1] for the newest gains")
+
+
+@dataclass
+class BevFrame:
+    """One rendered BEV.
+
+    image: (H, W, 3) uint8 BGR; valid: (H, W) uint8, 255 where some camera contributed;
+    labels: (H, W) uint8, 1 + index into `camera_ids` of the camera owning each pixel,
+    BAND_LABEL inside blend zones, 0 nowhere; missing: cameras without a usable image (their
+    region stays empty); gains: per camera (3,) BGR gains applied; planes: plane used per body.
+    """
+
+    image: NDArray[np.uint8]
+    valid: NDArray[np.uint8]
+    labels: NDArray[np.uint8]
+    camera_ids: tuple[str, ...]
+    missing: tuple[str, ...]
+    gains: dict[str, NDArray[np.float64]]
+    planes: dict[str, GroundPlane]
+    T_pix_from_world: NDArray[np.float64]
+    seams: list[Seam] = field(default_factory=list)
+
+
+@dataclass
+class _CameraState:
+    config: CameraConfig
+    model: CameraModel
+    lut: CameraLut | None = None
+    lut_T_bev_from_camera: NDArray[np.float64] | None = None
+    lut_plane: GroundPlane | None = None
+    recomputed: int = 0
+
+
+@dataclass(frozen=True)
+class _Band:
+    seam: Seam
+    rows: NDArray[np.intp]
+    cols: NDArray[np.intp]
+    weight_left: NDArray[np.float32]
+
+
+class BevRenderer:
+    """Renders BEV frames for one vehicle; keeps per-camera tables and gains between frames."""
+
+    def __init__(self, vehicle: VehicleConfig, settings: BevSettings | None = None) -> None:
+        self.vehicle = vehicle
+        self.settings = settings or BevSettings()
+        self.grid = vehicle.bev
+        self.T_pix_from_world = vehicle.bev.T_pix_from_world
+        self.T_world_from_pix = np.linalg.inv(self.T_pix_from_world)
+        self._cameras = [
+            _CameraState(
+                cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
+            )
+            for cam in vehicle.cameras
+        ]
+        self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
+        self._gains = np.ones((len(self._cameras), 3))
+        self._ring = self._ring_order()
+
+    # -- geometry -------------------------------------------------------------------------------------
+
+    def _ring_order(self) -> list[int]:
+        straight = BodyPoses.from_relative(self.vehicle, (0.0, 0.0), np.eye(3))
+        T = [straight.T_bev_from(s.config.body) @ s.config.T_body_from_camera for s in self._cameras]
+        positions = np.array([t[:2, 3] for t in T])
+        axes = np.array([ground_axis(t[:3, :3]) for t in T])
+        return default_ring(positions, axes)
+
+    def camera_poses(self, poses: BodyPoses) -> list[NDArray[np.float64]]:
+        """T_bev_from_camera (4x4) of each camera in config order."""
+        return [poses.T_bev_from(s.config.body) @ s.config.T_body_from_camera for s in self._cameras]
+
+    def _to_px(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        return xy @ self.T_pix_from_world[:2, :2].T + self.T_pix_from_world[:2, 2]
+
+    def _roi_of(self, polygons_px: list[NDArray[np.float64]]) -> Roi:
+        pts = np.concatenate(polygons_px)
+        lo = np.floor(pts.min(axis=0) / ROI_QUANTUM_PX) * ROI_QUANTUM_PX
+        hi = np.ceil((pts.max(axis=0) + 1) / ROI_QUANTUM_PX) * ROI_QUANTUM_PX
+        c0, r0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+        c1, r1 = int(min(hi[0], self.grid.width)), int(min(hi[1], self.grid.height))
+        return Roi(c0, r0, max(c1 - c0, 0), max(r1 - r0, 0))
+
+    def _lut_for(
+        self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
+    ) -> CameraLut:
+        state = self._cameras[index]
+        threshold = math.radians(self.settings.recompute_threshold_deg)
+        reusable = (
+            state.lut is not None
+            and state.lut_T_bev_from_camera is not None
+            and state.lut_plane is not None
+            and state.lut.roi.contains(roi)
+            and angle_between(state.lut_T_bev_from_camera[:3, :3], T_bev_from_camera[:3, :3]) < threshold
+            and state.lut_plane.tilt_to(plane) < threshold
+            # Translations move with rotations about the hitch; this bounds them to ~threshold * lever.
+            and float(np.linalg.norm(state.lut_T_bev_from_camera[:3, 3] - T_bev_from_camera[:3, 3]))
+            < threshold * 10.0
+            and abs(
+                float(state.lut_plane.normal_in_bev @ (plane.origin_in_bev - state.lut_plane.origin_in_bev))
+            )
+            < threshold * 10.0
+        )
+        if not reusable:
+            state.lut = compute_lut(
+                state.model, T_bev_from_camera, plane, self.T_pix_from_world, roi, self.settings.lut_step_px
+            )
+            state.lut_T_bev_from_camera = T_bev_from_camera.copy()
+            state.lut_plane = plane
+            state.recomputed += 1
+        assert state.lut is not None
+        return state.lut
+
+    def _band(self, seam: Seam) -> _Band | None:
+        width_m = self.settings.blend_width_m
+        if width_m <= 0.0:
+            return None
+        poly = self._to_px(band_polygon(seam, width_m))
+        roi = self._roi_of([poly])
+        if roi.empty:
+            return None
+        mask = np.zeros((roi.height, roi.width), np.uint8)
+        shifted = np.round(poly - [roi.col0, roi.row0]).astype(np.int32)
+        cv2.fillPoly(mask, [shifted], 1)
+        r, c = np.nonzero(mask)
+        rows, cols = r + roi.row0, c + roi.col0
+        x = (
+            self.T_world_from_pix[0, 0] * cols
+            + self.T_world_from_pix[0, 1] * rows
+            + self.T_world_from_pix[0, 2]
+        )
+        y = (
+            self.T_world_from_pix[1, 0] * cols
+            + self.T_world_from_pix[1, 1] * rows
+            + self.T_world_from_pix[1, 2]
+        )
+        n = seam.normal_xy
+        d = n[0] * (x - seam.start_xy[0]) + n[1] * (y - seam.start_xy[1])
+        weight_left = np.clip(0.5 + d / width_m, 0.0, 1.0).astype(np.float32)
+        return _Band(seam, rows.astype(np.intp), cols.astype(np.intp), weight_left)
+
+    # -- rendering ------------------------------------------------------------------------------------
+
+    def render(
+        self,
+        images: Mapping[str, NDArray[np.uint8] | None],
+        poses: BodyPoses,
+        plane_mode: PlaneMode | None = None,
+    ) -> BevFrame:
+        """Render one BEV from BGR images by camera id (any subset; missing ones stay empty)."""
+        settings = self.settings
+        mode = plane_mode or settings.plane_mode
+        planes = planes_for_mode(poses, mode, math.radians(settings.auto_tilt_threshold_deg))
+        H, W = self.grid.height, self.grid.width
+        T_cams = self.camera_poses(poses)
+        positions = np.array([t[:2, 3] for t in T_cams])
+        axes = np.array([ground_axis(t[:3, :3]) for t in T_cams])
+        seams = compute_seams(self._ring, positions, axes)
+        n_cams = len(self._cameras)
+
+        labels = np.zeros((H, W), np.uint8)
+        region_px: dict[int, NDArray[np.float64]] = {}
+        for k, seam in enumerate(seams):
+            before = seams[k - 1]
+            cam = seam.left_index
+            poly = self._to_px(region_polygon(before, seam))
+            region_px[cam] = poly
+            cv2.fillPoly(labels, [np.round(poly).astype(np.int32)], cam + 1)
+        bands = [self._band(seam) for seam in seams]
+        for band in bands:
+            if band is not None:
+                labels[band.rows, band.cols] = BAND_LABEL
+
+        missing: list[str] = []
+        warped: dict[int, tuple[Roi, NDArray[np.uint8], NDArray[np.uint8]]] = {}
+        for i, state in enumerate(self._cameras):
+            image = images.get(state.config.id)
+            if image is None or image.shape[:2] != (state.model.height, state.model.width):
+                missing.append(state.config.id)
+                continue
+            polys = [region_px[i]]
+            for k, seam in enumerate(seams):
+                if i in (seam.left_index, seam.right_index) and settings.blend_width_m > 0.0:
+                    polys.append(self._to_px(band_polygon(seams[k], settings.blend_width_m)))
+            roi = self._roi_of(polys)
+            if roi.empty:
+                continue
+            lut = self._lut_for(i, T_cams[i], planes[state.config.body], roi)
+            rs, cs = lut.roi.sub(roi)
+            out = cv2.remap(image, lut.map_px[rs, cs], None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+            warped[i] = (roi, out, lut.valid[rs, cs])
+
+        band_samples = self._band_samples(bands, warped)
+        if settings.gain_compensation:
+            self._update_gains(bands, band_samples, n_cams)
+        gains = self._gains if settings.gain_compensation else np.ones((n_cams, 3))
+
+        image_out = np.zeros((H, W, 3), np.uint8)
+        valid_out = np.zeros((H, W), np.uint8)
+        for i, (roi, out, valid) in warped.items():
+            if settings.gain_compensation and not np.allclose(gains[i], 1.0):
+                out = cv2.LUT(out, _gain_lut(gains[i]))
+            own = cv2.bitwise_and(cv2.compare(labels[roi.slices], i + 1, cv2.CMP_EQ), valid)
+            cv2.copyTo(out, own, image_out[roi.slices])
+            cv2.bitwise_or(valid_out[roi.slices], own, valid_out[roi.slices])
+        for band, samples in zip(bands, band_samples, strict=True):
+            if band is None or samples is None:
+                continue
+            self._blend_band(band, samples, gains, image_out, valid_out)
+
+        if settings.draw_vehicle:
+            self._draw_vehicle(image_out, poses)
+        return BevFrame(
+            image=image_out,
+            valid=valid_out,
+            labels=labels,
+            camera_ids=self.camera_ids,
+            missing=tuple(missing),
+            gains={self.camera_ids[i]: gains[i].copy() for i in range(n_cams)},
+            planes=dict(planes),
+            T_pix_from_world=self.T_pix_from_world,
+            seams=seams,
+        )
+
+    def _band_samples(
+        self,
+        bands: list[_Band | None],
+        warped: dict[int, tuple[Roi, NDArray[np.uint8], NDArray[np.uint8]]],
+    ) -> list[
+        tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]] | None
+    ]:
+        """Per band: (left colours, right colours, left validity, right validity), each per band pixel."""
+        result = []
+        for band in bands:
+            if band is None:
+                result.append(None)
+                continue
+            sides = []
+            for index in (band.seam.left_index, band.seam.right_index):
+                if index in warped:
+                    roi, out, valid = warped[index]
+                    r, c = band.rows - roi.row0, band.cols - roi.col0
+                    sides.append((out[r, c].astype(np.float32), (valid[r, c] > 0).astype(np.float32)))
+                else:
+                    n = band.rows.shape[0]
+                    sides.append((np.zeros((n, 3), np.float32), np.zeros(n, np.float32)))
+            result.append((sides[0][0], sides[1][0], sides[0][1], sides[1][1]))
+        return result
+
+    def _update_gains(self, bands: list[_Band | None], band_samples: list, n_cams: int) -> None:
+        """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time."""
+        A = np.zeros((3, n_cams, n_cams))
+        b = np.zeros((3, n_cams))
+        prior = 1.0 / GAIN_SIGMA_GAIN**2
+        for k in range(n_cams):
+            A[:, k, k] += prior
+            b[:, k] += prior
+        inv_noise = 1.0 / GAIN_SIGMA_INTENSITY**2
+        for band, samples in zip(bands, band_samples, strict=True):
+            if samples is None or band is None:
+                continue
+            left, right, v_left, v_right = samples
+            both = (v_left * v_right) > 0
+            n = int(both.sum())
+            if n < GAIN_MIN_OVERLAP_PX:
+                continue
+            m_l = left[both].mean(axis=0).astype(np.float64)
+            m_r = right[both].mean(axis=0).astype(np.float64)
+            i, j = band.seam.left_index, band.seam.right_index
+            # Minimise n (g_i m_i - g_j m_j)^2 / sigma_n^2: its normal equations.
+            A[:, i, i] += n * m_l * m_l * inv_noise
+            A[:, j, j] += n * m_r * m_r * inv_noise
+            A[:, i, j] -= n * m_l * m_r * inv_noise
+            A[:, j, i] -= n * m_l * m_r * inv_noise
+        new = np.stack([np.linalg.solve(A[ch], b[ch]) for ch in range(3)], axis=1)
+        new = np.clip(new, *GAIN_LIMITS)
+        alpha = self.settings.gain_smoothing
+        self._gains = (1.0 - alpha) * self._gains + alpha * new
+
+    def _blend_band(
+        self,
+        band: _Band,
+        samples: tuple,
+        gains: NDArray[np.float64],
+        image_out: NDArray[np.uint8],
+        valid_out: NDArray[np.uint8],
+    ) -> None:
+        left, right, v_left, v_right = samples
+        w_l = band.weight_left * v_left
+        w_r = (1.0 - band.weight_left) * v_right
+        total = w_l + w_r
+        seen = total > 0
+        if not seen.any():
+            return
+        g_l = gains[band.seam.left_index].astype(np.float32)
+        g_r = gains[band.seam.right_index].astype(np.float32)
+        w_l, w_r, total = w_l[seen], w_r[seen], total[seen]
+        colour = (left[seen] * g_l * w_l[:, None] + right[seen] * g_r * w_r[:, None]) / total[:, None]
+        rows, cols = band.rows[seen], band.cols[seen]
+        image_out[rows, cols] = np.clip(colour + 0.5, 0, 255).astype(np.uint8)
+        valid_out[rows, cols] = 255
+
+    def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
+        for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):
+            fp = getattr(self.vehicle.bodies, body).footprint
+            corners = np.array(
+                [
+                    [fp.x_max_m, fp.y_max_m, 0.0],
+                    [fp.x_max_m, fp.y_min_m, 0.0],
+                    [fp.x_min_m, fp.y_min_m, 0.0],
+                    [fp.x_min_m, fp.y_max_m, 0.0],
+                ]
+            )
+            xy = transform_points(poses.T_bev_from(body), corners)[:, :2]
+            px = np.round(self._to_px(xy)).astype(np.int32)
+            cv2.polylines(image, [px], isClosed=True, color=colour, thickness=OUTLINE_THICKNESS_PX)
+
+
+def _gain_lut(gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """(256, 1, 3) lookup table multiplying each channel by its gain."""
+    levels = np.arange(256, dtype=np.float64)[:, None] * gain_bgr[None, :]
+    return np.clip(levels + 0.5, 0, 255).astype(np.uint8).reshape(256, 1, 3)

@@ -1,0 +1,189 @@
+"""Synthetic scenes and fixtures for tests and benchmarks, in one place.
+
+Everything here is ground truth made independently of the BEV code: images are ray-cast (each
+pixel's ray intersected with a plane), never produced through the BEV projection or its tables.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from hitchview.config.vehicle import VehicleConfig, load_vehicle
+from hitchview.geometry.camera import make_camera
+from hitchview.geometry.rotations import matrix_from_rpy_deg
+from hitchview.geometry.transforms import make_transform
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+VEHICLES_DIR = REPO_ROOT / "deploy" / "vehicles"
+SIM_VEHICLE = VEHICLES_DIR / "sim-tractor-trailer.yaml"
+WHEEL_LOADER = VEHICLES_DIR / "wheel-loader.yaml"
+
+# The seed's Tables 4.1-4.3: world roll, pitch, yaw (deg) of tractor and trailer.
+SEED_ORIENTATIONS_DEG: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "table_4_1_flat": ((-0.001227, 0.001932, 0.0), (-1.267520, 0.013200, -30.264430)),
+    "table_4_2_tilted_road": ((6.1245, 4.5596, 0.0), (5.5999, -0.2071, 33.8491)),
+    "table_4_3_hill": ((10.986900, -2.426951, 0.0), (8.842300, -5.557131, 14.719390)),
+}
+
+BACKGROUND_GREY = 70
+MARKER_GREY = 235
+
+
+def load_shipped(name: str) -> VehicleConfig:
+    """'sim' or 'wheel-loader'."""
+    return load_vehicle(SIM_VEHICLE if name == "sim" else WHEEL_LOADER)
+
+
+def true_body_transforms(
+    vehicle: VehicleConfig,
+    tractor_rpy_deg: tuple[float, float, float],
+    trailer_rpy_deg: tuple[float, float, float],
+) -> dict[str, NDArray[np.float64]]:
+    """T_bev_from_body of both bodies, composed here independently of hitchview.bev.poses."""
+    R_world_from_tractor = matrix_from_rpy_deg(*tractor_rpy_deg)
+    R_world_from_trailer = matrix_from_rpy_deg(*trailer_rpy_deg)
+    level = matrix_from_rpy_deg(0.0, 0.0, -tractor_rpy_deg[2])
+    R_bev_from_tractor = level @ R_world_from_tractor
+    R_bev_from_trailer = level @ R_world_from_trailer
+    hitch_in_bev = R_bev_from_tractor @ np.array(vehicle.hitch.position_in_tractor_m)
+    trailer_in_bev = hitch_in_bev + R_bev_from_trailer @ np.array(vehicle.hitch.trailer_origin_in_hitch_m)
+    return {
+        "tractor": make_transform(R_bev_from_tractor, np.zeros(3)),
+        "trailer": make_transform(R_bev_from_trailer, trailer_in_bev),
+    }
+
+
+@dataclass(frozen=True)
+class MarkerScene:
+    """Bright disks of `radius_m` on each body's ground plane, on a regular grid of bev (x, y).
+
+    Marker (i, j) sits straight below/above bev (x0 + i * spacing, y0 + j * spacing).
+    """
+
+    origin_xy: tuple[float, float]
+    spacing_m: float
+    shape: tuple[int, int]
+    radius_m: float
+
+    @property
+    def markers_xy(self) -> NDArray[np.float64]:
+        """(N, 2) bev positions, index i * shape[1] + j."""
+        i, j = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
+        x = self.origin_xy[0] + i.ravel() * self.spacing_m
+        y = self.origin_xy[1] + j.ravel() * self.spacing_m
+        return np.stack([x, y], axis=-1)
+
+
+def marker_grid(vehicle: VehicleConfig, spacing_m: float, radius_m: float, margin_m: float) -> MarkerScene:
+    """Markers on a regular grid over the BEV extents, at least `margin_m` inside the grid's edges."""
+    (x0, x1), (y0, y1) = vehicle.bev.forward_m, vehicle.bev.left_m
+    nx = int((x1 - x0 - 2 * margin_m) // spacing_m) + 1
+    ny = int((y1 - y0 - 2 * margin_m) // spacing_m) + 1
+    return MarkerScene((x0 + margin_m, y0 + margin_m), spacing_m, (nx, ny), radius_m)
+
+
+@dataclass(frozen=True)
+class RaycastImage:
+    """A ray-cast BGR image and, per marker, how many image pixels show it (resolution it is seen at)."""
+
+    image: NDArray[np.uint8]
+    marker_pixels: NDArray[np.int64]
+
+
+def raycast_plane_image(
+    vehicle: VehicleConfig,
+    camera_id: str,
+    T_bev_from_body: NDArray[np.float64],
+    scene: MarkerScene,
+    supersample: int = 2,
+) -> RaycastImage:
+    """The camera's image of its own body's ground plane with the scene's markers, ray-cast.
+
+    Each (sub)pixel's ray is unprojected through the lens model and intersected with the plane
+    z_body = 0; rays that miss it (or point away) see black. Marker disks are placed on the plane
+    straight below/above their bev (x, y).
+    """
+    cam = vehicle.camera(camera_id)
+    model = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
+    T_bev_from_camera = T_bev_from_body @ cam.T_body_from_camera
+    n = T_bev_from_body[:3, 2]
+    o = T_bev_from_body[:3, 3]
+    c = T_bev_from_camera[:3, 3]
+    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+    image = np.zeros((cam.height, cam.width), np.float64)
+    count = scene.shape[0] * scene.shape[1]
+    marker_samples = np.zeros(count, np.int64)
+    u, v = np.meshgrid(np.arange(cam.width, dtype=np.float64), np.arange(cam.height, dtype=np.float64))
+    for du in offsets:
+        for dv in offsets:
+            rays, valid = model.unproject(np.stack([u + du, v + dv], axis=-1))
+            d = rays @ T_bev_from_camera[:3, :3].T
+            with np.errstate(invalid="ignore", divide="ignore"):
+                t = (n @ (o - c)) / (d @ n)
+            hit = valid & np.isfinite(t) & (t > 0)
+            points = c + d * np.where(hit, t, 0.0)[..., None]
+            index = _marker_at(points, scene, n, o)
+            inside = hit & (index >= 0)
+            sample = np.where(hit, float(BACKGROUND_GREY), 0.0)
+            sample[inside] = MARKER_GREY
+            image += sample
+            marker_samples += np.bincount(index[inside], minlength=count)
+    grey = np.clip(image / supersample**2 + 0.5, 0, 255).astype(np.uint8)
+    return RaycastImage(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), marker_samples // supersample**2)
+
+
+def _marker_at(
+    points: NDArray[np.float64], scene: MarkerScene, normal: NDArray[np.float64], origin: NDArray[np.float64]
+) -> NDArray[np.int64]:
+    """(H, W) index of the marker disk each plane point lies in, -1 for none.
+
+    The candidate is the grid marker nearest in xy; its centre is lifted onto the plane and the
+    disk test is done in 3D, so disks are round on the tilted plane.
+    """
+    gi = np.rint((points[..., 0] - scene.origin_xy[0]) / scene.spacing_m)
+    gj = np.rint((points[..., 1] - scene.origin_xy[1]) / scene.spacing_m)
+    ok = (gi >= 0) & (gi < scene.shape[0]) & (gj >= 0) & (gj < scene.shape[1])
+    mx = scene.origin_xy[0] + gi * scene.spacing_m
+    my = scene.origin_xy[1] + gj * scene.spacing_m
+    mz = origin[2] - (normal[0] * (mx - origin[0]) + normal[1] * (my - origin[1])) / normal[2]
+    dist2 = (points[..., 0] - mx) ** 2 + (points[..., 1] - my) ** 2 + (points[..., 2] - mz) ** 2
+    inside = ok & (dist2 <= scene.radius_m**2)
+    return np.where(inside, gi * scene.shape[1] + gj, -1).astype(np.int64)
+
+
+def find_marker_centroids(
+    bev_image: NDArray[np.uint8], threshold: int = (BACKGROUND_GREY + MARKER_GREY) // 2
+) -> NDArray[np.float64]:
+    """(M, 2) intensity-weighted centroids (column, row) of bright blobs in a BEV image."""
+    grey = cv2.cvtColor(bev_image, cv2.COLOR_BGR2GRAY)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((grey > threshold).astype(np.uint8))
+    weights = np.clip(grey.astype(np.float64) - BACKGROUND_GREY, 0.0, None)
+    centroids = []
+    for k in range(1, count):
+        x, y, w, h, _ = stats[k]
+        pad = 2
+        x0, y0 = max(x - pad, 0), max(y - pad, 0)
+        x1, y1 = min(x + w + pad, grey.shape[1]), min(y + h + pad, grey.shape[0])
+        wk = weights[y0:y1, x0:x1] * (cv2.dilate((labels[y0:y1, x0:x1] == k).astype(np.uint8), None) > 0)
+        total = wk.sum()
+        if total <= 0:
+            continue
+        rr, cc = np.mgrid[y0:y1, x0:x1]
+        centroids.append(((wk * cc).sum() / total, (wk * rr).sum() / total))
+    return np.array(centroids).reshape(-1, 2)
+
+
+def match_markers(
+    expected_px: NDArray[np.float64], found_px: NDArray[np.float64], max_distance_px: float
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Distance (px) from each expected marker to its nearest found centroid, and whether it matched."""
+    if found_px.shape[0] == 0:
+        return np.full(expected_px.shape[0], math.inf), np.zeros(expected_px.shape[0], bool)
+    d = np.linalg.norm(expected_px[:, None, :] - found_px[None, :, :], axis=-1).min(axis=1)
+    return d, d <= max_distance_px
