@@ -60,11 +60,32 @@ class Roi:
 
 @dataclass(frozen=True)
 class CameraLut:
-    """A remap table over `roi`: map_px (h, w, 2) float32 image (u, v) and valid (h, w) uint8 0/255."""
+    """A remap table over `roi`: map_px (h, w, 2) float32 image (u, v), angle_rad (h, w) float32.
+
+    Validity is decided per part of the table that is used (`valid_into`), so a frame pays only for
+    the pixels it renders.
+    """
 
     roi: Roi
     map_px: NDArray[np.float32]
-    valid: NDArray[np.uint8]
+    angle_rad: NDArray[np.float32]
+    max_angle_rad: float
+    image_size: tuple[int, int]
+
+    def valid_into(self, rows: slice, cols: slice, dst: NDArray[np.uint8]) -> None:
+        """Write 255 where the table's pixels rows x cols (local to roi) see the image, else 0."""
+        w, h = self.image_size
+        low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
+        high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
+        cv2.inRange(self.map_px[rows, cols], low, high, dst=dst)
+        in_fov = cv2.compare(self.angle_rad[rows, cols], self.max_angle_rad, cv2.CMP_LE)
+        cv2.bitwise_and(dst, in_fov, dst=dst)
+
+    def valid(self) -> NDArray[np.uint8]:
+        """(h, w) uint8 validity of the whole table."""
+        out = np.zeros((self.roi.height, self.roi.width), np.uint8)
+        self.valid_into(slice(None), slice(None), out)
+        return out
 
 
 def bev_points_on_plane(
@@ -109,13 +130,16 @@ def compute_lut(
     bilinear upsampling by `step` puts them, so the upsampled table interpolates between exact values.
     """
     h, w = roi.height, roi.width
+    size = (camera.width, camera.height)
     if roi.empty:
-        return CameraLut(roi, np.zeros((0, 0, 2), np.float32), np.zeros((0, 0), np.uint8))
+        return CameraLut(roi, np.zeros((0, 0, 2), np.float32), np.zeros((0, 0), np.float32), 0.0, size)
     camera_centre = T_bev_from_camera[:3, 3]
     height_above_plane = float(plane.normal_in_bev @ (camera_centre - plane.origin_in_bev))
     if height_above_plane <= 0.0:
         # A camera below its plane sees that plane from underneath: nothing it shows is that ground.
-        return CameraLut(roi, np.full((h, w, 2), -1.0, np.float32), np.zeros((h, w), np.uint8))
+        return CameraLut(
+            roi, np.full((h, w, 2), -1.0, np.float32), np.full((h, w), np.pi, np.float32), 0.0, size
+        )
     nw, nh = -(-w // step_px), -(-h // step_px)
     cols = roi.col0 + (np.arange(nw) + 0.5) * step_px - 0.5
     rows = roi.row0 + (np.arange(nh) + 0.5) * step_px - 0.5
@@ -123,18 +147,11 @@ def compute_lut(
     points_in_bev = bev_points_on_plane(T_world_from_pix, cols, rows, plane)
     points_in_camera = transform_points(invert(T_bev_from_camera), points_in_bev)
     pixels, angle = project_clamped(camera, points_in_camera)
-    nodes = np.concatenate([pixels, angle[..., None]], axis=-1).astype(np.float32)
+    map_nodes = pixels.astype(np.float32)
+    angle_nodes = angle.astype(np.float32)
     if step_px > 1:
-        fine = cv2.resize(nodes, (nw * step_px, nh * step_px), interpolation=cv2.INTER_LINEAR)
-    else:
-        fine = nodes
-    fine = np.ascontiguousarray(fine[:h, :w])
-    low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX, -1.0)
-    high = (
-        camera.width - 1 + IMAGE_EDGE_MARGIN_PX,
-        camera.height - 1 + IMAGE_EDGE_MARGIN_PX,
-        camera.max_angle_rad,
-    )
-    valid = cv2.inRange(fine, low, high)
-    map_px = np.ascontiguousarray(fine[..., :2])
-    return CameraLut(roi, map_px, valid)
+        fine_size = (nw * step_px, nh * step_px)
+        map_nodes = cv2.resize(map_nodes, fine_size, interpolation=cv2.INTER_LINEAR)
+        angle_nodes = cv2.resize(angle_nodes, fine_size, interpolation=cv2.INTER_LINEAR)
+    # Row/column slices stay views: OpenCV reads strided rows without copying.
+    return CameraLut(roi, map_nodes[:h, :w], angle_nodes[:h, :w], camera.max_angle_rad, size)

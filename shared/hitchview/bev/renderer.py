@@ -28,6 +28,8 @@ from hitchview.geometry.transforms import transform_points
 BAND_LABEL = 255
 # Region bounding boxes are rounded outwards to this many pixels so small seam motions reuse tables.
 ROI_QUANTUM_PX = 32
+# Cameras remap their part of the grid in strips of tiles of this size.
+TILE_PX = 32
 # Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
 TRACTOR_BGR = (0, 0, 255)
 TRAILER_BGR = (255, 0, 0)
@@ -38,6 +40,8 @@ GAIN_SIGMA_GAIN = 0.1
 GAIN_LIMITS = (0.5, 2.0)
 # Band pixels with fewer common samples than this give no gain constraint.
 GAIN_MIN_OVERLAP_PX = 50
+# Gains are measured on every n-th blend-zone pixel: means over thousands of pixels need no more.
+GAIN_SAMPLE_STRIDE = 4
 
 
 @dataclass(frozen=True)
@@ -146,6 +150,34 @@ class BevRenderer:
         c1, r1 = int(min(hi[0], self.grid.width)), int(min(hi[1], self.grid.height))
         return Roi(c0, r0, max(c1 - c0, 0), max(r1 - r0, 0))
 
+    def _tiles_of(
+        self, polygons_px: list[NDArray[np.float64]]
+    ) -> tuple[Roi, list[tuple[slice, slice]]] | None:
+        """The grid tiles the polygons touch: their bounding Roi and one strip per tile row (Roi-local).
+
+        Rasterised on a grid of TILE_PX tiles and dilated by one tile, so every pixel of the
+        polygons lies in a strip; a camera then remaps only near its region, not its bounding box.
+        """
+        th, tw = -(-self.grid.height // TILE_PX), -(-self.grid.width // TILE_PX)
+        mask = np.zeros((th, tw), np.uint8)
+        for poly in polygons_px:
+            cv2.fillPoly(mask, [np.round((poly + 0.5) / TILE_PX - 0.5).astype(np.int32)], 1)
+        mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
+        rows = np.nonzero(mask.any(axis=1))[0]
+        if rows.size == 0:
+            return None
+        spans = []
+        for ty in rows:
+            cols = np.nonzero(mask[ty])[0]
+            r0, r1 = ty * TILE_PX, min((ty + 1) * TILE_PX, self.grid.height)
+            c0, c1 = cols[0] * TILE_PX, min((cols[-1] + 1) * TILE_PX, self.grid.width)
+            spans.append((r0, r1, c0, c1))
+        r_lo, r_hi = spans[0][0], spans[-1][1]
+        c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
+        roi = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
+        strips = [(slice(r0 - r_lo, r1 - r_lo), slice(c0 - c_lo, c1 - c_lo)) for r0, r1, c0, c1 in spans]
+        return roi, strips
+
     def _lut_for(
         self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
     ) -> CameraLut:
@@ -184,11 +216,9 @@ class BevRenderer:
         roi = self._roi_of([poly])
         if roi.empty:
             return None
-        mask = np.zeros((roi.height, roi.width), np.uint8)
-        shifted = np.round(poly - [roi.col0, roi.row0]).astype(np.int32)
-        cv2.fillPoly(mask, [shifted], 1)
-        r, c = np.nonzero(mask)
-        rows, cols = r + roi.row0, c + roi.col0
+        rows, cols = _convex_polygon_pixels(poly, self.grid.width, self.grid.height)
+        if rows.size == 0:
+            return None
         x = (
             self.T_world_from_pix[0, 0] * cols
             + self.T_world_from_pix[0, 1] * rows
@@ -244,16 +274,33 @@ class BevRenderer:
                 missing.append(state.config.id)
                 continue
             polys = [region_px[i]]
-            for k, seam in enumerate(seams):
-                if i in (seam.left_index, seam.right_index) and settings.blend_width_m > 0.0:
-                    polys.append(self._to_px(band_polygon(seams[k], settings.blend_width_m)))
-            roi = self._roi_of(polys)
-            if roi.empty:
+            if settings.blend_width_m > 0.0:
+                polys += [
+                    self._to_px(band_polygon(seam, settings.blend_width_m))
+                    for seam in seams
+                    if i in (seam.left_index, seam.right_index)
+                ]
+            tiles = self._tiles_of(polys)
+            if tiles is None:
                 continue
+            roi, strips = tiles
             lut = self._lut_for(i, T_cams[i], planes[state.config.body], roi)
-            rs, cs = lut.roi.sub(roi)
-            out = cv2.remap(image, lut.map_px[rs, cs], None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-            warped[i] = (roi, out, lut.valid[rs, cs])
+            out = np.empty((roi.height, roi.width, 3), np.uint8)
+            valid = np.zeros((roi.height, roi.width), np.uint8)
+            base_r, base_c = lut.roi.sub(roi)
+            for rows, cols in strips:
+                lut_rows = slice(base_r.start + rows.start, base_r.start + rows.stop)
+                lut_cols = slice(base_c.start + cols.start, base_c.start + cols.stop)
+                cv2.remap(
+                    image,
+                    lut.map_px[lut_rows, lut_cols],
+                    None,
+                    cv2.INTER_LINEAR,
+                    dst=out[rows, cols],
+                    borderMode=cv2.BORDER_CONSTANT,
+                )
+                lut.valid_into(lut_rows, lut_cols, valid[rows, cols])
+            warped[i] = (roi, out, valid)
 
         band_samples = self._band_samples(bands, warped)
         if settings.gain_compensation:
@@ -324,13 +371,14 @@ class BevRenderer:
         for band, samples in zip(bands, band_samples, strict=True):
             if samples is None or band is None:
                 continue
-            left, right, v_left, v_right = samples
-            both = (v_left * v_right) > 0
-            n = int(both.sum())
+            left, right, v_left, v_right = (x[::GAIN_SAMPLE_STRIDE] for x in samples)
+            both = v_left * v_right
+            n = float(both.sum()) * GAIN_SAMPLE_STRIDE
             if n < GAIN_MIN_OVERLAP_PX:
                 continue
-            m_l = left[both].mean(axis=0).astype(np.float64)
-            m_r = right[both].mean(axis=0).astype(np.float64)
+            count = n / GAIN_SAMPLE_STRIDE
+            m_l = (both @ left).astype(np.float64) / count
+            m_r = (both @ right).astype(np.float64) / count
             i, j = band.seam.left_index, band.seam.right_index
             # Minimise n (g_i m_i - g_j m_j)^2 / sigma_n^2: its normal equations.
             A[:, i, i] += n * m_l * m_l * inv_noise
@@ -350,20 +398,20 @@ class BevRenderer:
         image_out: NDArray[np.uint8],
         valid_out: NDArray[np.uint8],
     ) -> None:
+        """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains."""
         left, right, v_left, v_right = samples
         w_l = band.weight_left * v_left
         w_r = (1.0 - band.weight_left) * v_right
         total = w_l + w_r
+        inv = np.divide(1.0, total, out=np.zeros_like(total), where=total > 0)
+        a = (w_l * inv)[:, None] * gains[band.seam.left_index].astype(np.float32)
+        b = (w_r * inv)[:, None] * gains[band.seam.right_index].astype(np.float32)
+        colour = left * a + right * b + 0.5
         seen = total > 0
-        if not seen.any():
-            return
-        g_l = gains[band.seam.left_index].astype(np.float32)
-        g_r = gains[band.seam.right_index].astype(np.float32)
-        w_l, w_r, total = w_l[seen], w_r[seen], total[seen]
-        colour = (left[seen] * g_l * w_l[:, None] + right[seen] * g_r * w_r[:, None]) / total[:, None]
-        rows, cols = band.rows[seen], band.cols[seen]
-        image_out[rows, cols] = np.clip(colour + 0.5, 0, 255).astype(np.uint8)
-        valid_out[rows, cols] = 255
+        image_out[band.rows, band.cols] = np.where(
+            seen[:, None], np.minimum(colour, 255.0).astype(np.uint8), image_out[band.rows, band.cols]
+        )
+        valid_out[band.rows, band.cols] = np.where(seen, 255, valid_out[band.rows, band.cols])
 
     def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
         for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):
@@ -379,6 +427,37 @@ class BevRenderer:
             xy = transform_points(poses.T_bev_from(body), corners)[:, :2]
             px = np.round(self._to_px(xy)).astype(np.int32)
             cv2.polylines(image, [px], isClosed=True, color=colour, thickness=OUTLINE_THICKNESS_PX)
+
+
+def _convex_polygon_pixels(
+    poly_px: NDArray[np.float64], width: int, height: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Rows and columns of the grid pixels whose centres lie inside a convex polygon (N, 2).
+
+    Per pixel row, the polygon's span is where the row's line crosses its edges; the pixels are
+    generated from the spans without rasterising the polygon's bounding box.
+    """
+    y_lo = max(int(np.ceil(poly_px[:, 1].min())), 0)
+    y_hi = min(int(np.floor(poly_px[:, 1].max())), height - 1)
+    if y_hi < y_lo:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    ys = np.arange(y_lo, y_hi + 1, dtype=np.float64)[:, None]
+    p, q = poly_px, np.roll(poly_px, -1, axis=0)
+    dy = q[:, 1] - p[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ys - p[:, 1]) / dy
+        xs = p[:, 0] + t * (q[:, 0] - p[:, 0])
+    crosses = (t >= 0.0) & (t <= 1.0) & (dy != 0.0)
+    x_lo = np.where(crosses, xs, np.inf).min(axis=1)
+    x_hi = np.where(crosses, xs, -np.inf).max(axis=1)
+    c_lo = np.clip(np.ceil(x_lo), 0, width).astype(np.intp)
+    c_hi = np.clip(np.floor(x_hi) + 1, 0, width).astype(np.intp)
+    lengths = np.maximum(c_hi - c_lo, 0)
+    total = int(lengths.sum())
+    rows = np.repeat(ys[:, 0].astype(np.intp), lengths)
+    starts = np.repeat(c_lo - np.cumsum(lengths) + lengths, lengths)
+    cols = starts + np.arange(total, dtype=np.intp)
+    return rows, cols
 
 
 def _gain_lut(gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:

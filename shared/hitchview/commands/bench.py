@@ -6,7 +6,7 @@ import argparse
 import importlib
 
 # Each module exposes `register(subparsers)` adding one benchmark.
-BENCHES: tuple[str, ...] = ()
+BENCHES: tuple[str, ...] = ("hitchview.bev.bench",)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

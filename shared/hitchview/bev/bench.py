@@ -1,0 +1,104 @@
+"""`hitchview bench bev`: the renderer against the seed's method on the same inputs.
+
+Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, a new orientation every
+frame (articulation sweeping +-35 degrees, both bodies' roll and pitch changing), seams, blending
+and gain compensation on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import sys
+import time
+
+import numpy as np
+
+from hitchview.bev.baseline import SeedBevRenderer
+from hitchview.bev.poses import BodyPoses
+from hitchview.bev.renderer import BevRenderer, BevSettings
+from hitchview.config.vehicle import load_vehicle
+from hitchview.testing import WHEEL_LOADER, marker_grid, raycast_plane_image, true_body_transforms
+
+DEFAULT_FRAMES = 120
+DEFAULT_BASELINE_FRAMES = 20
+ARTICULATION_AMPLITUDE_DEG = 35.0
+ROLL_AMPLITUDE_DEG = 4.0
+PITCH_AMPLITUDE_DEG = 3.0
+# Per-camera brightness differences so that gain compensation has work to do.
+CAMERA_BRIGHTNESS = (1.0, 0.9, 1.12, 0.95, 1.05, 0.88)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("bev", help="BEV rendering speed against the seed's method")
+    parser.add_argument(
+        "--frames", type=int, default=DEFAULT_FRAMES, help="frames rendered (>= 100 for figures)"
+    )
+    parser.add_argument("--baseline-frames", type=int, default=DEFAULT_BASELINE_FRAMES)
+    parser.add_argument("--vehicle", default=str(WHEEL_LOADER), help="vehicle YAML")
+    parser.add_argument("--json", action="store_true", help="last line: one JSON object of figures")
+    parser.set_defaults(func=run)
+
+
+def orientation(k: int, frames: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """World roll/pitch/yaw (deg) of tractor and trailer at frame k: all changing every frame."""
+    phase = 2.0 * math.pi * k / frames
+    tractor = (ROLL_AMPLITUDE_DEG * math.sin(3 * phase), PITCH_AMPLITUDE_DEG * math.cos(2 * phase), 0.0)
+    trailer = (
+        -ROLL_AMPLITUDE_DEG * math.sin(2 * phase),
+        PITCH_AMPLITUDE_DEG * math.sin(3 * phase),
+        ARTICULATION_AMPLITUDE_DEG * math.sin(phase),
+    )
+    return tractor, trailer
+
+
+def run(args: argparse.Namespace) -> int:
+    vehicle = load_vehicle(args.vehicle)
+    log = sys.stderr if args.json else sys.stdout
+    print(f"bench bev: {vehicle.name}, {len(vehicle.cameras)} cameras, preparing inputs ...", file=log)
+    bodies = true_body_transforms(vehicle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    scene = marker_grid(vehicle, 1.0, 0.2, 0.5)
+    images = {}
+    for cam, gain in zip(vehicle.cameras, CAMERA_BRIGHTNESS * 2, strict=False):
+        image = raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample=1).image
+        images[cam.id] = np.clip(image.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))
+    frames = max(args.frames, 1)
+    times = []
+    for k in range(frames):
+        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
+        t0 = time.perf_counter()
+        renderer.render(images, poses)
+        times.append(time.perf_counter() - t0)
+    baseline = SeedBevRenderer(vehicle)
+    base_times = []
+    for k in range(max(args.baseline_frames, 1)):
+        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
+        t0 = time.perf_counter()
+        baseline.render(images, poses)
+        base_times.append(time.perf_counter() - t0)
+    fps = 1.0 / float(np.median(times))
+    baseline_fps = 1.0 / float(np.median(base_times))
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    cam0 = vehicle.cameras[0]
+    figures = {
+        "fps": round(fps, 1),
+        "baseline_fps": round(baseline_fps, 2),
+        "ratio": round(fps / baseline_fps, 1),
+        "frames": frames,
+        "bev_px": [vehicle.bev.width, vehicle.bev.height],
+        "inputs": f"{len(images)}x{cam0.width}x{cam0.height} {cam0.model}",
+        "peak_rss_mb": round(peak_rss_mb, 1),
+    }
+    print(
+        f"renderer: median {1000 * np.median(times):.1f} ms/frame ({fps:.1f} fps, p90 "
+        f"{1000 * np.percentile(times, 90):.1f} ms) over {frames} frames\n"
+        f"seed's method: median {1000 * np.median(base_times):.1f} ms/frame ({baseline_fps:.2f} fps) "
+        f"over {len(base_times)} frames\nratio {fps / baseline_fps:.1f}x, peak RSS {peak_rss_mb:.0f} MB",
+        file=log,
+    )
+    if args.json:
+        print(json.dumps(figures))
+    return 0

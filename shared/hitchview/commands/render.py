@@ -1,0 +1,105 @@
+"""`hitchview render`: one BEV from camera image files and two IMU orientations (offline)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+
+from hitchview.bev.poses import PLANE_MODES, BodyPoses
+from hitchview.bev.renderer import BevRenderer, BevSettings
+from hitchview.config.vehicle import load_vehicle
+from hitchview.errors import HitchviewError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "render",
+        help="render one BEV image from camera images and IMU orientations",
+        description="Writes BEV.png and, beside it, BEV.json with the grid's frame and T_pix_from_world.",
+    )
+    parser.add_argument("config", help="vehicle YAML file")
+    parser.add_argument(
+        "--image", action="append", default=[], metavar="ID=PATH", help="a camera image (repeat; any subset)"
+    )
+    parser.add_argument(
+        "--tractor-rpy",
+        nargs=3,
+        type=float,
+        required=True,
+        metavar=("R", "P", "Y"),
+        help="tractor world roll pitch yaw, degrees, FLU, as its IMU reports",
+    )
+    parser.add_argument(
+        "--trailer-rpy",
+        nargs=3,
+        type=float,
+        required=True,
+        metavar=("R", "P", "Y"),
+        help="trailer world roll pitch yaw, degrees, FLU",
+    )
+    parser.add_argument("--plane", choices=PLANE_MODES, default="tilted", help="ground plane model")
+    parser.add_argument("--no-gain", action="store_true", help="switch photometric gain compensation off")
+    parser.add_argument("--no-vehicle", action="store_true", help="do not draw the vehicle outlines")
+    parser.add_argument("--out", required=True, help="output image (.png or .jpg)")
+    parser.set_defaults(func=run)
+
+
+def parse_images(specs: list[str], known_ids: tuple[str, ...]) -> dict[str, Path]:
+    """{camera id: path} from ID=PATH arguments; unknown ids and unreadable files are errors."""
+    images: dict[str, Path] = {}
+    for spec in specs:
+        cam_id, sep, path = spec.partition("=")
+        if not sep or not cam_id or not path:
+            raise HitchviewError(f"--image {spec!r}: expected ID=PATH, e.g. cam1=front.png")
+        if cam_id not in known_ids:
+            raise HitchviewError(
+                f"--image {spec!r}: unknown camera id {cam_id!r}, expected one of {known_ids}"
+            )
+        if cam_id in images:
+            raise HitchviewError(f"--image {spec!r}: camera {cam_id} given twice")
+        images[cam_id] = Path(path)
+    return images
+
+
+def run(args: argparse.Namespace) -> int:
+    vehicle = load_vehicle(args.config)
+    renderer = BevRenderer(
+        vehicle,
+        BevSettings(
+            plane_mode=args.plane, gain_compensation=not args.no_gain, draw_vehicle=not args.no_vehicle
+        ),
+    )
+    frames = {}
+    for cam_id, path in parse_images(args.image, renderer.camera_ids).items():
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise HitchviewError(f"--image {cam_id}={path}: cannot read the image file")
+        cam = vehicle.camera(cam_id)
+        if image.shape[:2] != (cam.height, cam.width):
+            raise HitchviewError(
+                f"--image {cam_id}={path}: image is {image.shape[1]}x{image.shape[0]}, "
+                f"expected {cam.width}x{cam.height} as in {args.config}"
+            )
+        frames[cam_id] = image
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, tuple(args.tractor_rpy), tuple(args.trailer_rpy))
+    frame = renderer.render(frames, poses)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), frame.image):
+        raise HitchviewError(f"--out {out}: cannot write the image (expected a .png or .jpg path)")
+    meta = {
+        "frame": "bev",
+        "m_per_px": vehicle.bev.m_per_px,
+        "width": vehicle.bev.width,
+        "height": vehicle.bev.height,
+        "T_pix_from_world": frame.T_pix_from_world.tolist(),
+        "plane": args.plane,
+        "cameras": sorted(frames),
+        "missing": list(frame.missing),
+    }
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    print(f"wrote {out} and {out.with_suffix('.json')} ({len(frames)} cameras, plane {args.plane})")
+    return 0
