@@ -25,6 +25,13 @@ from hitchview.geometry.transforms import invert, transform_points
 CLAMP_MARGIN_RAD = 1e-4
 # Pixels whose sample point lies outside the image by up to half a pixel still interpolate.
 IMAGE_EDGE_MARGIN_PX = 0.5
+# The upsampled table may differ from the exact mapping by at most this much (image pixels).
+DEFAULT_LUT_TOLERANCE_PX = 0.05
+# The bilinear error peaks near a cell's centre; checking the centre against a tighter bound
+# leaves room for the rest of the cell.
+CELL_CENTRE_SAFETY = 0.5
+# A cell whose four corners all fall this far beyond one image edge cannot reach into the image.
+CELL_OUTSIDE_MARGIN_PX = 2.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +130,7 @@ def compute_lut(
     T_pix_from_world: NDArray[np.float64],
     roi: Roi,
     step_px: int,
+    tolerance_px: float = DEFAULT_LUT_TOLERANCE_PX,
 ) -> CameraLut:
     """The remap table of one camera onto `plane` over `roi` of the BEV grid.
 
@@ -140,18 +148,76 @@ def compute_lut(
         return CameraLut(
             roi, np.full((h, w, 2), -1.0, np.float32), np.full((h, w), np.pi, np.float32), 0.0, size
         )
-    nw, nh = -(-w // step_px), -(-h // step_px)
-    cols = roi.col0 + (np.arange(nw) + 0.5) * step_px - 0.5
-    rows = roi.row0 + (np.arange(nh) + 0.5) * step_px - 0.5
+    T_camera_from_bev = invert(T_bev_from_camera)
     T_world_from_pix = np.linalg.inv(T_pix_from_world)
-    points_in_bev = bev_points_on_plane(T_world_from_pix, cols, rows, plane)
-    points_in_camera = transform_points(invert(T_bev_from_camera), points_in_bev)
-    pixels, angle = project_clamped(camera, points_in_camera)
-    map_nodes = pixels.astype(np.float32)
-    angle_nodes = angle.astype(np.float32)
-    if step_px > 1:
-        fine_size = (nw * step_px, nh * step_px)
-        map_nodes = cv2.resize(map_nodes, fine_size, interpolation=cv2.INTER_LINEAR)
-        angle_nodes = cv2.resize(angle_nodes, fine_size, interpolation=cv2.INTER_LINEAR)
+
+    def exact(cols: NDArray[np.float64], rows: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """Exact table values at BEV pixel coordinates (full-grid), broadcast as a mesh."""
+        points = transform_points(T_camera_from_bev, bev_points_on_plane(T_world_from_pix, cols, rows, plane))
+        return project_clamped(camera, points)
+
+    if step_px == 1:
+        pixels, angle = exact(
+            roi.col0 + np.arange(w, dtype=np.float64), roi.row0 + np.arange(h, dtype=np.float64)
+        )
+        return CameraLut(roi, pixels.astype(np.float32), angle.astype(np.float32), camera.max_angle_rad, size)
+    s_px = step_px
+    # Nodes k = -1 .. n at local coordinate (k + 0.5) * step - 0.5: one node beyond each edge so that
+    # every pixel of the roi lies between nodes (cv2.resize clamps outside its outermost nodes).
+    nw, nh = -(-w // s_px) + 2, -(-h // s_px) + 2
+    node_cols = roi.col0 + (np.arange(nw) - 0.5) * s_px - 0.5
+    node_rows = roi.row0 + (np.arange(nh) - 0.5) * s_px - 0.5
+    pixels, angle = exact(node_cols, node_rows)
+    fine_size = (nw * s_px, nh * s_px)
+    map_fine = cv2.resize(pixels.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+    angle_fine = cv2.resize(angle.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+    # Where the bilinear table is off by more than the tolerance at a cell's centre (near the edge
+    # of the field of view, where rays are clamped, or where a wide lens stretches the image),
+    # that cell is evaluated exactly, pixel by pixel.
+    centre_cols = 0.5 * (node_cols[:-1] + node_cols[1:])
+    centre_rows = 0.5 * (node_rows[:-1] + node_rows[1:])
+    centre_exact, _ = exact(centre_cols, centre_rows)
+    corner_mean = 0.25 * (pixels[:-1, :-1] + pixels[1:, :-1] + pixels[:-1, 1:] + pixels[1:, 1:])
+    error_px = np.linalg.norm(centre_exact - corner_mean, axis=-1)
+    # Cells wholly outside the field of view or the image are invalid whatever their error.
+    corners_out = (
+        (angle[:-1, :-1] > camera.max_angle_rad)
+        & (angle[1:, :-1] > camera.max_angle_rad)
+        & (angle[:-1, 1:] > camera.max_angle_rad)
+        & (angle[1:, 1:] > camera.max_angle_rad)
+    )
+    u, v = pixels[..., 0], pixels[..., 1]
+    for coord, limit in ((u, camera.width), (v, camera.height)):
+        low = coord < -CELL_OUTSIDE_MARGIN_PX
+        high = coord > limit + CELL_OUTSIDE_MARGIN_PX
+        corners_out |= (low[:-1, :-1] & low[1:, :-1] & low[:-1, 1:] & low[1:, 1:]) | (
+            high[:-1, :-1] & high[1:, :-1] & high[:-1, 1:] & high[1:, 1:]
+        )
+    ci, cj = np.nonzero(~(error_px <= tolerance_px * CELL_CENTRE_SAFETY) & ~corners_out)
+    if ci.size:
+        local = np.arange(s_px)
+        # Fine (resized) index of the cell's first pixel: node k sits at fine (k + 0.5) * step - 0.5.
+        r = (ci[:, None, None] * s_px + s_px // 2 + local[None, :, None]).repeat(s_px, axis=2)
+        c = (cj[:, None, None] * s_px + s_px // 2 + local[None, None, :]).repeat(s_px, axis=1)
+        inside = (r < fine_size[1]) & (c < fine_size[0])
+        r, c = r[inside], c[inside]
+        # Fine index f is local coordinate f - step, so grid coordinate roi origin + f - step.
+        points = transform_points(
+            T_camera_from_bev,
+            _points_at(T_world_from_pix, roi.col0 + c - s_px, roi.row0 + r - s_px, plane),
+        )
+        cell_pixels, cell_angle = project_clamped(camera, points)
+        map_fine[r, c] = cell_pixels
+        angle_fine[r, c] = cell_angle
     # Row/column slices stay views: OpenCV reads strided rows without copying.
-    return CameraLut(roi, map_nodes[:h, :w], angle_nodes[:h, :w], camera.max_angle_rad, size)
+    crop = (slice(s_px, s_px + h), slice(s_px, s_px + w))
+    return CameraLut(roi, map_fine[crop], angle_fine[crop], camera.max_angle_rad, size)
+
+
+def _points_at(
+    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
+) -> NDArray[np.float64]:
+    """(N, 3) bev points on the plane below BEV pixel coordinates (cols, rows), each (N,)."""
+    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
+    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
+    return np.stack([x, y, plane.height_at(x, y)], axis=-1)

@@ -52,6 +52,8 @@ class BevSettings:
     auto_tilt_threshold_deg: float = 2.0
     blend_width_m: float = 0.6
     lut_step_px: int = 8
+    # Bound on the table's interpolation error (image px); cells above it are evaluated exactly.
+    lut_tolerance_px: float = 1.0
     recompute_threshold_deg: float = 0.02
     gain_compensation: bool = True
     gain_smoothing: float = 0.3
@@ -64,6 +66,8 @@ class BevSettings:
             raise ValueError("blend_width_m: expected >= 0")
         if self.lut_step_px < 1:
             raise ValueError("lut_step_px: expected >= 1")
+        if not self.lut_tolerance_px > 0.0:
+            raise ValueError("lut_tolerance_px: expected > 0")
         if not 0.0 < self.gain_smoothing <= 1.0:
             raise ValueError("gain_smoothing: expected a weight in (0, 1] for the newest gains")
 
@@ -200,7 +204,13 @@ class BevRenderer:
         )
         if not reusable:
             state.lut = compute_lut(
-                state.model, T_bev_from_camera, plane, self.T_pix_from_world, roi, self.settings.lut_step_px
+                state.model,
+                T_bev_from_camera,
+                plane,
+                self.T_pix_from_world,
+                roi,
+                self.settings.lut_step_px,
+                self.settings.lut_tolerance_px,
             )
             state.lut_T_bev_from_camera = T_bev_from_camera.copy()
             state.lut_plane = plane
