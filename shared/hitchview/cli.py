@@ -13,7 +13,9 @@ from hitchview.errors import HitchviewError
 # (a callable taking the parsed args and returning an exit code).
 COMMANDS: tuple[str, ...] = (
     "hitchview.commands.vehicle",
+    "hitchview.commands.render",
     "hitchview.commands.bench",
+    "hitchview.commands.can",
 )
 
 

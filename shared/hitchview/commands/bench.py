@@ -6,7 +6,10 @@ import argparse
 import importlib
 
 # Each module exposes `register(subparsers)` adding one benchmark.
-BENCHES: tuple[str, ...] = ("hitchview.bev.bench",)
+BENCHES: tuple[str, ...] = (
+    "hitchview.bev.bench",
+    "hitchview.fusion.bench",
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

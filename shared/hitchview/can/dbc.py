@@ -1,0 +1,67 @@
+"""The J1939 IMU DBC (deploy/j1939/imu.dbc) through cantools: the reference decoder.
+
+`hitchview.can.j1939` decodes the same signals from the bytes directly (it needs the raw values for
+the not-available ranges); tests compare the two on random frames. Load the database once and keep
+the `DbcDecoder`; messages are matched by PGN because the source address in the identifier varies.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cantools
+import cantools.database
+import cantools.j1939
+from cantools.database.can import Database, Message
+
+from hitchview.errors import ConfigError, DecodeError
+
+DBC_RELATIVE_PATH = Path("deploy/j1939/imu.dbc")
+# shared/hitchview/can/dbc.py -> repository root (editable install / source checkout).
+_REPO_ROOT_PARENTS = 3
+
+
+def default_dbc_path() -> Path:
+    """deploy/j1939/imu.dbc of the source tree this package lives in."""
+    return Path(__file__).resolve().parents[_REPO_ROOT_PARENTS] / DBC_RELATIVE_PATH
+
+
+def load_imu_database(path: Path | str | None = None) -> Database:
+    """Load the IMU DBC (default: `default_dbc_path()`); ConfigError names the file when it fails."""
+    dbc_path = Path(path) if path is not None else default_dbc_path()
+    try:
+        db = cantools.database.load_file(str(dbc_path))
+    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        raise ConfigError(f"{dbc_path}: cannot load the J1939 DBC ({exc})") from exc
+    if not isinstance(db, Database):
+        raise ConfigError(f"{dbc_path}: expected a CAN database")
+    return db
+
+
+class DbcDecoder:
+    """Decode J1939 frames with cantools, matching messages by PGN (any source address)."""
+
+    def __init__(self, db: Database | None = None) -> None:
+        self.db = db if db is not None else load_imu_database()
+        self._by_pgn: dict[int, Message] = {
+            cantools.j1939.pgn_from_frame_id(message.frame_id): message for message in self.db.messages
+        }
+
+    @property
+    def pgns(self) -> tuple[int, ...]:
+        return tuple(sorted(self._by_pgn))
+
+    def message_for(self, arbitration_id: int) -> Message | None:
+        """The DBC message of this identifier's PGN, or None for another group."""
+        return self._by_pgn.get(cantools.j1939.pgn_from_frame_id(arbitration_id))
+
+    def decode(self, arbitration_id: int, data: bytes, scaling: bool = True) -> dict[str, float]:
+        """Signals of one frame (J1939 units and signs). DecodeError for an unknown PGN or bad data."""
+        message = self.message_for(arbitration_id)
+        if message is None:
+            raise DecodeError(f"identifier {arbitration_id:#x}: PGN not in the IMU DBC")
+        try:
+            values = message.decode(bytes(data), decode_choices=False, scaling=scaling)
+        except Exception as exc:  # cantools raises several types for short / bad data
+            raise DecodeError(f"identifier {arbitration_id:#x}: {exc}") from exc
+        return {name: float(value) for name, value in values.items()}  # type: ignore[arg-type]

@@ -1,0 +1,1 @@
+"""Simulation: synthetic sensors (IMUs) that stand in for the vehicle's hardware."""
