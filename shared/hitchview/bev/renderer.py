@@ -390,11 +390,14 @@ class BevRenderer:
             m_l = (both @ left).astype(np.float64) / count
             m_r = (both @ right).astype(np.float64) / count
             i, j = band.seam.left_index, band.seam.right_index
-            # Minimise n (g_i m_i - g_j m_j)^2 / sigma_n^2: its normal equations.
-            A[:, i, i] += n * m_l * m_l * inv_noise
-            A[:, j, j] += n * m_r * m_r * inv_noise
+            # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
+            # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
+            A[:, i, i] += n * (m_l * m_l * inv_noise + prior)
+            A[:, j, j] += n * (m_r * m_r * inv_noise + prior)
             A[:, i, j] -= n * m_l * m_r * inv_noise
             A[:, j, i] -= n * m_l * m_r * inv_noise
+            b[:, i] += n * prior
+            b[:, j] += n * prior
         new = np.stack([np.linalg.solve(A[ch], b[ch]) for ch in range(3)], axis=1)
         new = np.clip(new, *GAIN_LIMITS)
         alpha = self.settings.gain_smoothing

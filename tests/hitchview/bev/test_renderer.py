@@ -1,0 +1,319 @@
+"""BEV accuracy against ray-cast ground truth, the seed's homography chain, seams, gaps and gains."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from hitchview import testing
+from hitchview.bev.baseline import SeedBevRenderer, homography_bev_from_image
+from hitchview.bev.lut import Roi, compute_lut
+from hitchview.bev.poses import BodyPoses, planes_for_mode
+from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
+from hitchview.geometry.camera import make_camera
+
+# A marker counts as visible when its owning camera shows it on at least this many pixels.
+MIN_MARKER_PIXELS = 20
+MATCH_RADIUS_M = 0.3
+TRAILER_CAMERAS = ("cam3", "cam4", "cam5")
+# (vehicle, supersampling, marker radius m, median cm, p90 cm) from the issue's targets.
+TARGETS = {"wheel-loader": (1, 0.15, 1.0, 3.0), "sim": (2, 0.2, 3.0, 12.0)}
+MIN_FOUND_FRACTION = 0.85
+
+
+@functools.cache
+def scene_images(vehicle_name: str, case: str) -> tuple[dict, dict]:
+    """Ray-cast images of every camera seeing markers on its own body's plane (cached per case)."""
+    vehicle = testing.load_shipped(vehicle_name)
+    supersample, radius_m, _, _ = TARGETS[vehicle_name]
+    bodies = testing.true_body_transforms(vehicle, *testing.SEED_ORIENTATIONS_DEG[case])
+    scene = testing.marker_grid(vehicle, spacing_m=1.5, radius_m=radius_m, margin_m=0.5)
+    casts = {
+        cam.id: testing.raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample)
+        for cam in vehicle.cameras
+    }
+    return casts, {"scene": scene, "vehicle": vehicle}
+
+
+def marker_errors(vehicle_name: str, case: str, mode: str) -> dict[str, np.ndarray]:
+    casts, info = scene_images(vehicle_name, case)
+    vehicle, scene = info["vehicle"], info["scene"]
+    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG[case])
+    frame = renderer.render({k: v.image for k, v in casts.items()}, poses, mode)
+    xy1 = np.c_[scene.markers_xy, np.ones(len(scene.markers_xy))]
+    expected_px = (frame.T_pix_from_world @ xy1.T).T[:, :2]
+    rows = np.clip(np.rint(expected_px[:, 1]).astype(int), 0, vehicle.bev.height - 1)
+    cols = np.clip(np.rint(expected_px[:, 0]).astype(int), 0, vehicle.bev.width - 1)
+    owner = frame.labels[rows, cols]
+    owner_pixels = np.array(
+        [
+            casts[frame.camera_ids[label - 1]].marker_pixels[k] if 0 < label < BAND_LABEL else 0
+            for k, label in enumerate(owner)
+        ]
+    )
+    visible = (frame.valid[rows, cols] > 0) & (owner_pixels >= MIN_MARKER_PIXELS)
+    found = testing.find_marker_centroids(frame.image)
+    distance_px, matched = testing.match_markers(
+        expected_px[visible], found, MATCH_RADIUS_M / vehicle.bev.m_per_px
+    )
+    on_trailer = np.isin(owner[visible], [frame.camera_ids.index(c) + 1 for c in TRAILER_CAMERAS])
+    return {
+        "error_cm": distance_px * vehicle.bev.m_per_px * 100.0,
+        "matched": matched,
+        "on_trailer": on_trailer,
+    }
+
+
+@pytest.mark.parametrize("case", list(testing.SEED_ORIENTATIONS_DEG))
+@pytest.mark.parametrize("vehicle_name", list(TARGETS))
+def test_tilted_markers_land_where_they_must(vehicle_name: str, case: str) -> None:
+    _, _, median_cm, p90_cm = TARGETS[vehicle_name]
+    result = marker_errors(vehicle_name, case, "tilted")
+    matched = result["matched"]
+    assert matched.size >= 20, "too few visible markers for a meaningful test"
+    assert matched.mean() >= MIN_FOUND_FRACTION
+    errors = result["error_cm"][matched]
+    assert np.median(errors) <= median_cm
+    assert np.percentile(errors, 90) <= p90_cm
+
+
+@pytest.mark.parametrize("vehicle_name", list(TARGETS))
+def test_flat_plane_is_at_least_twice_as_wrong_on_the_trailer_on_the_hill(vehicle_name: str) -> None:
+    tilted = marker_errors(vehicle_name, "table_4_3_hill", "tilted")
+    flat = marker_errors(vehicle_name, "table_4_3_hill", "flat")
+
+    def trailer_median(result: dict) -> float:
+        # An unmatched marker (pushed beyond the match radius) counts as the match radius.
+        errors = np.where(result["matched"], result["error_cm"], MATCH_RADIUS_M * 100.0)
+        return float(np.median(errors[result["on_trailer"]]))
+
+    assert trailer_median(flat) >= 2.0 * trailer_median(tilted)
+
+
+@pytest.mark.parametrize("cam_id", ["cam1", "cam3", "cam4"])
+def test_lookup_table_equals_seed_homography_chain_for_pinhole(cam_id: str) -> None:
+    vehicle = testing.load_shipped("sim")
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_3_hill"])
+    planes = planes_for_mode(poses, "tilted", 0.0)
+    cam = vehicle.camera(cam_id)
+    model = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height)
+    T_bev_from_camera = poses.T_bev_from(cam.body) @ cam.T_body_from_camera
+    grid = vehicle.bev
+    lut = compute_lut(
+        model,
+        T_bev_from_camera,
+        planes[cam.body],
+        grid.T_pix_from_world,
+        Roi(0, 0, grid.width, grid.height),
+        step_px=BevSettings().lut_step_px,
+        tolerance_px=0.05,
+    )
+    H_bev_from_image = homography_bev_from_image(
+        cam.K_matrix,
+        T_bev_from_camera,
+        planes[cam.body],
+        poses.T_bev_from(cam.body)[:3, :2],
+        grid.T_pix_from_world,
+    )
+    rows, cols = np.nonzero(lut.valid())
+    assert rows.size > 50_000
+    image_h = np.linalg.inv(H_bev_from_image) @ np.stack([cols, rows, np.ones_like(cols)]).astype(np.float64)
+    expected = (image_h[:2] / image_h[2]).T
+    assert np.max(np.linalg.norm(lut.map_px[rows, cols] - expected, axis=1)) <= 0.05
+
+
+def test_no_inverted_projection_behind_the_camera() -> None:
+    """BEV pixels behind a pinhole camera stay empty (the seed's Fig. 4.3b shows them mirrored)."""
+    vehicle = testing.load_shipped("sim")
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    cam = vehicle.camera("cam1")
+    model = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height)
+    grid = vehicle.bev
+    plane = planes_for_mode(poses, "flat", 0.0)["tractor"]
+    lut = compute_lut(
+        model, cam.T_body_from_camera, plane, grid.T_pix_from_world, Roi(0, 0, grid.width, grid.height), 8
+    )
+    valid = lut.valid() > 0
+    T_world_from_pix = np.linalg.inv(grid.T_pix_from_world)
+    rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
+    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
+    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
+    points = np.stack([x, y, np.zeros_like(x)], axis=-1)
+    R, t = cam.T_body_from_camera[:3, :3], cam.T_body_from_camera[:3, 3]
+    z_in_camera = (points - t) @ R[:, 2]
+    behind = z_in_camera <= 0.0
+    assert behind.sum() > 100_000 and valid.sum() > 100_000
+    assert not (valid & behind).any()
+    # The seed's chain maps some of those pixels anyway (a homography cannot tell front from back).
+    H = homography_bev_from_image(
+        cam.K_matrix, cam.T_body_from_camera, plane, np.eye(3)[:, :2], grid.T_pix_from_world
+    )
+    behind_px = grid.T_pix_from_world @ [cam.position_m[0] - 3.0, 0.0, 1.0]
+    image_h = np.linalg.inv(H) @ behind_px
+    u, v = image_h[:2] / image_h[2]
+    assert 0 <= u < cam.width and 0 <= v < cam.height  # mirrored into the image
+
+
+def test_missing_and_wrong_size_cameras_render_empty_and_are_reported() -> None:
+    casts, info = scene_images("sim", "table_4_1_flat")
+    vehicle = info["vehicle"]
+    renderer = BevRenderer(vehicle)
+    images = {k: v.image for k, v in casts.items()}
+    images["cam4"] = None
+    images["cam2"] = np.zeros((10, 10, 3), np.uint8)
+    del images["cam6"]
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_1_flat"])
+    frame = renderer.render(images, poses)
+    assert set(frame.missing) == {"cam2", "cam4", "cam6"}
+    rear_region = frame.labels == frame.camera_ids.index("cam4") + 1
+    assert rear_region.sum() > 1000 and not frame.valid[rear_region].any()
+    front_region = frame.labels == frame.camera_ids.index("cam1") + 1
+    assert frame.valid[front_region].mean() > 0.5
+    empty = renderer.render({}, poses)
+    assert len(empty.missing) == 6 and not empty.valid.any()
+
+
+def test_seams_follow_the_articulation() -> None:
+    vehicle = testing.load_shipped("sim")
+    renderer = BevRenderer(vehicle)
+    images: dict = {}
+
+    def right_seam_direction(yaw_deg: float) -> np.ndarray:
+        frame = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, yaw_deg)))
+        ids = frame.camera_ids
+        seam = next(
+            s for s in frame.seams if {s.left_index, s.right_index} == {ids.index("cam2"), ids.index("cam3")}
+        )
+        return seam.direction_xy
+
+    straight, turned = right_seam_direction(0.0), right_seam_direction(30.0)
+    np.testing.assert_allclose(straight, [0.0, -1.0], atol=1e-9)
+    # The mean of the two side cameras' axes: half the articulation.
+    angle_deg = math.degrees(math.atan2(turned[1], turned[0]) - math.atan2(straight[1], straight[0]))
+    assert angle_deg == pytest.approx(15.0, abs=1e-6)
+
+
+def test_trailer_articulation_does_not_recompute_tractor_tables() -> None:
+    casts, info = scene_images("sim", "table_4_1_flat")
+    vehicle = info["vehicle"]
+    renderer = BevRenderer(vehicle)
+    images = {k: v.image for k, v in casts.items()}
+    renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 10.0)))
+    before = {s.config.id: s.recomputed for s in renderer._cameras}
+    renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 10.5)))
+    after = {s.config.id: s.recomputed for s in renderer._cameras}
+    assert after["cam1"] == before["cam1"] and after["cam2"] == before["cam2"]
+    assert after["cam4"] == before["cam4"] + 1
+    # Below the threshold nothing is recomputed.
+    small = BevSettings().recompute_threshold_deg / 2
+    renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 10.5 + small)))
+    assert {s.config.id: s.recomputed for s in renderer._cameras} == after
+
+
+def test_gain_compensation_evens_out_brightness_between_cameras() -> None:
+    casts, info = scene_images("sim", "table_4_1_flat")
+    vehicle = info["vehicle"]
+    images = {k: v.image for k, v in casts.items()}
+    images["cam1"] = cv2.convertScaleAbs(images["cam1"], alpha=1.4)
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_1_flat"])
+    on = BevRenderer(vehicle, BevSettings(gain_compensation=True))
+    for _ in range(10):
+        frame = on.render(images, poses)
+    off = BevRenderer(vehicle, BevSettings(gain_compensation=False)).render(images, poses)
+    assert frame.gains["cam1"].mean() < 0.9
+    assert 0.9 < frame.gains["cam4"].mean() < 1.1
+
+    def step_at_seams(f) -> float:
+        ids = f.camera_ids
+        cam1 = (f.labels == ids.index("cam1") + 1) & (f.valid > 0)
+        cam2 = (f.labels == ids.index("cam2") + 1) & (f.valid > 0)
+        grey = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY).astype(float)
+        return abs(np.median(grey[cam1]) - np.median(grey[cam2]))
+
+    assert step_at_seams(frame) < 0.5 * step_at_seams(off)
+
+
+def test_feather_blending_only_inside_blend_zones() -> None:
+    vehicle = testing.load_shipped("sim")
+    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
+    images = {
+        cam.id: np.full((cam.height, cam.width, 3), 40 * (k + 1), np.uint8)
+        for k, cam in enumerate(vehicle.cameras)
+    }
+    frame = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 0)))
+    levels = {40 * (k + 1) for k in range(6)}
+    outside = (frame.labels != BAND_LABEL) & (frame.valid > 0)
+    # Outside the zones every pixel is one camera's (up to the image edges' interpolation).
+    assert np.isin(frame.image[outside][:, 0], list(levels)).mean() > 0.99
+    inside = (frame.labels == BAND_LABEL) & (frame.valid > 0)
+    assert len(set(np.unique(frame.image[inside][:, 0])) - levels) > 10  # mixtures
+
+
+def test_settings_are_validated() -> None:
+    with pytest.raises(ValueError, match="plane_mode"):
+        BevSettings(plane_mode="curved")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="lut_step_px"):
+        BevSettings(lut_step_px=0)
+
+
+def test_seed_baseline_renders_the_same_scene() -> None:
+    casts, info = scene_images("sim", "table_4_1_flat")
+    vehicle = info["vehicle"]
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_1_flat"])
+    image = SeedBevRenderer(vehicle).render({k: v.image for k, v in casts.items()}, poses)
+    assert image.shape == (vehicle.bev.height, vehicle.bev.width, 3)
+    # Its markers land on the same grid, dimmed by the mirrored projections its blending mixes in.
+    scene = info["scene"]
+    distance = np.linalg.norm(scene.markers_xy - [-2.5, 0.0], axis=1)
+    near = scene.markers_xy[(distance > 3.0) & (distance < 6.0)]
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(int)
+
+    def sample(xy: np.ndarray) -> np.ndarray:
+        px = (vehicle.bev.T_pix_from_world @ np.c_[xy, np.ones(len(xy))].T)[:2]
+        return grey[np.rint(px[1]).astype(int), np.rint(px[0]).astype(int)]
+
+    between = sample(near + 0.5 * scene.spacing_m)
+    assert (sample(near) > between).mean() > 0.7
+
+
+def test_render_cli_writes_png_and_grid_json(tmp_path: Path) -> None:
+    casts, info = scene_images("sim", "table_4_1_flat")
+    args = [sys.executable, "-m", "hitchview.cli", "render", str(testing.SIM_VEHICLE)]
+    for cam_id in ("cam1", "cam2"):
+        path = tmp_path / f"{cam_id}.png"
+        cv2.imwrite(str(path), casts[cam_id].image)
+        args += ["--image", f"{cam_id}={path}"]
+    out = tmp_path / "bev.png"
+    args += [
+        "--tractor-rpy",
+        "0",
+        "0",
+        "0",
+        "--trailer-rpy",
+        "0",
+        "0",
+        "20",
+        "--plane",
+        "auto",
+        "--out",
+        str(out),
+    ]
+    subprocess.run(args, check=True, capture_output=True)
+    meta = json.loads(out.with_suffix(".json").read_text())
+    grid = info["vehicle"].bev
+    assert meta["frame"] == "bev" and meta["width"] == grid.width and meta["m_per_px"] == grid.m_per_px
+    np.testing.assert_allclose(meta["T_pix_from_world"], grid.T_pix_from_world)
+    assert cv2.imread(str(out)).shape == (grid.height, grid.width, 3)
+    bad = subprocess.run(
+        [*args[:5], "--image", "cam9=x.png", *args[-12:]], capture_output=True, text=True, check=False
+    )
+    assert bad.returncode != 0 and "cam9" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
