@@ -15,6 +15,7 @@ COMMANDS: tuple[str, ...] = (
     "hitchview.commands.vehicle",
     "hitchview.commands.render",
     "hitchview.commands.bench",
+    "hitchview.commands.demo",
     "hitchview.commands.can",
 )
 

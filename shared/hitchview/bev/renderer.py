@@ -49,7 +49,8 @@ class BevSettings:
     """Renderer settings; every field has a unit in its name or is a count/flag."""
 
     plane_mode: PlaneMode = "tilted"
-    auto_tilt_threshold_deg: float = 2.0
+    # Relative tilts below this are IMU noise or flat ground: one plane avoids ghosting (seed 5.5).
+    auto_tilt_threshold_deg: float = 0.5
     blend_width_m: float = 0.6
     lut_step_px: int = 8
     # Bound on the table's interpolation error (image px); cells above it are evaluated exactly.
