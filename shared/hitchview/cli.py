@@ -16,6 +16,7 @@ COMMANDS: tuple[str, ...] = (
     "hitchview.commands.render",
     "hitchview.commands.bench",
     "hitchview.commands.demo",
+    "hitchview.commands.router",
     "hitchview.commands.can",
 )
 

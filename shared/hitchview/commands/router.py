@@ -1,0 +1,44 @@
+"""`hitchview router`: the stack's Zenoh router, a Python session in router mode (no zenohd needed)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pydantic import ValidationError
+
+from hitchview.errors import ConfigError
+from hitchview.transport import DEFAULT_ROUTER_ENDPOINT, router_config, run_router
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("router", help="run the stack's Zenoh router (multicast scouting off)")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on (repeat; default {DEFAULT_ROUTER_ENDPOINT})",
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="another router to link to (repeat)",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = router_config(*args.listen, connect=tuple(args.connect))
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        field = ".".join(str(k) for k in first["loc"]) or "endpoint"
+        raise ConfigError(f"--{field}: {first['msg']}") from None
+
+    def ready(_session: object) -> None:
+        print(f"router listening on {', '.join(config.listen)}", flush=True)
+
+    run_router(config, on_ready=ready)
+    return 0
