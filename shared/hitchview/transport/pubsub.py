@@ -44,6 +44,8 @@ ENCODING_PREFIX = "application/protobuf"
 LOG_EVERY_N = 100
 # Polling period while waiting for zenoh's routing to report a matching subscriber, seconds.
 _MATCH_POLL_S = 0.005
+# After a subscriber matches, wait this long for the route to carry data.
+ROUTE_SETTLE_S = 0.2
 # QueueSubscriber default depth: about one second of the fastest keys (100 Hz).
 DEFAULT_QUEUE_DEPTH = 100
 
@@ -127,6 +129,9 @@ class Publisher(Generic[M]):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(_MATCH_POLL_S)
+        # Matching is reported before the router's data route is in place (seen in tests: the
+        # first sample was sometimes lost); a short settle makes "matched" mean "deliverable".
+        time.sleep(ROUTE_SETTLE_S)
         return True
 
     def close(self) -> None:
