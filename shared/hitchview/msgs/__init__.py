@@ -12,74 +12,13 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from hitchview.msgs.codec import (
-        MCAP_MESSAGE_ENCODING,
-        MCAP_SCHEMA_ENCODING,
-        ArticulationEstimate,
-        BevFrameMetadata,
-        CameraCalibration,
-        CanFrame,
-        CanFrameBatch,
-        CompressedImage,
-        FrameTransform,
-        FrameTransforms,
-        FusedOrientation,
-        ImuOrientation,
-        Log,
-        McapSchema,
-        PairEstimate,
-        Quaternion,
-        RawImage,
-        Rotation,
-        SchemaRef,
-        ServiceHealth,
-        decode,
-        encode,
-        mcap_schema,
-        now_ns,
-        ns_from_timestamp,
-        problems,
-        schema_class,
-        schema_name,
-        schema_names,
-        timestamp_from_ns,
-    )
-
-__all__ = [
-    "MCAP_MESSAGE_ENCODING",
-    "MCAP_SCHEMA_ENCODING",
-    "ArticulationEstimate",
-    "BevFrameMetadata",
-    "CameraCalibration",
-    "CanFrame",
-    "CanFrameBatch",
-    "CompressedImage",
-    "FrameTransform",
-    "FrameTransforms",
-    "FusedOrientation",
-    "ImuOrientation",
-    "Log",
-    "McapSchema",
-    "PairEstimate",
-    "Quaternion",
-    "RawImage",
-    "Rotation",
-    "SchemaRef",
-    "ServiceHealth",
-    "decode",
-    "encode",
-    "mcap_schema",
-    "now_ns",
-    "ns_from_timestamp",
-    "problems",
-    "schema_class",
-    "schema_name",
-    "schema_names",
-    "timestamp_from_ns",
-]
+    # For type checkers only: at run time the names come lazily from codec.__all__ below.
+    from hitchview.msgs.codec import *  # noqa: F403
 
 
 def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return getattr(importlib.import_module("hitchview.msgs.codec"), name)
+    # Everything public, `__all__` included, is the codec's: listed once, in codec.__all__.
+    codec = importlib.import_module("hitchview.msgs.codec")
+    if name == "__all__" or name in codec.__all__:
+        return getattr(codec, name)
     raise AttributeError(f"module 'hitchview.msgs' has no attribute {name!r}")
