@@ -71,7 +71,30 @@ def _check_key_schema(key: str, schema: type[Message]) -> None:
         raise ValueError(f"key {key!r} carries {expected}, not {actual} (one schema per key)")
 
 
-class Publisher(Generic[M]):
+class _Declared:
+    """A zenoh publisher or subscriber held by one of ours: closed once, usable as a context manager."""
+
+    _closed: bool = False
+
+    def _undeclare(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Undeclare it (idempotent; closing the session also does it)."""
+        if not self._closed:
+            self._closed = True
+            self._undeclare()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class Publisher(_Declared, Generic[M]):
     """Publishes messages of one schema on one concrete key.
 
     check_key: require the key to be in the layout (`hitchview.transport.keys`) with this schema.
@@ -118,6 +141,9 @@ class Publisher(Generic[M]):
         self._publisher.put(payload)
         self.published += 1
 
+    def _undeclare(self) -> None:
+        self._publisher.undeclare()
+
     def has_subscribers(self) -> bool:
         """Whether zenoh currently knows of a subscriber matching this key."""
         return self._publisher.matching_status
@@ -134,20 +160,6 @@ class Publisher(Generic[M]):
         time.sleep(ROUTE_SETTLE_S)
         return True
 
-    def close(self) -> None:
-        """Undeclare the publisher (idempotent; closing the session also does it)."""
-        if not self._closed:
-            self._closed = True
-            self._publisher.undeclare()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
-
 
 @dataclass(frozen=True)
 class Received(Generic[M]):
@@ -158,7 +170,7 @@ class Received(Generic[M]):
     received_ns: int
 
 
-class _TypedSubscriber(Generic[M]):
+class _TypedSubscriber(_Declared, Generic[M]):
     """Decoding, counting and `latest()`; subclasses decide what happens to each message."""
 
     # Counters a subclass adds; they must exist before the first sample can arrive.
@@ -260,22 +272,11 @@ class _TypedSubscriber(Generic[M]):
             if n == 1 or n % LOG_EVERY_N == 0:
                 _log.exception("%s: error #%d handling a sample", self.key, n)
 
+    def _undeclare(self) -> None:
+        self._subscriber.undeclare()
+
     def _deliver(self, received: Received[M]) -> None:
         raise NotImplementedError
-
-    def close(self) -> None:
-        """Undeclare the subscriber (idempotent; closing the session also does it)."""
-        if not self._closed:
-            self._closed = True
-            self._subscriber.undeclare()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 class Subscriber(_TypedSubscriber[M]):

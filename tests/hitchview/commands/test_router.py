@@ -10,8 +10,6 @@ from hitchview.transport import Publisher, QueueSubscriber, client_config, keys,
 from hitchview.transport.testing import free_port
 
 STARTUP_TIMEOUT_S = 10.0
-MAX_SENDS = 50
-RESEND_WAIT_S = 0.1
 
 
 def test_router_command_relays_between_clients() -> None:
@@ -32,12 +30,8 @@ def test_router_command_relays_between_clients() -> None:
             Publisher(a, key, ServiceHealth) as pub,
         ):
             assert pub.wait_for_subscribers(STARTUP_TIMEOUT_S)
-            received = None
-            for stamp in range(1, MAX_SENDS + 1):
-                pub.put(ServiceHealth(stamp_ns=stamp, frame_id="svc"))
-                received = sub.get(timeout_s=RESEND_WAIT_S)
-                if received is not None:
-                    break
+            pub.put(ServiceHealth(stamp_ns=1, frame_id="svc"))
+            received = sub.get(timeout_s=STARTUP_TIMEOUT_S)
             assert received is not None and received.msg.frame_id == "svc"
     finally:
         router.terminate()

@@ -132,10 +132,6 @@ def test_malformed_payload_is_counted_not_raised(connect: Connect) -> None:
         }
 
 
-MAX_SENDS = 50
-RESEND_WAIT_S = 0.1
-
-
 def test_callback_errors_are_counted_not_raised(connect: Connect) -> None:
     sender, receiver = connect(), connect()
     key = keys.health(VEHICLE, "svc")
@@ -148,15 +144,10 @@ def test_callback_errors_are_counted_not_raised(connect: Connect) -> None:
         Publisher(sender, key, ServiceHealth) as pub,
     ):
         assert pub.wait_for_subscribers(WAIT_S)
-        # Matching is known before the router's route is: resend (bounded) until two arrived.
-        stamp = 0
-        for stamp in range(1, MAX_SENDS + 1):
-            pub.put(ServiceHealth(stamp_ns=stamp, frame_id="svc"))
-            if wait_until(lambda: sub.callback_errors >= 2, timeout_s=RESEND_WAIT_S):
-                break
-        assert sub.callback_errors >= 2
-        assert wait_until(lambda: sub.counters()["received"] == sub.callback_errors)
-        assert wait_until(lambda: sub.latest() == ServiceHealth(stamp_ns=stamp, frame_id="svc"))
+        pub.put(ServiceHealth(stamp_ns=1, frame_id="svc"))
+        pub.put(ServiceHealth(stamp_ns=2, frame_id="svc"))
+        assert wait_until(lambda: sub.callback_errors == 2)
+        assert sub.latest() == ServiceHealth(stamp_ns=2, frame_id="svc")
 
 
 def test_queue_overflow_drops_oldest(connect: Connect) -> None:
