@@ -173,6 +173,22 @@ class _MonotonicInverse:
         return x, converged & inside
 
 
+def _in_chunks(
+    flat: FloatArray, out_width: int, fn: Callable[[FloatArray], tuple[FloatArray, BoolArray]]
+) -> tuple[FloatArray, BoolArray]:
+    """Apply fn to blocks of CHUNK_POINTS rows of flat (N, k): (N, out_width) values and (N,) validity.
+
+    Blocks keep the temporaries in cache (about twice as fast at a million points).
+    """
+    out = np.empty((flat.shape[0], out_width))
+    valid = np.empty(flat.shape[0], dtype=bool)
+    with np.errstate(all="ignore"):
+        for start in range(0, flat.shape[0], CHUNK_POINTS):
+            chunk = slice(start, start + CHUNK_POINTS)
+            out[chunk], valid[chunk] = fn(flat[chunk])
+    return out, valid
+
+
 class CameraModel(abc.ABC):
     """A calibrated camera: intrinsics K, distortion D, image size and the angle the lens sees.
 
@@ -239,15 +255,13 @@ class CameraModel(abc.ABC):
         points = _as_array(points_in_camera, 3, "points_in_camera")
         lead = points.shape[:-1]
         flat = points.reshape(-1, 3)
-        pixels = np.empty((flat.shape[0], 2))
-        valid = np.empty(flat.shape[0], dtype=bool)
-        with np.errstate(all="ignore"):
-            for start in range(0, flat.shape[0], CHUNK_POINTS):
-                chunk = slice(start, start + CHUNK_POINTS)
-                block = flat[chunk]
-                x, y, valid[chunk] = self._project_normalized(block[:, 0], block[:, 1], block[:, 2])
-                pixels[chunk, 0] = self._fx * x + self._cx + (self._skew * y if self._skew else 0.0)
-                pixels[chunk, 1] = self._fy * y + self._cy
+
+        def project_block(block: FloatArray) -> tuple[FloatArray, BoolArray]:
+            x, y, valid = self._project_normalized(block[:, 0], block[:, 1], block[:, 2])
+            u = self._fx * x + self._cx + (self._skew * y if self._skew else 0.0)
+            return np.stack([u, self._fy * y + self._cy], axis=-1), valid
+
+        pixels, valid = _in_chunks(flat, 2, project_block)
         if inside_image_only:
             valid &= self.inside_image(pixels)
         pixels[~valid] = np.nan
@@ -268,15 +282,13 @@ class CameraModel(abc.ABC):
         pixels = _as_array(pixels_px, 2, "pixels_px")
         lead = pixels.shape[:-1]
         flat = pixels.reshape(-1, 2)
-        rays = np.empty((flat.shape[0], 3))
-        valid = np.empty(flat.shape[0], dtype=bool)
-        with np.errstate(all="ignore"):
-            for start in range(0, flat.shape[0], CHUNK_POINTS):
-                chunk = slice(start, start + CHUNK_POINTS)
-                block = flat[chunk]
-                y = (block[:, 1] - self._cy) / self._fy
-                x = (block[:, 0] - self._cx - self._skew * y) / self._fx
-                rays[chunk], valid[chunk] = self._unproject_normalized(x, y)
+
+        def unproject_block(block: FloatArray) -> tuple[FloatArray, BoolArray]:
+            y = (block[:, 1] - self._cy) / self._fy
+            x = (block[:, 0] - self._cx - self._skew * y) / self._fx
+            return self._unproject_normalized(x, y)
+
+        rays, valid = _in_chunks(flat, 3, unproject_block)
         rays[~valid] = np.nan
         return rays.reshape(*lead, 3), valid.reshape(lead)
 
