@@ -95,16 +95,20 @@ class CameraLut:
         return out
 
 
-def bev_points_on_plane(
-    T_world_from_pix: NDArray[np.float64],
-    cols: NDArray[np.float64],
-    rows: NDArray[np.float64],
-    plane: GroundPlane,
+def bev_xy_of_pixels(
+    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """bev-frame x, y (metres) of BEV pixel coordinates (broadcastable arrays of columns and rows)."""
+    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
+    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
+    return x, y
+
+
+def points_on_plane(
+    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
 ) -> NDArray[np.float64]:
-    """(len(rows), len(cols), 3) bev-frame points on `plane` straight below/above each BEV pixel."""
-    c, r = np.meshgrid(cols, rows)
-    x = T_world_from_pix[0, 0] * c + T_world_from_pix[0, 1] * r + T_world_from_pix[0, 2]
-    y = T_world_from_pix[1, 0] * c + T_world_from_pix[1, 1] * r + T_world_from_pix[1, 2]
+    """(..., 3) bev-frame points on `plane` straight below/above BEV pixel coordinates (cols, rows)."""
+    x, y = bev_xy_of_pixels(T_world_from_pix, cols, rows)
     return np.stack([x, y, plane.height_at(x, y)], axis=-1)
 
 
@@ -153,7 +157,9 @@ def compute_lut(
 
     def exact(cols: NDArray[np.float64], rows: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """Exact table values at BEV pixel coordinates (full-grid), broadcast as a mesh."""
-        points = transform_points(T_camera_from_bev, bev_points_on_plane(T_world_from_pix, cols, rows, plane))
+        points = transform_points(
+            T_camera_from_bev, points_on_plane(T_world_from_pix, cols[None, :], rows[:, None], plane)
+        )
         return project_clamped(camera, points)
 
     if step_px == 1:
@@ -204,7 +210,7 @@ def compute_lut(
         # Fine index f is local coordinate f - step, so grid coordinate roi origin + f - step.
         points = transform_points(
             T_camera_from_bev,
-            _points_at(T_world_from_pix, roi.col0 + c - s_px, roi.row0 + r - s_px, plane),
+            points_on_plane(T_world_from_pix, roi.col0 + c - s_px, roi.row0 + r - s_px, plane),
         )
         cell_pixels, cell_angle = project_clamped(camera, points)
         map_fine[r, c] = cell_pixels
@@ -212,12 +218,3 @@ def compute_lut(
     # Row/column slices stay views: OpenCV reads strided rows without copying.
     crop = (slice(s_px, s_px + h), slice(s_px, s_px + w))
     return CameraLut(roi, map_fine[crop], angle_fine[crop], camera.max_angle_rad, size)
-
-
-def _points_at(
-    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
-) -> NDArray[np.float64]:
-    """(N, 3) bev points on the plane below BEV pixel coordinates (cols, rows), each (N,)."""
-    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
-    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
-    return np.stack([x, y, plane.height_at(x, y)], axis=-1)

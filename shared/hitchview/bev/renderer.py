@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.lut import CameraLut, Roi, compute_lut
+from hitchview.bev.lut import CameraLut, Roi, bev_xy_of_pixels, compute_lut
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
@@ -26,8 +26,6 @@ from hitchview.geometry.transforms import transform_points
 
 # Label of blend-zone pixels in the region label image (cameras are 1..N).
 BAND_LABEL = 255
-# Region bounding boxes are rounded outwards to this many pixels so small seam motions reuse tables.
-ROI_QUANTUM_PX = 32
 # Cameras remap their part of the grid in strips of tiles of this size.
 TILE_PX = 32
 # Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
@@ -135,10 +133,7 @@ class BevRenderer:
 
     def _ring_order(self) -> list[int]:
         straight = BodyPoses.from_relative(self.vehicle, (0.0, 0.0), np.eye(3))
-        T = [straight.T_bev_from(s.config.body) @ s.config.T_body_from_camera for s in self._cameras]
-        positions = np.array([t[:2, 3] for t in T])
-        axes = np.array([ground_axis(t[:3, :3]) for t in T])
-        return default_ring(positions, axes)
+        return default_ring(*_ground_layout(self.camera_poses(straight)))
 
     def camera_poses(self, poses: BodyPoses) -> list[NDArray[np.float64]]:
         """T_bev_from_camera (4x4) of each camera in config order."""
@@ -146,14 +141,6 @@ class BevRenderer:
 
     def _to_px(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return xy @ self.T_pix_from_world[:2, :2].T + self.T_pix_from_world[:2, 2]
-
-    def _roi_of(self, polygons_px: list[NDArray[np.float64]]) -> Roi:
-        pts = np.concatenate(polygons_px)
-        lo = np.floor(pts.min(axis=0) / ROI_QUANTUM_PX) * ROI_QUANTUM_PX
-        hi = np.ceil((pts.max(axis=0) + 1) / ROI_QUANTUM_PX) * ROI_QUANTUM_PX
-        c0, r0 = int(max(lo[0], 0)), int(max(lo[1], 0))
-        c1, r1 = int(min(hi[0], self.grid.width)), int(min(hi[1], self.grid.height))
-        return Roi(c0, r0, max(c1 - c0, 0), max(r1 - r0, 0))
 
     def _tiles_of(
         self, polygons_px: list[NDArray[np.float64]]
@@ -219,31 +206,16 @@ class BevRenderer:
         assert state.lut is not None
         return state.lut
 
-    def _band(self, seam: Seam) -> _Band | None:
-        width_m = self.settings.blend_width_m
-        if width_m <= 0.0:
-            return None
-        poly = self._to_px(band_polygon(seam, width_m))
-        roi = self._roi_of([poly])
-        if roi.empty:
-            return None
-        rows, cols = _convex_polygon_pixels(poly, self.grid.width, self.grid.height)
+    def _band(self, seam: Seam, poly_px: NDArray[np.float64]) -> _Band | None:
+        """The blend zone's pixels and the left camera's feather weight on each."""
+        rows, cols = _convex_polygon_pixels(poly_px, self.grid.width, self.grid.height)
         if rows.size == 0:
             return None
-        x = (
-            self.T_world_from_pix[0, 0] * cols
-            + self.T_world_from_pix[0, 1] * rows
-            + self.T_world_from_pix[0, 2]
-        )
-        y = (
-            self.T_world_from_pix[1, 0] * cols
-            + self.T_world_from_pix[1, 1] * rows
-            + self.T_world_from_pix[1, 2]
-        )
+        x, y = bev_xy_of_pixels(self.T_world_from_pix, cols, rows)
         n = seam.normal_xy
         d = n[0] * (x - seam.start_xy[0]) + n[1] * (y - seam.start_xy[1])
-        weight_left = np.clip(0.5 + d / width_m, 0.0, 1.0).astype(np.float32)
-        return _Band(seam, rows.astype(np.intp), cols.astype(np.intp), weight_left)
+        weight_left = np.clip(0.5 + d / self.settings.blend_width_m, 0.0, 1.0).astype(np.float32)
+        return _Band(seam, rows, cols, weight_left)
 
     # -- rendering ------------------------------------------------------------------------------------
 
@@ -259,9 +231,7 @@ class BevRenderer:
         planes = planes_for_mode(poses, mode, math.radians(settings.auto_tilt_threshold_deg))
         H, W = self.grid.height, self.grid.width
         T_cams = self.camera_poses(poses)
-        positions = np.array([t[:2, 3] for t in T_cams])
-        axes = np.array([ground_axis(t[:3, :3]) for t in T_cams])
-        seams = compute_seams(self._ring, positions, axes)
+        seams = compute_seams(self._ring, *_ground_layout(T_cams))
         n_cams = len(self._cameras)
 
         labels = np.zeros((H, W), np.uint8)
@@ -272,7 +242,15 @@ class BevRenderer:
             poly = self._to_px(region_polygon(before, seam))
             region_px[cam] = poly
             cv2.fillPoly(labels, [np.round(poly).astype(np.int32)], cam + 1)
-        bands = [self._band(seam) for seam in seams]
+        # Blend-zone polygons, one per seam (None without blending), shared by labels and tiles.
+        band_px: list[NDArray[np.float64] | None] = [
+            self._to_px(band_polygon(seam, settings.blend_width_m)) if settings.blend_width_m > 0.0 else None
+            for seam in seams
+        ]
+        bands = [
+            None if poly is None else self._band(seam, poly)
+            for seam, poly in zip(seams, band_px, strict=True)
+        ]
         for band in bands:
             if band is not None:
                 labels[band.rows, band.cols] = BAND_LABEL
@@ -284,13 +262,11 @@ class BevRenderer:
             if image is None or image.shape[:2] != (state.model.height, state.model.width):
                 missing.append(state.config.id)
                 continue
-            polys = [region_px[i]]
-            if settings.blend_width_m > 0.0:
-                polys += [
-                    self._to_px(band_polygon(seam, settings.blend_width_m))
-                    for seam in seams
-                    if i in (seam.left_index, seam.right_index)
-                ]
+            polys = [region_px[i]] + [
+                poly
+                for seam, poly in zip(seams, band_px, strict=True)
+                if poly is not None and i in (seam.left_index, seam.right_index)
+            ]
             tiles = self._tiles_of(polys)
             if tiles is None:
                 continue
@@ -441,6 +417,15 @@ class BevRenderer:
             xy = transform_points(poses.T_bev_from(body), corners)[:, :2]
             px = np.round(self._to_px(xy)).astype(np.int32)
             cv2.polylines(image, [px], isClosed=True, color=colour, thickness=OUTLINE_THICKNESS_PX)
+
+
+def _ground_layout(
+    T_bev_from_cameras: list[NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, 2) camera positions and (N, 2) ground-projected optical axes in the bev plane."""
+    positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
+    axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
+    return positions, axes
 
 
 def _convex_polygon_pixels(
