@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -187,3 +188,45 @@ def match_markers(
         return np.full(expected_px.shape[0], math.inf), np.zeros(expected_px.shape[0], bool)
     d = np.linalg.norm(expected_px[:, None, :] - found_px[None, :, :], axis=-1).min(axis=1)
     return d, d <= max_distance_px
+
+
+@dataclass(frozen=True)
+class MarkerScore:
+    """Per visible marker: distance (cm) to the nearest found centroid, matched or not, owner label."""
+
+    error_cm: NDArray[np.float64]
+    matched: NDArray[np.bool_]
+    owner_labels: NDArray[np.uint8]
+
+
+def score_markers(
+    frame: Any,
+    scene: MarkerScene,
+    m_per_px: float,
+    match_radius_m: float,
+    marker_pixels: dict[str, NDArray[np.int64]] | None = None,
+    min_marker_pixels: int = 0,
+) -> MarkerScore:
+    """Compare a rendered BevFrame's bright blobs with where the scene's markers must land.
+
+    A marker is scored where the BEV is valid at its expected pixel and, given `marker_pixels`
+    (camera id -> RaycastImage.marker_pixels), where the camera owning that pixel shows it on at
+    least `min_marker_pixels` pixels (blend-zone pixels have no single owner and are skipped then).
+    """
+    xy1 = np.c_[scene.markers_xy, np.ones(len(scene.markers_xy))]
+    expected_px = (frame.T_pix_from_world @ xy1.T).T[:, :2]
+    height, width = frame.valid.shape
+    rows = np.clip(np.rint(expected_px[:, 1]).astype(int), 0, height - 1)
+    cols = np.clip(np.rint(expected_px[:, 0]).astype(int), 0, width - 1)
+    owner = frame.labels[rows, cols]
+    visible = frame.valid[rows, cols] > 0
+    if marker_pixels is not None:
+        n_cams = len(frame.camera_ids)
+        seen_px = np.zeros(len(owner), np.int64)
+        for index, cam_id in enumerate(frame.camera_ids):
+            mine = owner == index + 1
+            seen_px[mine] = marker_pixels[cam_id][mine]
+        visible &= (owner >= 1) & (owner <= n_cams) & (seen_px >= min_marker_pixels)
+    found = find_marker_centroids(frame.image)
+    distance_px, matched = match_markers(expected_px[visible], found, match_radius_m / m_per_px)
+    return MarkerScore(distance_px * m_per_px * 100.0, matched, owner[visible])

@@ -16,7 +16,7 @@ import numpy as np
 
 from hitchview import testing
 from hitchview.bev.poses import PLANE_MODES, BodyPoses
-from hitchview.bev.renderer import BevRenderer, BevSettings
+from hitchview.bev.renderer import BevFrame, BevRenderer, BevSettings
 from hitchview.config.vehicle import vehicle_to_json
 from hitchview.fusion.bench import run_bench
 
@@ -76,15 +76,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _marker_median_cm(frame, scene: testing.MarkerScene, m_per_px: float) -> float:
-    xy1 = np.c_[scene.markers_xy, np.ones(len(scene.markers_xy))]
-    expected = (frame.T_pix_from_world @ xy1.T).T[:, :2]
-    h, w = frame.valid.shape
-    rows = np.clip(np.rint(expected[:, 1]).astype(int), 0, h - 1)
-    cols = np.clip(np.rint(expected[:, 0]).astype(int), 0, w - 1)
-    visible = frame.valid[rows, cols] > 0
-    found = testing.find_marker_centroids(frame.image)
-    distance_px, matched = testing.match_markers(expected[visible], found, MATCH_RADIUS_M / m_per_px)
-    return (
-        round(float(np.median(distance_px[matched])) * m_per_px * 100.0, 2) if matched.any() else float("nan")
-    )
+def _marker_median_cm(frame: BevFrame, scene: testing.MarkerScene, m_per_px: float) -> float:
+    score = testing.score_markers(frame, scene, m_per_px, MATCH_RADIUS_M)
+    return round(float(np.median(score.error_cm[score.matched])), 2) if score.matched.any() else float("nan")

@@ -49,28 +49,16 @@ def marker_errors(vehicle_name: str, case: str, mode: str) -> dict[str, np.ndarr
     renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
     poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG[case])
     frame = renderer.render({k: v.image for k, v in casts.items()}, poses, mode)
-    xy1 = np.c_[scene.markers_xy, np.ones(len(scene.markers_xy))]
-    expected_px = (frame.T_pix_from_world @ xy1.T).T[:, :2]
-    rows = np.clip(np.rint(expected_px[:, 1]).astype(int), 0, vehicle.bev.height - 1)
-    cols = np.clip(np.rint(expected_px[:, 0]).astype(int), 0, vehicle.bev.width - 1)
-    owner = frame.labels[rows, cols]
-    owner_pixels = np.array(
-        [
-            casts[frame.camera_ids[label - 1]].marker_pixels[k] if 0 < label < BAND_LABEL else 0
-            for k, label in enumerate(owner)
-        ]
+    score = testing.score_markers(
+        frame,
+        scene,
+        vehicle.bev.m_per_px,
+        MATCH_RADIUS_M,
+        {cam_id: cast.marker_pixels for cam_id, cast in casts.items()},
+        MIN_MARKER_PIXELS,
     )
-    visible = (frame.valid[rows, cols] > 0) & (owner_pixels >= MIN_MARKER_PIXELS)
-    found = testing.find_marker_centroids(frame.image)
-    distance_px, matched = testing.match_markers(
-        expected_px[visible], found, MATCH_RADIUS_M / vehicle.bev.m_per_px
-    )
-    on_trailer = np.isin(owner[visible], [frame.camera_ids.index(c) + 1 for c in TRAILER_CAMERAS])
-    return {
-        "error_cm": distance_px * vehicle.bev.m_per_px * 100.0,
-        "matched": matched,
-        "on_trailer": on_trailer,
-    }
+    on_trailer = np.isin(score.owner_labels, [frame.camera_ids.index(c) + 1 for c in TRAILER_CAMERAS])
+    return {"error_cm": score.error_cm, "matched": score.matched, "on_trailer": on_trailer}
 
 
 @pytest.mark.parametrize("case", list(testing.SEED_ORIENTATIONS_DEG))
