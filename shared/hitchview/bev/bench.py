@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     bodies = true_body_transforms(vehicle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     scene = marker_grid(vehicle, 1.0, 0.2, 0.5)
     images = {}
-    for cam, gain in zip(vehicle.cameras, CAMERA_BRIGHTNESS * 2, strict=False):
+    for k, cam in enumerate(vehicle.cameras):
+        gain = CAMERA_BRIGHTNESS[k % len(CAMERA_BRIGHTNESS)]
         image = raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample=1).image
         images[cam.id] = np.clip(image.astype(np.float32) * gain, 0, 255).astype(np.uint8)
     renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))

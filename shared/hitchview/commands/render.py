@@ -24,22 +24,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--image", action="append", default=[], metavar="ID=PATH", help="a camera image (repeat; any subset)"
     )
-    parser.add_argument(
-        "--tractor-rpy",
-        nargs=3,
-        type=float,
-        required=True,
-        metavar=("R", "P", "Y"),
-        help="tractor world roll pitch yaw, degrees, FLU, as its IMU reports",
-    )
-    parser.add_argument(
-        "--trailer-rpy",
-        nargs=3,
-        type=float,
-        required=True,
-        metavar=("R", "P", "Y"),
-        help="trailer world roll pitch yaw, degrees, FLU",
-    )
+    for body in ("tractor", "trailer"):
+        parser.add_argument(
+            f"--{body}-rpy",
+            nargs=3,
+            type=float,
+            required=True,
+            metavar=("R", "P", "Y"),
+            help=f"{body} world roll pitch yaw, degrees, FLU, as its IMU reports",
+        )
     parser.add_argument("--plane", choices=PLANE_MODES, default="tilted", help="ground plane model")
     parser.add_argument("--no-gain", action="store_true", help="switch photometric gain compensation off")
     parser.add_argument("--no-vehicle", action="store_true", help="do not draw the vehicle outlines")
