@@ -26,6 +26,9 @@ from hitchview.geometry.transforms import transform_points
 
 # Label of blend-zone pixels in the region label image (cameras are 1..N).
 BAND_LABEL = 255
+# A table is reused while its camera moves less than recompute_threshold x this lever (m), the
+# distance at which a rotation below the threshold moves a point by the same amount.
+RECOMPUTE_LEVER_M = 10.0
 # Cameras remap their part of the grid in strips of tiles of this size.
 TILE_PX = 32
 # Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
@@ -97,8 +100,8 @@ class _CameraState:
     config: CameraConfig
     model: CameraModel
     lut: CameraLut | None = None
-    lut_T_bev_from_camera: NDArray[np.float64] | None = None
-    lut_plane: GroundPlane | None = None
+    # The camera pose and plane `lut` was computed for.
+    lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
     recomputed: int = 0
 
 
@@ -175,21 +178,18 @@ class BevRenderer:
     ) -> CameraLut:
         state = self._cameras[index]
         threshold = math.radians(self.settings.recompute_threshold_deg)
-        reusable = (
-            state.lut is not None
-            and state.lut_T_bev_from_camera is not None
-            and state.lut_plane is not None
-            and state.lut.roi.contains(roi)
-            and angle_between(state.lut_T_bev_from_camera[:3, :3], T_bev_from_camera[:3, :3]) < threshold
-            and state.lut_plane.tilt_to(plane) < threshold
-            # Translations move with rotations about the hitch; this bounds them to ~threshold * lever.
-            and float(np.linalg.norm(state.lut_T_bev_from_camera[:3, 3] - T_bev_from_camera[:3, 3]))
-            < threshold * 10.0
-            and abs(
-                float(state.lut_plane.normal_in_bev @ (plane.origin_in_bev - state.lut_plane.origin_in_bev))
+        reusable = False
+        if state.lut is not None and state.lut_source is not None and state.lut.roi.contains(roi):
+            T_then, plane_then = state.lut_source
+            # Translations move with the rotations about the hitch: bound them by threshold x lever.
+            shift_limit_m = threshold * RECOMPUTE_LEVER_M
+            reusable = (
+                angle_between(T_then[:3, :3], T_bev_from_camera[:3, :3]) < threshold
+                and plane_then.tilt_to(plane) < threshold
+                and float(np.linalg.norm(T_then[:3, 3] - T_bev_from_camera[:3, 3])) < shift_limit_m
+                and abs(float(plane_then.normal_in_bev @ (plane.origin_in_bev - plane_then.origin_in_bev)))
+                < shift_limit_m
             )
-            < threshold * 10.0
-        )
         if not reusable:
             state.lut = compute_lut(
                 state.model,
@@ -200,8 +200,7 @@ class BevRenderer:
                 self.settings.lut_step_px,
                 self.settings.lut_tolerance_px,
             )
-            state.lut_T_bev_from_camera = T_bev_from_camera.copy()
-            state.lut_plane = plane
+            state.lut_source = (T_bev_from_camera.copy(), plane)
             state.recomputed += 1
         assert state.lut is not None
         return state.lut
