@@ -113,6 +113,16 @@ class _Band:
     weight_left: NDArray[np.float32]
 
 
+@dataclass(frozen=True)
+class _BandSamples:
+    """Both cameras' colours (n, 3) and validity (n,) 0/1, float32, at a band's n pixels."""
+
+    left: NDArray[np.float32]
+    right: NDArray[np.float32]
+    valid_left: NDArray[np.float32]
+    valid_right: NDArray[np.float32]
+
+
 class BevRenderer:
     """Renders BEV frames for one vehicle; keeps per-camera tables and gains between frames."""
 
@@ -324,28 +334,30 @@ class BevRenderer:
         self,
         bands: list[_Band | None],
         warped: dict[int, tuple[Roi, NDArray[np.uint8], NDArray[np.uint8]]],
-    ) -> list[
-        tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]] | None
-    ]:
-        """Per band: (left colours, right colours, left validity, right validity), each per band pixel."""
-        result = []
+    ) -> list[_BandSamples | None]:
+        """Both cameras' samples at each band's pixels (a missing camera gives zeros, invalid)."""
+
+        def side(band: _Band, index: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+            if index not in warped:
+                n = band.rows.shape[0]
+                return np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
+            roi, out, valid = warped[index]
+            r, c = band.rows - roi.row0, band.cols - roi.col0
+            return out[r, c].astype(np.float32), (valid[r, c] > 0).astype(np.float32)
+
+        result: list[_BandSamples | None] = []
         for band in bands:
             if band is None:
                 result.append(None)
                 continue
-            sides = []
-            for index in (band.seam.left_index, band.seam.right_index):
-                if index in warped:
-                    roi, out, valid = warped[index]
-                    r, c = band.rows - roi.row0, band.cols - roi.col0
-                    sides.append((out[r, c].astype(np.float32), (valid[r, c] > 0).astype(np.float32)))
-                else:
-                    n = band.rows.shape[0]
-                    sides.append((np.zeros((n, 3), np.float32), np.zeros(n, np.float32)))
-            result.append((sides[0][0], sides[1][0], sides[0][1], sides[1][1]))
+            left, valid_left = side(band, band.seam.left_index)
+            right, valid_right = side(band, band.seam.right_index)
+            result.append(_BandSamples(left, right, valid_left, valid_right))
         return result
 
-    def _update_gains(self, bands: list[_Band | None], band_samples: list, n_cams: int) -> None:
+    def _update_gains(
+        self, bands: list[_Band | None], band_samples: list[_BandSamples | None], n_cams: int
+    ) -> None:
         """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time."""
         A = np.zeros((3, n_cams, n_cams))
         b = np.zeros((3, n_cams))
@@ -357,14 +369,15 @@ class BevRenderer:
         for band, samples in zip(bands, band_samples, strict=True):
             if samples is None or band is None:
                 continue
-            left, right, v_left, v_right = (x[::GAIN_SAMPLE_STRIDE] for x in samples)
-            both = v_left * v_right
-            n = float(both.sum()) * GAIN_SAMPLE_STRIDE
+            stride = slice(None, None, GAIN_SAMPLE_STRIDE)
+            both = samples.valid_left[stride] * samples.valid_right[stride]
+            count = float(both.sum())
+            # The overlap's size in pixels, of which every GAIN_SAMPLE_STRIDE-th was measured.
+            n = count * GAIN_SAMPLE_STRIDE
             if n < GAIN_MIN_OVERLAP_PX:
                 continue
-            count = n / GAIN_SAMPLE_STRIDE
-            m_l = (both @ left).astype(np.float64) / count
-            m_r = (both @ right).astype(np.float64) / count
+            m_l = (both @ samples.left[stride]).astype(np.float64) / count
+            m_r = (both @ samples.right[stride]).astype(np.float64) / count
             i, j = band.seam.left_index, band.seam.right_index
             # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
             # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
@@ -382,20 +395,19 @@ class BevRenderer:
     def _blend_band(
         self,
         band: _Band,
-        samples: tuple,
+        samples: _BandSamples,
         gains: NDArray[np.float64],
         image_out: NDArray[np.uint8],
         valid_out: NDArray[np.uint8],
     ) -> None:
         """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains."""
-        left, right, v_left, v_right = samples
-        w_l = band.weight_left * v_left
-        w_r = (1.0 - band.weight_left) * v_right
+        w_l = band.weight_left * samples.valid_left
+        w_r = (1.0 - band.weight_left) * samples.valid_right
         total = w_l + w_r
         inv = np.divide(1.0, total, out=np.zeros_like(total), where=total > 0)
         a = (w_l * inv)[:, None] * gains[band.seam.left_index].astype(np.float32)
         b = (w_r * inv)[:, None] * gains[band.seam.right_index].astype(np.float32)
-        colour = left * a + right * b + 0.5
+        colour = samples.left * a + samples.right * b + 0.5
         seen = total > 0
         image_out[band.rows, band.cols] = np.where(
             seen[:, None], np.minimum(colour, 255.0).astype(np.uint8), image_out[band.rows, band.cols]
