@@ -138,8 +138,9 @@ def compute_lut(
 ) -> CameraLut:
     """The remap table of one camera onto `plane` over `roi` of the BEV grid.
 
-    Coarse nodes sit at fine coordinates (i + 0.5) * step - 0.5, exactly where cv2.resize's
-    bilinear upsampling by `step` puts them, so the upsampled table interpolates between exact values.
+    Coarse nodes sit where cv2.resize's bilinear upsampling by `step_px` puts them, so the
+    upsampled table interpolates between exact values; cells whose centre is off by more than
+    `tolerance_px` (in image pixels) are then evaluated exactly.
     """
     h, w = roi.height, roi.width
     size = (camera.width, camera.height)
@@ -155,26 +156,21 @@ def compute_lut(
     T_camera_from_bev = invert(T_bev_from_camera)
     T_world_from_pix = np.linalg.inv(T_pix_from_world)
 
-    def exact(cols: NDArray[np.float64], rows: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-        """Exact table values at BEV pixel coordinates (full-grid), broadcast as a mesh."""
-        points = transform_points(
-            T_camera_from_bev, points_on_plane(T_world_from_pix, cols[None, :], rows[:, None], plane)
-        )
+    def exact(cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
+        """Exact table values at full-grid BEV pixel coordinates (broadcastable arrays)."""
+        points = transform_points(T_camera_from_bev, points_on_plane(T_world_from_pix, cols, rows, plane))
         return project_clamped(camera, points)
 
     if step_px == 1:
-        pixels, angle = exact(
-            roi.col0 + np.arange(w, dtype=np.float64), roi.row0 + np.arange(h, dtype=np.float64)
-        )
+        pixels, angle = exact(roi.col0 + np.arange(w)[None, :], roi.row0 + np.arange(h)[:, None])
         return CameraLut(roi, pixels.astype(np.float32), angle.astype(np.float32), camera.max_angle_rad, size)
-    s_px = step_px
     # Nodes k = -1 .. n at local coordinate (k + 0.5) * step - 0.5: one node beyond each edge so that
     # every pixel of the roi lies between nodes (cv2.resize clamps outside its outermost nodes).
-    nw, nh = -(-w // s_px) + 2, -(-h // s_px) + 2
-    node_cols = roi.col0 + (np.arange(nw) - 0.5) * s_px - 0.5
-    node_rows = roi.row0 + (np.arange(nh) - 0.5) * s_px - 0.5
-    pixels, angle = exact(node_cols, node_rows)
-    fine_size = (nw * s_px, nh * s_px)
+    nw, nh = -(-w // step_px) + 2, -(-h // step_px) + 2
+    node_cols = roi.col0 + (np.arange(nw) - 0.5) * step_px - 0.5
+    node_rows = roi.row0 + (np.arange(nh) - 0.5) * step_px - 0.5
+    pixels, angle = exact(node_cols[None, :], node_rows[:, None])
+    fine_size = (nw * step_px, nh * step_px)
     map_fine = cv2.resize(pixels.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
     angle_fine = cv2.resize(angle.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
     # Where the bilinear table is off by more than the tolerance at a cell's centre (near the edge
@@ -182,39 +178,31 @@ def compute_lut(
     # that cell is evaluated exactly, pixel by pixel.
     centre_cols = 0.5 * (node_cols[:-1] + node_cols[1:])
     centre_rows = 0.5 * (node_rows[:-1] + node_rows[1:])
-    centre_exact, _ = exact(centre_cols, centre_rows)
+    centre_exact, _ = exact(centre_cols[None, :], centre_rows[:, None])
     corner_mean = 0.25 * (pixels[:-1, :-1] + pixels[1:, :-1] + pixels[:-1, 1:] + pixels[1:, 1:])
     error_px = np.linalg.norm(centre_exact - corner_mean, axis=-1)
     # Cells wholly outside the field of view or the image are invalid whatever their error.
-    corners_out = (
-        (angle[:-1, :-1] > camera.max_angle_rad)
-        & (angle[1:, :-1] > camera.max_angle_rad)
-        & (angle[:-1, 1:] > camera.max_angle_rad)
-        & (angle[1:, 1:] > camera.max_angle_rad)
-    )
-    u, v = pixels[..., 0], pixels[..., 1]
-    for coord, limit in ((u, camera.width), (v, camera.height)):
-        low = coord < -CELL_OUTSIDE_MARGIN_PX
-        high = coord > limit + CELL_OUTSIDE_MARGIN_PX
-        corners_out |= (low[:-1, :-1] & low[1:, :-1] & low[:-1, 1:] & low[1:, 1:]) | (
-            high[:-1, :-1] & high[1:, :-1] & high[:-1, 1:] & high[1:, 1:]
-        )
+    corners_out = _all_corners(angle > camera.max_angle_rad)
+    for coord, limit in ((pixels[..., 0], camera.width), (pixels[..., 1], camera.height)):
+        corners_out |= _all_corners(coord < -CELL_OUTSIDE_MARGIN_PX)
+        corners_out |= _all_corners(coord > limit + CELL_OUTSIDE_MARGIN_PX)
     ci, cj = np.nonzero(~(error_px <= tolerance_px * CELL_CENTRE_SAFETY) & ~corners_out)
     if ci.size:
-        local = np.arange(s_px)
+        local = np.arange(step_px)
         # Fine (resized) index of the cell's first pixel: node k sits at fine (k + 0.5) * step - 0.5.
-        r = (ci[:, None, None] * s_px + s_px // 2 + local[None, :, None]).repeat(s_px, axis=2)
-        c = (cj[:, None, None] * s_px + s_px // 2 + local[None, None, :]).repeat(s_px, axis=1)
+        r = (ci[:, None, None] * step_px + step_px // 2 + local[None, :, None]).repeat(step_px, axis=2)
+        c = (cj[:, None, None] * step_px + step_px // 2 + local[None, None, :]).repeat(step_px, axis=1)
         inside = (r < fine_size[1]) & (c < fine_size[0])
         r, c = r[inside], c[inside]
         # Fine index f is local coordinate f - step, so grid coordinate roi origin + f - step.
-        points = transform_points(
-            T_camera_from_bev,
-            points_on_plane(T_world_from_pix, roi.col0 + c - s_px, roi.row0 + r - s_px, plane),
-        )
-        cell_pixels, cell_angle = project_clamped(camera, points)
+        cell_pixels, cell_angle = exact(roi.col0 + c - step_px, roi.row0 + r - step_px)
         map_fine[r, c] = cell_pixels
         angle_fine[r, c] = cell_angle
     # Row/column slices stay views: OpenCV reads strided rows without copying.
-    crop = (slice(s_px, s_px + h), slice(s_px, s_px + w))
+    crop = (slice(step_px, step_px + h), slice(step_px, step_px + w))
     return CameraLut(roi, map_fine[crop], angle_fine[crop], camera.max_angle_rad, size)
+
+
+def _all_corners(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """(h - 1, w - 1): cells of a node grid (h, w) where the mask holds at all four corners."""
+    return mask[:-1, :-1] & mask[1:, :-1] & mask[:-1, 1:] & mask[1:, 1:]
