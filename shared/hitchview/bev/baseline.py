@@ -21,16 +21,15 @@ def homography_bev_from_image(
     K: NDArray[np.float64],
     T_bev_from_camera: NDArray[np.float64],
     plane: GroundPlane,
-    plane_axes_in_bev: NDArray[np.float64],
     T_pix_from_world: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """H_img^bev = T_world^pix H_plane^world H_img^plane (eq. 3.42) for an undistorted image with K.
 
-    plane_axes_in_bev: (3, 2) the plane's in-plane unit axes (the body's x and y) in the bev frame.
+    The plane's coordinates use its `axes_in_bev`; the chain does not depend on that choice.
     """
     R_camera_from_bev = T_bev_from_camera[:3, :3].T
     c = T_bev_from_camera[:3, 3]
-    e1, e2 = plane_axes_in_bev[:, 0], plane_axes_in_bev[:, 1]
+    e1, e2 = plane.axes_in_bev.T
     # eqs. 3.32-3.36: the plane's axes and origin seen from the camera.
     H_img_from_plane = K @ np.column_stack(
         [R_camera_from_bev @ e1, R_camera_from_bev @ e2, R_camera_from_bev @ (plane.origin_in_bev - c)]
@@ -81,15 +80,10 @@ class SeedBevRenderer:
                 continue
             map1, map2 = self._undistort_maps[cam.id]
             undistorted = cv2.remap(image, map1, map2, cv2.INTER_LINEAR)
-            T_bev_from_body = poses.T_bev_from(cam.body)
-            plane = planes[cam.body]
-            plane_body = "tractor" if plane is planes["tractor"] else cam.body
-            axes = poses.T_bev_from(plane_body)[:3, :2]
             H = homography_bev_from_image(
                 cam.K_matrix,
-                T_bev_from_body @ cam.T_body_from_camera,
-                plane,
-                axes,
+                poses.T_bev_from(cam.body) @ cam.T_body_from_camera,
+                planes[cam.body],
                 self.vehicle.bev.T_pix_from_world,
             )
             warped = cv2.warpPerspective(undistorted, H, self.size, flags=cv2.INTER_LINEAR)

@@ -80,6 +80,17 @@ class GroundPlane:
         """The body's own ground plane: its z = 0 plane (the body origin sits on the ground)."""
         return cls(T_bev_from_body[:3, 3].copy(), T_bev_from_body[:3, 2].copy())
 
+    @property
+    def axes_in_bev(self) -> NDArray[np.float64]:
+        """(3, 2) an orthonormal in-plane basis: bev x projected onto the plane, and normal x that.
+
+        The seed's homography chain (eqs. 3.36-3.42) does not depend on which basis is used.
+        """
+        n = self.normal_in_bev
+        e1 = np.array([1.0, 0.0, 0.0]) - n[0] * n
+        e1 /= np.linalg.norm(e1)
+        return np.column_stack([e1, np.cross(n, e1)])
+
     def height_at(self, x_m: NDArray[np.float64], y_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """z (bev) of the plane above each (x, y): the BEV looks straight down along gravity."""
         n, o = self.normal_in_bev, self.origin_in_bev

@@ -109,7 +109,6 @@ def test_lookup_table_equals_seed_homography_chain_for_pinhole(cam_id: str) -> N
         cam.K_matrix,
         T_bev_from_camera,
         planes[cam.body],
-        poses.T_bev_from(cam.body)[:3, :2],
         grid.T_pix_from_world,
     )
     rows, cols = np.nonzero(lut.valid())
@@ -142,9 +141,7 @@ def test_no_inverted_projection_behind_the_camera() -> None:
     assert behind.sum() > 100_000 and valid.sum() > 100_000
     assert not (valid & behind).any()
     # The seed's chain maps some of those pixels anyway (a homography cannot tell front from back).
-    H = homography_bev_from_image(
-        cam.K_matrix, cam.T_body_from_camera, plane, np.eye(3)[:, :2], grid.T_pix_from_world
-    )
+    H = homography_bev_from_image(cam.K_matrix, cam.T_body_from_camera, plane, grid.T_pix_from_world)
     behind_px = grid.T_pix_from_world @ [cam.position_m[0] - 3.0, 0.0, 1.0]
     image_h = np.linalg.inv(H) @ behind_px
     u, v = image_h[:2] / image_h[2]
