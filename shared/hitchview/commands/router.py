@@ -6,6 +6,7 @@ import argparse
 
 from pydantic import ValidationError
 
+from hitchview.config.validation import describe_validation_error
 from hitchview.errors import ConfigError
 from hitchview.transport import DEFAULT_ROUTER_ENDPOINT, router_config, run_router
 
@@ -33,9 +34,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = router_config(*args.listen, connect=tuple(args.connect))
     except ValidationError as exc:
-        first = exc.errors(include_url=False)[0]
-        field = ".".join(str(k) for k in first["loc"]) or "endpoint"
-        raise ConfigError(f"--{field}: {first['msg']}") from None
+        raise ConfigError(f"--{describe_validation_error(exc)}") from None
 
     def ready(_session: object) -> None:
         print(f"router listening on {', '.join(config.listen)}", flush=True)

@@ -18,6 +18,7 @@ import yaml
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hitchview.config.validation import describe_validation_error
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import (
     R_body_from_optical,
@@ -256,34 +257,6 @@ class VehicleConfig(_Model):
         return next((imu for imu in self.imus if imu.body == body), None)
 
 
-def _location(loc: tuple[int | str, ...], data: Any) -> str:
-    """'cameras[cam3].K' from pydantic's ('cameras', 2, 'K'), naming list items by their id."""
-    parts: list[str] = []
-    node = data
-    for key in loc:
-        if isinstance(key, int):
-            item_id = None
-            if isinstance(node, list) and 0 <= key < len(node) and isinstance(node[key], dict):
-                item_id = node[key].get("id") or node[key].get("name")
-            parts[-1:] = [f"{parts[-1] if parts else ''}[{item_id if item_id else key}]"]
-            node = node[key] if isinstance(node, list) and 0 <= key < len(node) else None
-        else:
-            parts.append(str(key))
-            node = node.get(key) if isinstance(node, dict) else None
-    return ".".join(parts) or "(top level)"
-
-
-def _first_error(exc: ValidationError, data: Any) -> str:
-    err = exc.errors(include_url=False)[0]
-    loc = tuple(k for k in err["loc"] if not (isinstance(k, str) and k.startswith("function-")))
-    message = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "missing":
-        message = "missing: expected this field"
-    elif err["type"] == "extra_forbidden":
-        message = "unknown key: expected one of the documented fields"
-    return f"{_location(loc, data)}: {message}"
-
-
 def parse_vehicle(data: Any, source: str = "<vehicle>") -> VehicleConfig:
     """Validate a parsed YAML/JSON document; errors name `source` and the field."""
     if not isinstance(data, dict):
@@ -291,7 +264,7 @@ def parse_vehicle(data: Any, source: str = "<vehicle>") -> VehicleConfig:
     try:
         return VehicleConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{source}: {_first_error(exc, data)}") from None
+        raise ConfigError(f"{source}: {describe_validation_error(exc, data)}") from None
 
 
 def load_vehicle(path: str | Path) -> VehicleConfig:
