@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= out/demo
 
-.PHONY: setup test lint demo bench schemas clean
+.PHONY: setup test lint demo bench schemas compose-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,10 @@ schemas: setup
 
 demo: setup
 	$(VENV)/bin/hitchview demo --out $(DEMO_OUT)
+
+# A real `docker compose up` of compose.yaml, checked over 127.0.0.1 (installs Docker if needed).
+compose-test: setup
+	deploy/docker/compose-test.sh
 
 bench: setup
 	$(VENV)/bin/hitchview bench bev

@@ -1,0 +1,18 @@
+# HitchView runtime image, built offline: the base image comes from Debian's packages
+# (deploy/docker/build-images.sh), the Python packages from a wheelhouse made on the host.
+# Nothing inside the build reaches a package registry, as on a vehicle without network.
+ARG BASE_IMAGE=hitchview-base:bookworm
+FROM ${BASE_IMAGE}
+
+COPY build/wheelhouse /tmp/wheelhouse
+RUN python3 -m venv /opt/hitchview \
+    && /opt/hitchview/bin/pip install --no-index --find-links /tmp/wheelhouse hitchview \
+    && rm -rf /tmp/wheelhouse
+# Vehicle files and the DBC, for the services (step 6) to load by path.
+COPY deploy /opt/hitchview/deploy
+
+ENV PATH=/opt/hitchview/bin:$PATH \
+    PYTHONDONTWRITEBYTECODE=1
+WORKDIR /opt/hitchview
+ENTRYPOINT ["hitchview"]
+CMD ["--help"]
