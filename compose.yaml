@@ -1,9 +1,12 @@
-# The HitchView stack. `deploy/docker/build-images.sh` builds the image offline first.
+# The HitchView stack. `deploy/docker/build-images.sh` builds the image offline first;
+# `make compose-test` brings it up for real and checks it over 127.0.0.1.
 # Host networking: Zenoh talks over the host's interfaces as in the tests, and a real vehicle
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
 # endpoints are explicit. The services of step 6 (can-gateway, camera agents, orientation-fusion,
 # visual-estimator, bev-renderer, recorder) join here, each a client of the router.
 name: hitchview
+
+x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
 
 x-hitchview: &hitchview
   image: hitchview:0.1.0
@@ -13,4 +16,16 @@ x-hitchview: &hitchview
 services:
   router:
     <<: *hitchview
-    command: ["router", "--listen", "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"]
+    command: ["router", "--listen", *router_endpoint]
+    healthcheck:
+      # Healthy once the router accepts TCP connections on its endpoint (tcp/HOST:PORT).
+      test:
+        - CMD
+        - python3
+        - -c
+        - "import socket, sys; host, port = sys.argv[1].split('/', 1)[1].rsplit(':', 1); socket.create_connection((host, int(port)), 1).close()"
+        - *router_endpoint
+      interval: 10s
+      start_period: 30s
+      start_interval: 1s
+      retries: 3

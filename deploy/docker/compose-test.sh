@@ -54,5 +54,5 @@ fi
 cd "$ROOT"
 log "docker compose up (router on $HITCHVIEW_ROUTER)"
 docker compose up -d --wait --wait-timeout 60
-HITCHVIEW_COMPOSE_ROUTER="$HITCHVIEW_ROUTER" "$ROOT/.venv/bin/python" -m pytest -q tests/deploy
+HITCHVIEW_COMPOSE_ROUTER="$HITCHVIEW_ROUTER" "$ROOT/.venv/bin/python" -m pytest tests/deploy
 log "ok"
