@@ -36,4 +36,4 @@ bench: setup
 	$(VENV)/bin/hitchview bench bev
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .ruff_cache
+	rm -rf $(VENV) out build .pytest_cache .ruff_cache
