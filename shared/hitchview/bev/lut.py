@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.poses import GroundPlane
+from hitchview.bev.poses import Body, GroundPlane
+from hitchview.config.vehicle import BevGridConfig
 from hitchview.geometry.camera import CameraModel
 from hitchview.geometry.transforms import invert, transform_points
 
@@ -25,6 +26,10 @@ from hitchview.geometry.transforms import invert, transform_points
 CLAMP_MARGIN_RAD = 1e-4
 # Pixels whose sample point lies outside the image by up to half a pixel still interpolate.
 IMAGE_EDGE_MARGIN_PX = 0.5
+# Work is split into strips of this many rows around what is needed, widened by a margin for
+# bilinear interpolation's neighbours.
+STRIP_ROWS_PX = 32
+STRIP_MARGIN_PX = 2
 # The upsampled table may differ from the exact mapping by at most this much (image pixels).
 DEFAULT_LUT_TOLERANCE_PX = 0.05
 # The bilinear error peaks near a cell's centre; checking the centre against a tighter bound
@@ -65,6 +70,45 @@ class Roi:
         return self.width <= 0 or self.height <= 0
 
 
+def polygon_strips(
+    polygons_px: list[NDArray[np.float64]], width: int, height: int
+) -> tuple[Roi, list[tuple[slice, slice]]] | None:
+    """Strips covering polygons (each (N, 2), convex) on a width x height grid: their Roi and the strips.
+
+    One strip per STRIP_ROWS_PX rows, spanning the columns where any polygon meets those rows
+    (widened by STRIP_MARGIN_PX for interpolation), computed from the polygons' edges, so work
+    covers the polygons, not their bounding box. Strips are Roi-local slices.
+    """
+    tops = np.arange(0, height, STRIP_ROWS_PX, dtype=np.float64)
+    y_lo = tops - STRIP_MARGIN_PX
+    y_hi = np.minimum(tops + STRIP_ROWS_PX, height) + STRIP_MARGIN_PX
+    # All edges of all polygons at once: (E, 2) starts p and ends q.
+    p = np.concatenate(polygons_px)
+    q = np.concatenate([np.roll(poly, -1, axis=0) for poly in polygons_px])
+    # Each edge's part inside each row band (bands x edges): clip its y-range, then x at its ends.
+    e_lo = np.maximum(np.minimum(p[:, 1], q[:, 1])[None, :], y_lo[:, None])
+    e_hi = np.minimum(np.maximum(p[:, 1], q[:, 1])[None, :], y_hi[:, None])
+    meets = e_lo <= e_hi
+    dy = q[:, 1] - p[:, 1]
+    flat = dy == 0.0
+    slope = (q[:, 0] - p[:, 0]) / np.where(flat, 1.0, dy)
+    x_at_lo = np.where(flat, np.minimum(p[:, 0], q[:, 0]), p[:, 0] + (e_lo - p[:, 1]) * slope)
+    x_at_hi = np.where(flat, np.maximum(p[:, 0], q[:, 0]), p[:, 0] + (e_hi - p[:, 1]) * slope)
+    x_lo = np.where(meets, np.minimum(x_at_lo, x_at_hi), np.inf).min(axis=1)
+    x_hi = np.where(meets, np.maximum(x_at_lo, x_at_hi), -np.inf).max(axis=1)
+    c0 = np.clip(np.floor(x_lo - STRIP_MARGIN_PX), 0, width)
+    c1 = np.clip(np.ceil(x_hi + STRIP_MARGIN_PX) + 1, 0, width)
+    used = np.nonzero(c1 > c0)[0]
+    if used.size == 0:
+        return None
+    spans = [(int(tops[k]), int(min(tops[k] + STRIP_ROWS_PX, height)), int(c0[k]), int(c1[k])) for k in used]
+    r_lo, r_hi = spans[0][0], spans[-1][1]
+    c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
+    roi = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
+    strips = [(slice(r0 - r_lo, r1 - r_lo), slice(a - c_lo, b - c_lo)) for r0, r1, a, b in spans]
+    return roi, strips
+
+
 @dataclass(frozen=True)
 class CameraLut:
     """A remap table over `roi`: map_px (h, w, 2) float32 image (u, v), angle_rad (h, w) float32.
@@ -81,18 +125,30 @@ class CameraLut:
 
     def valid_into(self, rows: slice, cols: slice, dst: NDArray[np.uint8]) -> None:
         """Write 255 where the table's pixels rows x cols (local to roi) see the image, else 0."""
-        w, h = self.image_size
-        low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
-        high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
-        cv2.inRange(self.map_px[rows, cols], low, high, dst=dst)
-        in_fov = cv2.compare(self.angle_rad[rows, cols], self.max_angle_rad, cv2.CMP_LE)
-        cv2.bitwise_and(dst, in_fov, dst=dst)
+        table_validity(
+            self.map_px[rows, cols], self.angle_rad[rows, cols], self.max_angle_rad, self.image_size, dst
+        )
 
     def valid(self) -> NDArray[np.uint8]:
         """(h, w) uint8 validity of the whole table."""
         out = np.zeros((self.roi.height, self.roi.width), np.uint8)
         self.valid_into(slice(None), slice(None), out)
         return out
+
+
+def table_validity(
+    map_px: NDArray[np.float32],
+    angle_rad: NDArray[np.float32],
+    max_angle_rad: float,
+    image_size: tuple[int, int],
+    dst: NDArray[np.uint8],
+) -> None:
+    """dst (h, w) = 255 where a table's entries (h, w, 2) land in the image within the field of view."""
+    w, h = image_size
+    low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
+    high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
+    cv2.inRange(map_px, low, high, dst=dst)
+    cv2.bitwise_and(dst, cv2.compare(angle_rad, max_angle_rad, cv2.CMP_LE), dst=dst)
 
 
 def bev_xy_of_pixels(
@@ -206,3 +262,149 @@ def compute_lut(
 def _all_corners(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """(h - 1, w - 1): cells of a node grid (h, w) where the mask holds at all four corners."""
     return mask[:-1, :-1] & mask[1:, :-1] & mask[:-1, 1:] & mask[1:, 1:]
+
+
+# A camera's plane table is first searched on this coarse grid for where the camera sees.
+PLANE_TABLE_SEARCH_STEP_M = 0.25
+# Margin (m) kept around what the coarse search found, so the table's edge never cuts a view.
+PLANE_TABLE_MARGIN_M = 0.5
+
+
+@dataclass(frozen=True)
+class PlaneTable:
+    """A camera's fixed view of its own body's ground plane (z_body = 0).
+
+    A camera is rigid on its body, so where it sees each point of that plane never changes; per
+    frame only the (affine) map from BEV pixels to plane points does. So a frame remaps the image
+    once onto the plane with fixed-point maps made once, and warps that affinely into the BEV,
+    both fast OpenCV paths, instead of recomputing a table.
+
+    map1, map2: cv2.convertMaps form (CV_16SC2, CV_16UC1) of the plane grid's table (h, w);
+    valid: (h, w) uint8 255 where the camera sees, shrunk by a pixel so that the black outside
+    never bleeds into the warp's interpolation; T_pix_from_body: 3x3 body (x, y, 1) metres ->
+    plane-grid (column, row, 1), laid out as the BEV (up = +x, right = -y).
+    """
+
+    map1: NDArray[np.int16]
+    map2: NDArray[np.uint16]
+    valid: NDArray[np.uint8]
+    T_pix_from_body: NDArray[np.float64]
+
+    def affine_from_bev_pixels(
+        self,
+        T_bev_from_body: NDArray[np.float64],
+        own_plane: GroundPlane,
+        T_world_from_pix: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), with the body at T_bev_from_body.
+
+        BEV pixel -> bev (x, y) -> the body's plane below it (z affine in x, y) -> body (x, y)
+        -> plane-grid pixel: every step is affine, so three points give the composition exactly.
+        """
+        cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+        points_in_bev = points_on_plane(T_world_from_pix, cols, rows, own_plane)
+        points_in_body = transform_points(invert(T_bev_from_body), points_in_bev)
+        table_px = points_in_body[:, :2] @ self.T_pix_from_body[:2, :2].T + self.T_pix_from_body[:2, 2]
+        origin = table_px[0]
+        return np.column_stack([table_px[1] - origin, table_px[2] - origin, origin])
+
+    def render_into(
+        self,
+        image: NDArray[np.uint8],
+        A_plane_from_bev_px: NDArray[np.float64],
+        roi: Roi,
+        strips: list[tuple[slice, slice]],
+        out: NDArray[np.uint8],
+        valid: NDArray[np.uint8],
+    ) -> None:
+        """The camera's BEV pixels over `strips` (roi-local) into out (roi, 3) and valid (roi).
+
+        The image is remapped onto the plane grid only under the strips (carried there by the
+        affine map); then each BEV strip is warped from the plane grid.
+        """
+        h, w = self.valid.shape
+        offset = np.array([roi.col0, roi.row0], float)
+        quads = [
+            offset
+            + np.array([[c.start, r.start], [c.stop, r.start], [c.stop, r.stop], [c.start, r.stop]], float)
+            for r, c in strips
+        ]
+        tiles = polygon_strips(
+            [q @ A_plane_from_bev_px[:, :2].T + A_plane_from_bev_px[:, 2] for q in quads], w, h
+        )
+        out[:] = 0
+        valid[:] = 0
+        if tiles is None:
+            return
+        window, plane_strips = tiles
+        image_on_plane = np.zeros((window.height, window.width, 3), np.uint8)
+        valid_on_plane = np.zeros((window.height, window.width), np.uint8)
+        for rows, cols in plane_strips:
+            grid_rows = slice(window.row0 + rows.start, window.row0 + rows.stop)
+            grid_cols = slice(window.col0 + cols.start, window.col0 + cols.stop)
+            cv2.remap(
+                image,
+                self.map1[grid_rows, grid_cols],
+                self.map2[grid_rows, grid_cols],
+                cv2.INTER_LINEAR,
+                dst=image_on_plane[rows, cols],
+            )
+            valid_on_plane[rows, cols] = self.valid[grid_rows, grid_cols]
+        for rows, cols in strips:
+            A = A_plane_from_bev_px.copy()
+            A[:, 2] += A[:, :2] @ (roi.col0 + cols.start, roi.row0 + rows.start) - (window.col0, window.row0)
+            size = (cols.stop - cols.start, rows.stop - rows.start)
+            inverse = cv2.WARP_INVERSE_MAP
+            cv2.warpAffine(image_on_plane, A, size, dst=out[rows, cols], flags=cv2.INTER_LINEAR | inverse)
+            cv2.warpAffine(valid_on_plane, A, size, dst=valid[rows, cols], flags=cv2.INTER_NEAREST | inverse)
+
+
+def compute_plane_table(
+    camera: CameraModel,
+    T_body_from_camera: NDArray[np.float64],
+    body: Body,
+    reach_m: float,
+    m_per_px: float,
+    step_px: int,
+    tolerance_px: float,
+) -> PlaneTable:
+    """The camera's table over its body's ground plane within `reach_m` of the body origin.
+
+    The table covers only where the camera sees (found on a coarse grid first), at `m_per_px`;
+    `compute_lut` fills it as it fills a BEV table, with the body frame as the `bev` frame.
+    """
+    own_plane = GroundPlane(np.zeros(3), np.array([0.0, 0.0, 1.0]), body)
+    search = _grid((-reach_m, reach_m), (-reach_m, reach_m), PLANE_TABLE_SEARCH_STEP_M)
+    coarse = compute_lut(
+        camera,
+        T_body_from_camera,
+        own_plane,
+        search.T_pix_from_world,
+        Roi(0, 0, search.width, search.height),
+        1,
+    )
+    rows, cols = np.nonzero(coarse.valid())
+    if rows.size == 0:
+        rows, cols = np.zeros(1, np.intp), np.zeros(1, np.intp)
+    # Search pixel (c, r) is centred on body x = x_max - (r + 0.5) step, y = y_max - (c + 0.5) step.
+    step, margin = PLANE_TABLE_SEARCH_STEP_M, PLANE_TABLE_MARGIN_M
+    forward_m = (reach_m - (rows.max() + 1) * step - margin, reach_m - rows.min() * step + margin)
+    left_m = (reach_m - (cols.max() + 1) * step - margin, reach_m - cols.min() * step + margin)
+    table = _grid(forward_m, left_m, m_per_px)
+    lut = compute_lut(
+        camera,
+        T_body_from_camera,
+        own_plane,
+        table.T_pix_from_world,
+        Roi(0, 0, table.width, table.height),
+        step_px,
+        tolerance_px,
+    )
+    map1, map2 = cv2.convertMaps(lut.map_px, None, cv2.CV_16SC2)
+    valid = cv2.erode(lut.valid(), np.ones((3, 3), np.uint8))
+    return PlaneTable(map1, map2, valid, table.T_pix_from_world)
+
+
+def _grid(forward_m: tuple[float, float], left_m: tuple[float, float], m_per_px: float) -> BevGridConfig:
+    """A grid laid out as the BEV's; unvalidated, since tables may be larger than a BEV may."""
+    return BevGridConfig.model_construct(forward_m=forward_m, left_m=left_m, m_per_px=m_per_px)

@@ -70,15 +70,16 @@ class BodyPoses:
 
 @dataclass(frozen=True)
 class GroundPlane:
-    """A plane in the `bev` frame: points p with normal . (p - origin) = 0, normal pointing up."""
+    """A body's ground plane in the `bev` frame: points p with normal . (p - origin) = 0, normal up."""
 
     origin_in_bev: NDArray[np.float64]
     normal_in_bev: NDArray[np.float64]
+    body: Body
 
     @classmethod
-    def of_body(cls, T_bev_from_body: NDArray[np.float64]) -> GroundPlane:
+    def of_body(cls, T_bev_from_body: NDArray[np.float64], body: Body) -> GroundPlane:
         """The body's own ground plane: its z = 0 plane (the body origin sits on the ground)."""
-        return cls(T_bev_from_body[:3, 3].copy(), T_bev_from_body[:3, 2].copy())
+        return cls(T_bev_from_body[:3, 3].copy(), T_bev_from_body[:3, 2].copy(), body)
 
     @property
     def axes_in_bev(self) -> NDArray[np.float64]:
@@ -109,8 +110,8 @@ def planes_for_mode(poses: BodyPoses, mode: PlaneMode, auto_threshold_rad: float
     auto: the trailer's own plane only when it tilts more than the threshold against the tractor's
     (against ghosting on flat ground, seed 5.5).
     """
-    tractor = GroundPlane.of_body(poses.T_bev_from_tractor)
-    trailer = GroundPlane.of_body(poses.T_bev_from_trailer)
+    tractor = GroundPlane.of_body(poses.T_bev_from_tractor, "tractor")
+    trailer = GroundPlane.of_body(poses.T_bev_from_trailer, "trailer")
     if mode == "flat":
         return {"tractor": tractor, "trailer": tractor}
     if mode == "tilted":

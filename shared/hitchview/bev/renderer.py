@@ -16,7 +16,16 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.lut import CameraLut, Roi, bev_xy_of_pixels, compute_lut
+from hitchview.bev.lut import (
+    CameraLut,
+    PlaneTable,
+    Roi,
+    bev_xy_of_pixels,
+    compute_lut,
+    compute_plane_table,
+    polygon_strips,
+    table_validity,
+)
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
@@ -29,8 +38,6 @@ BAND_LABEL = 255
 # A table is reused while its camera moves less than recompute_threshold x this lever (m), the
 # distance at which a rotation below the threshold moves a point by the same amount.
 RECOMPUTE_LEVER_M = 10.0
-# Cameras remap their part of the grid in strips of tiles of this size.
-TILE_PX = 32
 # Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
 TRACTOR_BGR = (0, 0, 255)
 TRAILER_BGR = (255, 0, 0)
@@ -99,6 +106,7 @@ class BevFrame:
 class _CameraState:
     config: CameraConfig
     model: CameraModel
+    plane_table: PlaneTable | None = None
     lut: CameraLut | None = None
     # The camera pose and plane `lut` was computed for.
     lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
@@ -141,6 +149,13 @@ class BevRenderer:
         self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
         self._gains = np.ones((len(self._cameras), 3))
         self._ring = self._ring_order()
+        # A body's plane table must reach every BEV pixel whatever the articulation: the grid's
+        # farthest corner from the tractor origin, plus the trailer origin's farthest offset.
+        corners = np.array([[x, y] for x in self.grid.forward_m for y in self.grid.left_m])
+        self._table_reach_m = float(np.linalg.norm(corners, axis=1).max()) + float(
+            np.linalg.norm(vehicle.hitch.position_in_tractor_m)
+            + np.linalg.norm(vehicle.hitch.trailer_origin_in_hitch_m)
+        )
 
     # -- geometry -------------------------------------------------------------------------------------
 
@@ -155,33 +170,20 @@ class BevRenderer:
     def _to_px(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return xy @ self.T_pix_from_world[:2, :2].T + self.T_pix_from_world[:2, 2]
 
-    def _tiles_of(
-        self, polygons_px: list[NDArray[np.float64]]
-    ) -> tuple[Roi, list[tuple[slice, slice]]] | None:
-        """The grid tiles the polygons touch: their bounding Roi and one strip per tile row (Roi-local).
-
-        Rasterised on a grid of TILE_PX tiles and dilated by one tile, so every pixel of the
-        polygons lies in a strip; a camera then remaps only near its region, not its bounding box.
-        """
-        th, tw = -(-self.grid.height // TILE_PX), -(-self.grid.width // TILE_PX)
-        mask = np.zeros((th, tw), np.uint8)
-        for poly in polygons_px:
-            cv2.fillPoly(mask, [np.round((poly + 0.5) / TILE_PX - 0.5).astype(np.int32)], 1)
-        mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
-        rows = np.nonzero(mask.any(axis=1))[0]
-        if rows.size == 0:
-            return None
-        spans = []
-        for ty in rows:
-            cols = np.nonzero(mask[ty])[0]
-            r0, r1 = ty * TILE_PX, min((ty + 1) * TILE_PX, self.grid.height)
-            c0, c1 = cols[0] * TILE_PX, min((cols[-1] + 1) * TILE_PX, self.grid.width)
-            spans.append((r0, r1, c0, c1))
-        r_lo, r_hi = spans[0][0], spans[-1][1]
-        c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
-        roi = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
-        strips = [(slice(r0 - r_lo, r1 - r_lo), slice(c0 - c_lo, c1 - c_lo)) for r0, r1, c0, c1 in spans]
-        return roi, strips
+    def _plane_table(self, index: int) -> PlaneTable:
+        """The camera's fixed table on its own body's plane, computed on first use."""
+        state = self._cameras[index]
+        if state.plane_table is None:
+            state.plane_table = compute_plane_table(
+                state.model,
+                state.config.T_body_from_camera,
+                state.config.body,
+                self._table_reach_m,
+                self.grid.m_per_px,
+                self.settings.lut_step_px,
+                self.settings.lut_tolerance_px,
+            )
+        return state.plane_table
 
     def _lut_for(
         self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
@@ -276,26 +278,39 @@ class BevRenderer:
                 for seam, poly in zip(seams, band_px, strict=True)
                 if poly is not None and i in (seam.left_index, seam.right_index)
             ]
-            tiles = self._tiles_of(polys)
+            tiles = polygon_strips(polys, self.grid.width, self.grid.height)
             if tiles is None:
                 continue
             roi, strips = tiles
-            lut = self._lut_for(i, T_cams[i], planes[state.config.body], roi)
             out = np.empty((roi.height, roi.width, 3), np.uint8)
             valid = np.zeros((roi.height, roi.width), np.uint8)
-            base_r, base_c = lut.roi.sub(roi)
-            for rows, cols in strips:
-                lut_rows = slice(base_r.start + rows.start, base_r.start + rows.stop)
-                lut_cols = slice(base_c.start + cols.start, base_c.start + cols.stop)
-                cv2.remap(
-                    image,
-                    lut.map_px[lut_rows, lut_cols],
-                    None,
-                    cv2.INTER_LINEAR,
-                    dst=out[rows, cols],
-                    borderMode=cv2.BORDER_CONSTANT,
-                )
-                lut.valid_into(lut_rows, lut_cols, valid[rows, cols])
+            plane = planes[state.config.body]
+            if plane.body == state.config.body:
+                # On its own body's plane a camera's view is fixed: remap once, warp affinely.
+                table = self._plane_table(i)
+                A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
+                table.render_into(image, A, roi, strips, out, valid)
+            else:
+                lut = self._lut_for(i, T_cams[i], plane, roi)
+                rs, cs = lut.roi.sub(roi)
+                image_size = (state.model.width, state.model.height)
+                for rows, cols in strips:
+                    map_px = lut.map_px[rs, cs][rows, cols]
+                    cv2.remap(
+                        image,
+                        map_px,
+                        None,
+                        cv2.INTER_LINEAR,
+                        dst=out[rows, cols],
+                        borderMode=cv2.BORDER_CONSTANT,
+                    )
+                    table_validity(
+                        map_px,
+                        lut.angle_rad[rs, cs][rows, cols],
+                        lut.max_angle_rad,
+                        image_size,
+                        valid[rows, cols],
+                    )
             warped[i] = (roi, out, valid)
 
         band_samples = self._band_samples(bands, warped)
@@ -342,8 +357,10 @@ class BevRenderer:
                 n = band.rows.shape[0]
                 return np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
             roi, out, valid = warped[index]
-            r, c = band.rows - roi.row0, band.cols - roi.col0
-            return out[r, c].astype(np.float32), (valid[r, c] > 0).astype(np.float32)
+            # One flat index per pixel: a single gather instead of a two-axis fancy index.
+            flat = (band.rows - roi.row0) * roi.width + (band.cols - roi.col0)
+            colours = out.reshape(-1, 3).take(flat, axis=0).astype(np.float32)
+            return colours, (valid.reshape(-1).take(flat) > 0).astype(np.float32)
 
         result: list[_BandSamples | None] = []
         for band in bands:
@@ -409,10 +426,9 @@ class BevRenderer:
         b = (w_r * inv)[:, None] * gains[band.seam.right_index].astype(np.float32)
         colour = samples.left * a + samples.right * b + 0.5
         seen = total > 0
-        image_out[band.rows, band.cols] = np.where(
-            seen[:, None], np.minimum(colour, 255.0).astype(np.uint8), image_out[band.rows, band.cols]
-        )
-        valid_out[band.rows, band.cols] = np.where(seen, 255, valid_out[band.rows, band.cols])
+        flat = (band.rows * image_out.shape[1] + band.cols)[seen]
+        image_out.reshape(-1, 3)[flat] = np.minimum(colour[seen], 255.0).astype(np.uint8)
+        valid_out.reshape(-1)[flat] = 255
 
     def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
         for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):

@@ -188,9 +188,10 @@ def test_seams_follow_the_articulation() -> None:
 
 
 def test_trailer_articulation_does_not_recompute_tractor_tables() -> None:
+    """flat: trailer cameras on the tractor's plane recompute on articulation, tractor ones never."""
     casts, info = scene_images("sim", "table_4_1_flat")
     vehicle = info["vehicle"]
-    renderer = BevRenderer(vehicle)
+    renderer = BevRenderer(vehicle, BevSettings(plane_mode="flat"))
     images = {k: v.image for k, v in casts.items()}
     renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 10.0)))
     before = {s.config.id: s.recomputed for s in renderer._cameras}
@@ -202,6 +203,55 @@ def test_trailer_articulation_does_not_recompute_tractor_tables() -> None:
     small = BevSettings().recompute_threshold_deg / 2
     renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 10.5 + small)))
     assert {s.config.id: s.recomputed for s in renderer._cameras} == after
+
+
+def test_own_plane_tables_are_computed_once() -> None:
+    """tilted: every camera on its own body's plane keeps one fixed table, whatever the motion."""
+    casts, info = scene_images("sim", "table_4_1_flat")
+    vehicle = info["vehicle"]
+    renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted"))
+    images = {k: v.image for k, v in casts.items()}
+    renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (1, 2, 0), (0, 0, 10.0)))
+    tables = {s.config.id: s.plane_table for s in renderer._cameras}
+    assert all(table is not None for table in tables.values())
+    for rpy in ((3, -1, 0), (0, 4, 0)):
+        renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, rpy, (2, 1, -25.0)))
+    assert all(s.plane_table is tables[s.config.id] for s in renderer._cameras)
+    assert all(s.recomputed == 0 for s in renderer._cameras)
+
+
+def test_plane_table_path_equals_exact_tables() -> None:
+    """Remap onto the plane + affine warp gives what one remap through the exact table gives."""
+    vehicle = testing.load_shipped("wheel-loader")
+    renderer = BevRenderer(vehicle)
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_3_hill"])
+    planes = planes_for_mode(poses, "tilted", 0.0)
+    grid = vehicle.bev
+    full = Roi(0, 0, grid.width, grid.height)
+    strips = [(slice(r, min(r + 32, grid.height)), slice(0, grid.width)) for r in range(0, grid.height, 32)]
+    for index in (1, 3):  # a tractor and a trailer camera
+        cam = vehicle.cameras[index]
+        # Smooth content, so that what differs is geometry, not the second interpolation's blur.
+        v, u = np.mgrid[0 : cam.height, 0 : cam.width]
+        pattern = 128 + 60 * np.sin(u / 40.0) + 60 * np.cos(v / 55.0)
+        image = cv2.cvtColor(np.clip(pattern, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        T_bev_from_camera = poses.T_bev_from(cam.body) @ cam.T_body_from_camera
+        model = renderer._cameras[index].model
+        exact = compute_lut(model, T_bev_from_camera, planes[cam.body], grid.T_pix_from_world, full, 1)
+        expected = cv2.remap(image, exact.map_px, None, cv2.INTER_LINEAR)
+        table = renderer._plane_table(index)
+        A = table.affine_from_bev_pixels(
+            poses.T_bev_from(cam.body), planes[cam.body], renderer.T_world_from_pix
+        )
+        out = np.empty((grid.height, grid.width, 3), np.uint8)
+        valid = np.empty((grid.height, grid.width), np.uint8)
+        table.render_into(image, A, full, strips, out, valid)
+        # Compare away from the edge of the view, where the plane table's mask is a pixel smaller.
+        inner = cv2.erode(exact.valid(), np.ones((7, 7), np.uint8)) > 0
+        assert inner.sum() > 100_000
+        assert (valid[inner] > 0).mean() > 0.999
+        difference = np.abs(out[inner].astype(int) - expected[inner].astype(int))
+        assert difference.mean() < 1.0 and np.percentile(difference, 99) <= 3
 
 
 def test_gain_compensation_evens_out_brightness_between_cameras() -> None:
