@@ -11,3 +11,7 @@ class ConfigError(HitchviewError):
 
 class DecodeError(HitchviewError):
     """A message payload or CAN frame could not be decoded (dropped and counted, never fatal)."""
+
+
+class CanInputError(HitchviewError):
+    """A CAN interface could not be opened or a log file could not be read (the message names it)."""

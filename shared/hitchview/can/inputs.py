@@ -19,7 +19,10 @@ from typing import Any
 
 import can
 
-from hitchview.errors import HitchviewError
+# CanInputError lives in hitchview.errors; re-exported here for code that imported it from this module.
+from hitchview.errors import CanInputError
+
+__all__ = ["CanInputError", "bus_messages", "log_messages", "open_bus"]
 
 # Bus.recv blocks at most this long so a stop request is seen promptly.
 RECV_POLL_TIMEOUT_S = 0.1
@@ -27,10 +30,6 @@ RECV_POLL_TIMEOUT_S = 0.1
 REPLAY_MAX_GAP_S = 5.0
 # Paced replay: minimum sleep between frames (python-can's `gap`), keeps 1-ms bursts from spinning.
 REPLAY_MIN_SLEEP_S = 0.0001
-
-
-class CanInputError(HitchviewError):
-    """A CAN interface could not be opened or a log file could not be read (the message names it)."""
 
 
 def open_bus(interface: str, channel: str | int | None = None, **kwargs: Any) -> can.BusABC:

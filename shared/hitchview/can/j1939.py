@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import can
 import numpy as np
@@ -28,6 +28,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from hitchview.errors import ConfigError, DecodeError
 from hitchview.geometry.rotations import is_rotation, matrix_from_rpy_deg, rpy_deg_from_matrix
+
+if TYPE_CHECKING:  # only for the annotation: the decoder does not need the config package at run time
+    from hitchview.config.vehicle import VehicleConfig
 
 # --- Parameter groups (PGN) -------------------------------------------------------------------------
 PGN_VDS = 65256  # Vehicle Direction/Speed: compass bearing (SPN 165), pitch (SPN 583)
@@ -78,6 +81,22 @@ BODIES: tuple[str, ...] = ("tractor", "trailer")
 FrameTuple = tuple[float, int, bytes]
 """A CAN frame as (timestamp in seconds, 29-bit arbitration id, data bytes)."""
 Frame = can.Message | FrameTuple
+
+
+class StampedMessage(can.Message):
+    """A `can.Message` that also carries its exact receive time, `stamp_ns` (ns since the Unix epoch).
+
+    python-can's `timestamp` is float seconds (~0.24 us resolution near 1.7e9 s); frames that arrive
+    as `CanFrameBatch`es (integer ns) keep their stamp here so that it survives unchanged.
+    `timestamp` is set from it too, for code that reads only python-can's field.
+    """
+
+    __slots__ = ("stamp_ns",)
+
+    def __init__(self, *, stamp_ns: int, **kwargs: Any) -> None:
+        """`stamp_ns` in ns since the epoch; every other argument is `can.Message`'s, by keyword."""
+        super().__init__(**kwargs)
+        self.stamp_ns = int(stamp_ns)
 
 
 # ==== Identifiers ========================================================================================
@@ -289,6 +308,18 @@ class ImuMount:
         return cls(body, matrix_from_rpy_deg(roll_deg, pitch_deg, yaw_deg))
 
 
+def imu_mounts(vehicle: VehicleConfig) -> dict[int, ImuMount]:
+    """{source address: ImuMount} of a vehicle file's `imus` (R_body_from_imu from `mounting_rpy_deg`).
+
+    ConfigError when the file lists no IMU: a decoder without IMUs would silently ignore every frame.
+    """
+    if not vehicle.imus:
+        raise ConfigError(
+            f"vehicle {vehicle.name!r}: no imus configured (expected imus: [{{body, source_address}}])"
+        )
+    return {imu.source_address: ImuMount(imu.body, imu.R_body_from_imu) for imu in vehicle.imus}
+
+
 @dataclass(frozen=True, slots=True)
 class ImuSample:
     """One IMU orientation, of its body in that IMU's world (FLU, ZYX Euler, degrees).
@@ -357,9 +388,19 @@ class _PendingPair:
         self.roll_j1939_deg = 0.0
 
 
-def _stamp_ns(timestamp_s: float) -> int:
+def stamp_ns_from_timestamp(timestamp_s: float) -> int:
     """Frame time stamp (float seconds, as python-can gives it) to integer ns, on whole microseconds."""
     return round(timestamp_s * US_PER_S) * NS_PER_US
+
+
+_stamp_ns = stamp_ns_from_timestamp  # the name the decoder has always used
+
+
+def frame_stamp_ns(message: can.Message) -> int:
+    """A frame's receive time in integer ns: exact for a `StampedMessage`, else from `timestamp`."""
+    if isinstance(message, StampedMessage):
+        return message.stamp_ns
+    return stamp_ns_from_timestamp(message.timestamp)
 
 
 def _raw16(data: bytes, start: int) -> int:
@@ -404,7 +445,10 @@ class ImuDecoder:
         if frame.is_error_frame or frame.is_remote_frame:
             self.counts.ignored += 1
             return None
-        return self.feed_raw(frame.timestamp, frame.arbitration_id, frame.data, frame.is_extended_id)
+        stamp_ns = frame.stamp_ns if isinstance(frame, StampedMessage) else None
+        return self.feed_raw(
+            frame.timestamp, frame.arbitration_id, frame.data, frame.is_extended_id, stamp_ns=stamp_ns
+        )
 
     def samples(self, frames: Iterable[Frame]) -> Iterator[ImuSample]:
         """The samples of a frame stream, in order (the seam: an iterator of frames in, samples out)."""
@@ -419,8 +463,12 @@ class ImuDecoder:
         arbitration_id: int,
         data: bytes | bytearray,
         is_extended_id: bool = True,
+        stamp_ns: int | None = None,
     ) -> ImuSample | None:
-        """Consume one frame given by its fields; returns a sample when this frame completes a pair."""
+        """Consume one frame given by its fields; returns a sample when this frame completes a pair.
+
+        stamp_ns: the exact receive time (ns since the epoch) when known; else from `timestamp_s`.
+        """
         counts = self.counts
         if not is_extended_id:
             counts.ignored += 1
@@ -435,7 +483,8 @@ class ImuDecoder:
             counts.ignored += 1
             return None
         source_address = arbitration_id & 0xFF
-        stamp_ns = _stamp_ns(timestamp_s)
+        if stamp_ns is None:
+            stamp_ns = _stamp_ns(timestamp_s)
         n = len(data)
         if pgn == PGN_VDS:
             if n < 6:

@@ -1,21 +1,40 @@
-"""`hitchview can decode LOG --imu tractor=0x80 --imu trailer=0x81 [--json]`.
+"""`hitchview can decode` and `hitchview can gateway`.
 
-Decodes the J1939 IMU orientation frames (VDS + VDS2) of a CAN log into FLU orientation samples:
+`hitchview can decode LOG (--imu tractor=0x80 --imu trailer=0x81 | --vehicle CONFIG) [--json]`
+decodes the J1939 IMU orientation frames (VDS + VDS2) of a CAN log into FLU orientation samples:
 one line per sample on stdout (JSON objects with --json, a table otherwise) and a last summary line
-on stderr counting decoded, ignored and rejected frames.
+on stderr counting decoded, ignored and rejected frames. With --vehicle the IMUs (source addresses
+and mounting rotations) come from the vehicle file.
+
+`hitchview can gateway --vehicle CONFIG (--interface NAME --channel CH | --log FILE [--realtime] |
+--zenoh-bus BUS) [--connect ENDPOINT] [--max-seconds S]` runs the can-gateway
+(`hitchview.can.gateway`) as a client of the stack's router, multicast scouting off.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
-from collections.abc import Sequence
-from typing import TextIO
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, TextIO
+
+from pydantic import ValidationError
 
 from hitchview.can.inputs import log_messages
-from hitchview.can.j1939 import BODIES, NS_PER_S, ImuDecoder, ImuMount, ImuSample
-from hitchview.errors import ConfigError
+from hitchview.can.j1939 import BODIES, NS_PER_S, ImuDecoder, ImuMount, ImuSample, imu_mounts
+from hitchview.config.validation import describe_validation_error
+from hitchview.config.vehicle import VehicleConfig, load_vehicle
+from hitchview.errors import CanInputError, ConfigError, HitchviewError
+
+if TYPE_CHECKING:
+    import zenoh
 
 MAX_SOURCE_ADDRESS = 253  # 254 is the null address, 255 global
 TABLE_HEADER = f"{'t_s':>18}  {'frame':<8} {'roll_deg':>10} {'pitch_deg':>10} {'yaw_deg':>10}"
@@ -40,9 +59,58 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="BODY=ADDRESS",
         help="an IMU: body (tractor|trailer) = J1939 source address (e.g. tractor=0x80); repeatable",
     )
+    decode.add_argument(
+        "--vehicle",
+        metavar="CONFIG",
+        help="take the IMUs (source addresses, mounting rotations) from this vehicle file instead of --imu",
+    )
     decode.add_argument("--json", action="store_true", help="one JSON object per sample")
     decode.add_argument("--realtime", action="store_true", help="pace the frames like the recording")
     decode.set_defaults(func=run)
+    _register_gateway(tools)
+
+
+def _register_gateway(tools: argparse._SubParsersAction) -> None:
+    from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
+
+    gateway = tools.add_parser(
+        "gateway",
+        help="run the can-gateway: IMU orientations, raw frame batches and health over Zenoh",
+        description=(
+            "Decode the vehicle's J1939 IMUs from a CAN bus, a log file or a remote bus (CanFrameBatch "
+            "on Zenoh) and publish hitchview/<vehicle>/imu/<body>/orientation, "
+            "hitchview/<vehicle>/can/<bus>/frames (local inputs only) and "
+            "hitchview/<vehicle>/health/can-gateway, as a client of the stack's router."
+        ),
+    )
+    gateway.add_argument("--vehicle", required=True, metavar="CONFIG", help="vehicle file (its imus)")
+    source = gateway.add_mutually_exclusive_group(required=True)
+    source.add_argument("--interface", metavar="NAME", help="python-can interface, e.g. socketcan")
+    source.add_argument("--log", metavar="FILE", help="CAN log file to replay (candump .log, .asc, .blf)")
+    source.add_argument("--zenoh-bus", metavar="BUS", help="remote bus: the CanFrameBatches of BUS on Zenoh")
+    gateway.add_argument("--channel", metavar="CH", help="channel of --interface, e.g. can0")
+    gateway.add_argument("--realtime", action="store_true", help="with --log: pace frames like the recording")
+    gateway.add_argument(
+        "--bus",
+        metavar="NAME",
+        help="bus name in the frames key (default: the channel; can0 for --log)",
+    )
+    gateway.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"router endpoint (repeat; default {DEFAULT_ROUTER_ENDPOINT})",
+    )
+    gateway.add_argument("--max-seconds", type=float, metavar="S", help="stop after S seconds")
+    gateway.add_argument(
+        "--wait-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="before reading the input, wait up to S seconds for subscribers (replays into a recorder)",
+    )
+    gateway.set_defaults(func=run_gateway)
 
 
 def parse_imu_arguments(values: Sequence[str]) -> dict[int, ImuMount]:
@@ -87,8 +155,28 @@ def _write_table_row(out: TextIO, sample: ImuSample) -> None:
     )
 
 
+def mounts_from_arguments(imu_values: Sequence[str], vehicle_path: str | None) -> dict[int, ImuMount]:
+    """The IMUs from exactly one of --imu (repeatable) and --vehicle; ConfigError otherwise."""
+    if imu_values and vehicle_path is not None:
+        raise ConfigError("give either --imu or --vehicle, not both")
+    if vehicle_path is None:
+        if not imu_values:
+            raise ConfigError(
+                "--imu or --vehicle: give the IMUs, e.g. --vehicle deploy/vehicles/wheel-loader.yaml"
+            )
+        return parse_imu_arguments(imu_values)
+    return vehicle_mounts(load_vehicle(vehicle_path), vehicle_path)
+
+
+def vehicle_mounts(vehicle: VehicleConfig, vehicle_path: str) -> dict[int, ImuMount]:
+    """`imu_mounts(vehicle)`, with the error naming the file when it lists no IMU."""
+    if not vehicle.imus:
+        raise ConfigError(f"{vehicle_path}: imus: no IMU configured (expected at least one)")
+    return imu_mounts(vehicle)
+
+
 def run(args: argparse.Namespace) -> int:
-    imus = parse_imu_arguments(args.imu)
+    imus = mounts_from_arguments(args.imu, args.vehicle)
     decoder = ImuDecoder(imus)
     out = sys.stdout
     if not args.json:
@@ -113,4 +201,125 @@ def run(args: argparse.Namespace) -> int:
             f"{counts.unpaired} unpaired halves",
             file=sys.stderr,
         )
+    return 0
+
+
+# --- gateway ------------------------------------------------------------------------------------------
+DEFAULT_LOG_BUS = "can0"  # = hitchview.can.gateway.DEFAULT_BUS (not imported: keeps zenoh lazy)
+# Pause between the gateway's last put and closing the session, s.
+CLOSE_LINGER_S = 0.1
+
+
+@contextmanager
+def _stop_on_sigterm(stop: threading.Event) -> Iterator[None]:
+    """SIGTERM (docker stop) sets `stop` while the gateway runs; the previous handler comes back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _open_client(endpoints: Sequence[str]) -> zenoh.Session:
+    import zenoh
+
+    from hitchview.transport import client_config, open_session
+
+    try:
+        config = client_config(*endpoints)
+    except ValidationError as exc:
+        raise ConfigError(f"--{describe_validation_error(exc)}") from None
+    try:
+        return open_session(config)
+    except zenoh.ZError as exc:
+        raise HitchviewError(
+            f"--connect {', '.join(config.connect)}: cannot reach the Zenoh router ({exc})"
+        ) from None
+
+
+def _check_gateway_arguments(args: argparse.Namespace) -> str:
+    """Cross-option checks argparse cannot express; returns the bus name of the keys."""
+    if args.interface is not None and args.channel is None:
+        raise ConfigError("--interface needs --channel, e.g. --interface socketcan --channel can0")
+    if args.interface is None and args.channel is not None:
+        raise ConfigError("--channel is only for --interface")
+    if args.realtime and args.log is None:
+        raise ConfigError("--realtime is only for --log")
+    if args.zenoh_bus is not None and args.bus is not None and args.bus != args.zenoh_bus:
+        raise ConfigError("--bus: with --zenoh-bus the bus is the one given there")
+    if args.max_seconds is not None and not args.max_seconds > 0.0:
+        raise ConfigError(f"--max-seconds {args.max_seconds}: expected > 0")
+    if args.wait_subscribers < 0.0:
+        raise ConfigError(f"--wait-subscribers {args.wait_subscribers}: expected >= 0")
+    bus = args.zenoh_bus or args.bus or (args.channel if args.interface is not None else DEFAULT_LOG_BUS)
+    return str(bus)
+
+
+def run_gateway(args: argparse.Namespace) -> int:
+    # Imported here: `hitchview can decode` needs neither zenoh nor the transport.
+    from hitchview.can.gateway import CanGateway, ZenohBus
+    from hitchview.can.inputs import bus_messages, open_bus
+    from hitchview.transport import keys
+
+    bus_name = _check_gateway_arguments(args)
+    vehicle = load_vehicle(args.vehicle)
+    mounts = vehicle_mounts(vehicle, args.vehicle)
+    if args.log is not None and not Path(args.log).is_file():
+        raise CanInputError(f"{args.log}: no such CAN log file")  # before connecting to anything
+    try:
+        keys.can_frames(vehicle.name, bus_name)
+    except ValueError:
+        raise ConfigError(
+            f"vehicle name {vehicle.name!r} / bus {bus_name!r}: not usable in a key (letters, digits, _ . -)"
+        ) from None
+    stop = threading.Event()
+    counters: dict[str, int] = {}
+    with (
+        _open_client(args.connect) as session,
+        _stop_on_sigterm(stop),
+        CanGateway(
+            session,
+            vehicle.name,
+            mounts,
+            bus=bus_name,
+            publish_frames=args.zenoh_bus is None,
+            # A log replayed as fast as possible must not be thinned out by zenoh's DROP policy.
+            block_when_congested=args.log is not None and not args.realtime,
+        ) as gateway,
+    ):
+        if args.wait_subscribers > 0.0:
+            gateway.wait_for_subscribers(args.wait_subscribers)
+        source_text = args.log or args.zenoh_bus or f"{args.interface}:{args.channel}"
+        print(
+            f"can-gateway: vehicle {vehicle.name}, input {source_text}, "
+            f"publishing under hitchview/{vehicle.name}/",
+            file=sys.stderr,
+            flush=True,
+        )
+        try:
+            if args.zenoh_bus is not None:
+                with ZenohBus(session, vehicle.name, bus_name) as remote:
+                    counters = gateway.run(remote, stop=stop, max_seconds=args.max_seconds)
+            elif args.log is not None:
+                frames = log_messages(args.log, realtime=args.realtime)
+                counters = gateway.run(frames, stop=stop, max_seconds=args.max_seconds)
+            else:
+                with open_bus(args.interface, args.channel) as can_bus:
+                    frames = bus_messages(can_bus, stop=stop)
+                    counters = gateway.run(frames, stop=stop, max_seconds=args.max_seconds)
+        except KeyboardInterrupt:
+            counters = gateway.counters()
+        # Let zenoh hand the last samples (final batch, STOPPING health) to the router before closing.
+        time.sleep(CLOSE_LINGER_S)
+    print(
+        "can-gateway: " + ", ".join(f"{name} {value}" for name, value in counters.items()),
+        file=sys.stderr,
+    )
     return 0

@@ -1,0 +1,615 @@
+"""The can-gateway: CAN frames in, IMU orientations, raw frame batches and health out, over Zenoh.
+
+    with open_session(client_config(endpoint)) as session:
+        gateway = CanGateway(session, vehicle.name, imu_mounts(vehicle), bus="can0")
+        gateway.run(bus_messages(bus, stop=stop), stop=stop)
+
+Inputs are any iterator of `can.Message` (a python-can bus, a log file) or a `ZenohBus`: the
+`CanFrameBatch`es another gateway publishes on `hitchview/<vehicle>/can/<bus>/frames` (a remote bus).
+Outputs, all under `hitchview/<vehicle>/`:
+- `imu/<body>/orientation`: one `ImuOrientation` per decoded VDS + VDS2 pair (`ImuDecoder`), stamped
+  with the CAN receive time of the frame that completed it;
+- `can/<bus>/frames`: the frames received, in `CanFrameBatch`es closed every `BATCH_PERIOD_NS` of frame
+  time, `BATCH_MAX_AGE_S` of wall time or `BATCH_MAX_FRAMES` frames. Only for a local input: frames
+  that came from Zenoh are never published again (no echo between gateways);
+- `health/can-gateway`: a `ServiceHealth` every `HEALTH_PERIOD_S` with the counters, and a last one
+  with STATUS_STOPPING.
+
+`batch_from_messages` / `messages_from_batch` convert between python-can and the schema, exactly
+(identifier, flags, data, integer ns stamps; received frames are `StampedMessage`s). Bad input is
+counted, never raised: a malformed sample on the frames key, a frame the schema cannot carry.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Self
+
+import can
+import numpy as np
+import zenoh
+
+import hitchview
+from hitchview.can.j1939 import (
+    NS_PER_S,
+    AngularRates,
+    ImuDecoder,
+    ImuMount,
+    ImuSample,
+    StampedMessage,
+    frame_stamp_ns,
+    imu_mounts,
+)
+from hitchview.msgs import CanFrame, CanFrameBatch, ImuOrientation, ServiceHealth, now_ns
+from hitchview.msgs.codec import CAN_EXTENDED_ID_MAX, CAN_FD_MAX_DATA_LEN, CAN_STANDARD_ID_MAX
+from hitchview.transport import Publisher, QueueSubscriber, keys
+
+__all__ = [
+    "BATCH_MAX_AGE_S",
+    "BATCH_MAX_FRAMES",
+    "BATCH_PERIOD_NS",
+    "DEFAULT_BUS",
+    "HEALTH_PERIOD_S",
+    "SERVICE_NAME",
+    "BatchCounts",
+    "CanGateway",
+    "ZenohBus",
+    "batch_from_messages",
+    "imu_mounts",
+    "messages_from_batch",
+]
+
+_log = logging.getLogger(__name__)
+
+SERVICE_NAME = "can-gateway"
+DEFAULT_BUS = "can0"
+# The key table's "100 Hz (10 ms batches)": a batch spans at most this much frame time, ns.
+BATCH_PERIOD_NS = 10_000_000
+# A batch is also closed this long (wall clock, s) after its first frame: a quiet live bus still
+# delivers its last frames within one period.
+BATCH_MAX_AGE_S = BATCH_PERIOD_NS / NS_PER_S
+# A 1 Mbit/s bus carries at most ~18 classic frames per ms; 500 per batch bounds a burst (and the
+# payload, <= ~40 kB) when a log is replayed as fast as possible.
+BATCH_MAX_FRAMES = 500
+HEALTH_PERIOD_S = 1.0
+# Health turns DEGRADED when a running input has delivered no frame for this long, s.
+INPUT_STALE_S = 2.0
+# Frames between the reader thread and the gateway loop: ~1 s of a busy J1939 bus. A full queue
+# blocks the reader (a log waits; a live bus backs up into python-can's / the kernel's buffer).
+INPUT_QUEUE_DEPTH = 2000
+# Longest the loop or the reader blocks before looking at its stop event again, s.
+POLL_S = 0.05
+# On shutdown, how long to wait for the reader thread (an input blocking in recv), s.
+READER_JOIN_TIMEOUT_S = 2.0
+# ARI rates go into an orientation only when at most this much older than it: the CPAC sends every
+# group once per 50 ms cycle, so one cycle late is still the current motion.
+RATES_MAX_AGE_NS = 100_000_000
+# Classic CAN payload, bytes.
+CAN_CLASSIC_MAX_DATA_LEN = 8
+# Remote queue depth for a ZenohBus: 1 s of 10 ms batches.
+REMOTE_QUEUE_DEPTH = 100
+# Log the first publish error and then one in this many (a broken route at 100 Hz must not flood).
+LOG_EVERY_N = 100
+
+_ROLL_PITCH_YAW_VALID = ImuOrientation.VALID_ROLL | ImuOrientation.VALID_PITCH | ImuOrientation.VALID_YAW
+_RATE_VALID_BITS = (ImuOrientation.VALID_RATE_X, ImuOrientation.VALID_RATE_Y, ImuOrientation.VALID_RATE_Z)
+# SAE J670 (x fwd, y right, z down) to FLU (x fwd, y left, z up): y and z change sign.
+_FLU_FROM_J670_SIGNS = np.array([1.0, -1.0, -1.0])
+
+
+# ==== Conversions =======================================================================================
+@dataclass(slots=True)
+class BatchCounts:
+    """Frames that could not be converted (dropped and counted, never raised)."""
+
+    frames_unencodable: int = 0  # python-can frames the schema cannot carry (batch_from_messages)
+    frames_malformed: int = 0  # CanFrames that are no valid CAN frame (messages_from_batch)
+
+
+def _message_problem(message: can.Message) -> str | None:
+    """Why a python-can frame cannot go into a (valid) CanFrameBatch, or None."""
+    if not message.timestamp > 0.0:
+        return "no receive time"
+    id_max = CAN_EXTENDED_ID_MAX if message.is_extended_id else CAN_STANDARD_ID_MAX
+    if not 0 <= message.arbitration_id <= id_max:
+        return f"identifier {message.arbitration_id:#x} exceeds {id_max:#x}"
+    if len(message.data) > CAN_FD_MAX_DATA_LEN:
+        return f"{len(message.data)} data bytes"
+    return None
+
+
+def batch_from_messages(
+    messages: Iterable[can.Message],
+    bus: str,
+    stamp_ns: int | None = None,
+    counts: BatchCounts | None = None,
+) -> CanFrameBatch:
+    """The `CanFrameBatch` of `bus` holding `messages` in order.
+
+    stamp_ns: the batch's stamp (ns since the epoch); None = the oldest frame's, or now when empty.
+    A frame's `channel` is kept only when it differs from `bus` (the schema's "empty = the batch's").
+    Frames without a receive time or with an identifier / payload the schema rejects are left out
+    and counted in `counts.frames_unencodable`, so the batch always encodes.
+    """
+    batch = CanFrameBatch(frame_id=bus)
+    oldest_ns: int | None = None
+    for message in messages:
+        problem = _message_problem(message)
+        if problem is not None:
+            if counts is not None:
+                counts.frames_unencodable += 1
+            _log.debug("%s: frame left out of the batch: %s", bus, problem)
+            continue
+        frame_ns = frame_stamp_ns(message)
+        oldest_ns = frame_ns if oldest_ns is None else min(oldest_ns, frame_ns)
+        channel = "" if message.channel is None or str(message.channel) == bus else str(message.channel)
+        batch.frames.append(
+            CanFrame(
+                stamp_ns=frame_ns,
+                arbitration_id=message.arbitration_id,
+                is_extended_id=message.is_extended_id,
+                data=bytes(message.data),
+                dlc=message.dlc,
+                is_error_frame=message.is_error_frame,
+                is_remote_frame=message.is_remote_frame,
+                is_fd=message.is_fd,
+                channel=channel,
+            )
+        )
+    if stamp_ns is not None:
+        batch.stamp_ns = stamp_ns
+    else:
+        batch.stamp_ns = oldest_ns if oldest_ns is not None else now_ns()
+    return batch
+
+
+def _frame_problem(frame: CanFrame) -> str | None:
+    """Why a CanFrame is no valid CAN frame, or None (the checks of python-can's Message(check=True))."""
+    if frame.stamp_ns <= 0:
+        return "stamp_ns must be > 0"
+    id_max = CAN_EXTENDED_ID_MAX if frame.is_extended_id else CAN_STANDARD_ID_MAX
+    if frame.arbitration_id > id_max:
+        return f"arbitration_id {frame.arbitration_id:#x} exceeds {id_max:#x}"
+    max_len = CAN_FD_MAX_DATA_LEN if frame.is_fd else CAN_CLASSIC_MAX_DATA_LEN
+    if len(frame.data) > max_len:
+        return f"{len(frame.data)} data bytes, max {max_len}"
+    if frame.is_remote_frame:
+        if frame.is_error_frame or frame.is_fd:
+            return "a remote frame cannot be an error or CAN FD frame"
+        if frame.data:
+            return "a remote frame carries no data"
+        if frame.dlc > CAN_CLASSIC_MAX_DATA_LEN:
+            return f"remote frame dlc {frame.dlc} exceeds {CAN_CLASSIC_MAX_DATA_LEN}"
+    return None
+
+
+def messages_from_batch(batch: CanFrameBatch, counts: BatchCounts | None = None) -> list[StampedMessage]:
+    """The frames of a batch as python-can messages (`StampedMessage`: `stamp_ns` exact, `timestamp` s).
+
+    A frame's channel is its own or, when empty, the batch's `frame_id`. For data and error frames the
+    length is len(data) (python-can's dlc is a byte count); a remote frame keeps its requested dlc.
+    Invalid frames are left out and counted in `counts.frames_malformed`.
+    """
+    out: list[StampedMessage] = []
+    for frame in batch.frames:
+        problem = _frame_problem(frame)
+        if problem is not None:
+            if counts is not None:
+                counts.frames_malformed += 1
+            _log.debug("%s: malformed frame dropped: %s", batch.frame_id, problem)
+            continue
+        out.append(
+            StampedMessage(
+                stamp_ns=frame.stamp_ns,
+                timestamp=frame.stamp_ns / NS_PER_S,
+                arbitration_id=frame.arbitration_id,
+                is_extended_id=frame.is_extended_id,
+                is_remote_frame=frame.is_remote_frame,
+                is_error_frame=frame.is_error_frame,
+                is_fd=frame.is_fd,
+                channel=frame.channel or batch.frame_id,
+                dlc=frame.dlc if frame.is_remote_frame else len(frame.data),
+                data=frame.data,
+            )
+        )
+    return out
+
+
+def orientation_from_sample(
+    sample: ImuSample, mount: ImuMount, rates: AngularRates | None = None
+) -> ImuOrientation:
+    """The `ImuOrientation` of a decoded sample; `rates` (ARI, J1939 axes) fill the rate fields.
+
+    Rates are turned into body FLU axes (J670 y, z negated, then R_body_from_imu). With an identity
+    mount each available axis is valid on its own; otherwise all three are needed (the rotation
+    mixes them) or none is valid.
+    """
+    msg = ImuOrientation(
+        stamp_ns=sample.stamp_ns,
+        frame_id=sample.frame_id,
+        source_address=sample.source_address,
+        roll_deg=sample.roll_deg,
+        pitch_deg=sample.pitch_deg,
+        yaw_deg=sample.yaw_deg,
+        valid_mask=_ROLL_PITCH_YAW_VALID,
+    )
+    if rates is None:
+        return msg
+    j670 = (rates.roll_rate_deg_s, rates.pitch_rate_deg_s, rates.yaw_rate_deg_s)
+    available = [value is not None for value in j670]
+    if not mount.is_identity and not all(available):
+        return msg
+    rates_in_imu_deg_s = np.array([0.0 if v is None else v for v in j670]) * _FLU_FROM_J670_SIGNS
+    rates_in_body_deg_s = mount.R_body_from_imu @ rates_in_imu_deg_s
+    msg.rate_x_deg_s, msg.rate_y_deg_s, msg.rate_z_deg_s = (float(v) for v in rates_in_body_deg_s)
+    for bit, ok in zip(_RATE_VALID_BITS, available, strict=True):
+        if ok:
+            msg.valid_mask |= bit
+    return msg
+
+
+# ==== A remote bus ======================================================================================
+class ZenohBus:
+    """A remote bus: the `CanFrameBatch`es on `hitchview/<vehicle>/can/<bus>/frames`, as frames.
+
+    Malformed payloads are dropped and counted by the subscriber (`batches_malformed`), invalid frames
+    in a valid batch by `messages_from_batch` (`frames_malformed`). A `CanGateway` given a ZenohBus
+    never publishes its frames again.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, vehicle: str, bus: str, *, depth: int = REMOTE_QUEUE_DEPTH
+    ) -> None:
+        self.vehicle = vehicle
+        self.bus = bus
+        self.key = keys.can_frames(vehicle, bus)
+        self._counts = BatchCounts()
+        self._batches_received = 0
+        self._subscriber = QueueSubscriber(session, self.key, CanFrameBatch, depth=depth)
+
+    def messages(
+        self, stop: threading.Event | None = None, idle_timeout_s: float | None = None
+    ) -> Iterator[StampedMessage]:
+        """Frames of the batches received, in order; until `stop` is set or `idle_timeout_s` passes."""
+        idle_since = time.monotonic()
+        while stop is None or not stop.is_set():
+            received = self._subscriber.get(timeout_s=POLL_S)
+            if received is None:
+                if idle_timeout_s is not None and time.monotonic() - idle_since >= idle_timeout_s:
+                    return
+                continue
+            idle_since = time.monotonic()
+            self._batches_received += 1
+            yield from messages_from_batch(received.msg, self._counts)
+
+    def counters(self) -> dict[str, int]:
+        """Counters for the gateway's health: batches received / malformed / overflowed, bad frames."""
+        sub = self._subscriber.counters()
+        return {
+            "batches_received": self._batches_received,
+            "batches_malformed": sub["dropped_malformed"] + sub["dropped_wrong_schema"],
+            "batches_dropped_overflow": sub["dropped_overflow"],
+            "frames_malformed": self._counts.frames_malformed,
+        }
+
+    def close(self) -> None:
+        self._subscriber.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+# ==== The gateway =======================================================================================
+_END = object()  # the reader's "input exhausted"
+
+
+@dataclass(frozen=True, slots=True)
+class _ReaderFailed:
+    error: BaseException
+
+
+@dataclass(slots=True)
+class _PendingBatch:
+    messages: list[can.Message] = field(default_factory=list)
+    first_stamp_ns: int = 0
+    opened_monotonic_s: float = 0.0
+
+
+class CanGateway:
+    """Decodes and republishes one bus (see the module docstring for keys and policies).
+
+    session: an open zenoh session (the caller closes it). vehicle: the vehicle name of the keys.
+    mounts: {source address: ImuMount}, e.g. `imu_mounts(load_vehicle(path))`. bus: the bus name of
+    the frames key. publish_frames: publish raw batches (never for a ZenohBus input).
+    block_when_congested: zenoh BLOCK instead of DROP, for replaying a log faster than real time.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        vehicle: str,
+        mounts: Mapping[int, ImuMount],
+        *,
+        bus: str = DEFAULT_BUS,
+        publish_frames: bool = True,
+        block_when_congested: bool = False,
+        service: str = SERVICE_NAME,
+    ) -> None:
+        self.vehicle = vehicle
+        self.bus = bus
+        self.service = service
+        self.publish_frames = publish_frames
+        self.decoder = ImuDecoder(mounts)
+        congestion = zenoh.CongestionControl.BLOCK if block_when_congested else None
+        self._imu_publishers: dict[str, Publisher[ImuOrientation]] = {
+            body: Publisher(
+                session, keys.imu_orientation(vehicle, body), ImuOrientation, congestion_control=congestion
+            )
+            for body in sorted({mount.body for mount in mounts.values()})
+        }
+        self._frames_publisher = Publisher(
+            session, keys.can_frames(vehicle, bus), CanFrameBatch, congestion_control=congestion
+        )
+        self._health_publisher = Publisher(session, keys.health(vehicle, service), ServiceHealth)
+        self._batch_counts = BatchCounts()
+        self._pending = _PendingBatch()
+        self._counters: dict[str, int] = dict.fromkeys(
+            (
+                "frames_received",
+                "samples_published",
+                "batches_published",
+                "frames_published",
+                "publish_errors",
+            ),
+            0,
+        )
+        self._extra_counters: Callable[[], Mapping[str, int]] | None = None
+        self._started_monotonic_s = time.monotonic()
+        self._last_frame_monotonic_s: float | None = None
+        self._health_frames_mark = 0
+        self._health_mark_s = self._started_monotonic_s
+
+    # --- public ---------------------------------------------------------------------------------------
+    def wait_for_subscribers(self, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` s until every IMU key (and the frames key, when published) has a
+        subscriber; whether they all do. For replays that must not lose their first samples."""
+        deadline = time.monotonic() + timeout_s
+        publishers = list(self._imu_publishers.values())
+        if self.publish_frames:
+            publishers.append(self._frames_publisher)
+        return all(p.wait_for_subscribers(max(0.0, deadline - time.monotonic())) for p in publishers)
+
+    def counters(self) -> dict[str, int]:
+        """Every counter the health message carries (monotonic since start)."""
+        published = self._counters["samples_published"] + self._counters["batches_published"]
+        out = {
+            **self.decoder.counts.as_dict(),
+            **self._counters,
+            "published": published,
+            "frames_unencodable": self._batch_counts.frames_unencodable,
+        }
+        if self._extra_counters is not None:
+            out.update(self._extra_counters())
+        return out
+
+    def run(
+        self,
+        source: Iterable[can.Message] | ZenohBus,
+        stop: threading.Event | None = None,
+        max_seconds: float | None = None,
+    ) -> dict[str, int]:
+        """Process `source` until it ends, `stop` is set or `max_seconds` pass; returns the counters.
+
+        The source is read on a thread of its own, so batches and health go out on time even while
+        it blocks. An exception of the source (e.g. CanInputError for a broken log) is raised here
+        after the shutdown (last batch and a STOPPING health published).
+        """
+        stop = stop if stop is not None else threading.Event()
+        reader_stop = threading.Event()
+        publish_frames = self.publish_frames
+        if isinstance(source, ZenohBus):
+            publish_frames = False  # frames that came from Zenoh go back out only as decoded samples
+            self._extra_counters = source.counters
+            frames: Iterable[can.Message] = source.messages(reader_stop)
+        else:
+            frames = source
+        inbox: queue.Queue[object] = queue.Queue(maxsize=INPUT_QUEUE_DEPTH)
+        reader = threading.Thread(
+            target=_read_into, args=(frames, inbox, reader_stop), name=f"{self.service}-reader", daemon=True
+        )
+        deadline_s = None if max_seconds is None else time.monotonic() + max_seconds
+        failure: BaseException | None = None
+        self._publish_health(ServiceHealth.STATUS_STARTING)
+        next_health_s = time.monotonic() + HEALTH_PERIOD_S
+        reader.start()
+        try:
+            while not stop.is_set():
+                now_s = time.monotonic()
+                if deadline_s is not None and now_s >= deadline_s:
+                    break
+                # Wake for whichever comes first: a frame, the open batch's age limit, health, a poll.
+                wake_s = min(now_s + POLL_S, next_health_s)
+                if self._pending.messages:
+                    wake_s = min(wake_s, self._pending.opened_monotonic_s + BATCH_MAX_AGE_S)
+                if deadline_s is not None:
+                    wake_s = min(wake_s, deadline_s)
+                try:
+                    item = inbox.get(timeout=max(0.0, wake_s - now_s))
+                except queue.Empty:
+                    item = None
+                if item is _END:
+                    break
+                if isinstance(item, _ReaderFailed):
+                    failure = item.error
+                    break
+                if isinstance(item, can.Message):
+                    self._handle(item, publish_frames)
+                now_s = time.monotonic()
+                pending = self._pending
+                if pending.messages and now_s - pending.opened_monotonic_s >= BATCH_MAX_AGE_S:
+                    self._flush()
+                if now_s >= next_health_s:
+                    self._publish_health(self._status())
+                    # Stay on the period's grid unless a whole period was missed.
+                    next_health_s = max(next_health_s + HEALTH_PERIOD_S, now_s)
+        finally:
+            reader_stop.set()
+            self._flush()
+            self._publish_health(ServiceHealth.STATUS_STOPPING)
+            reader.join(timeout=READER_JOIN_TIMEOUT_S)
+            if reader.is_alive():
+                _log.warning(
+                    "%s: input reader still blocked after %.1f s", self.service, READER_JOIN_TIMEOUT_S
+                )
+        if failure is not None:
+            raise failure
+        return self.counters()
+
+    def close(self) -> None:
+        """Undeclare the publishers (idempotent; closing the session does it as well)."""
+        for publisher in (*self._imu_publishers.values(), self._frames_publisher, self._health_publisher):
+            publisher.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    # --- internals ------------------------------------------------------------------------------------
+    def _handle(self, message: can.Message, publish_frames: bool) -> None:
+        self._counters["frames_received"] += 1
+        self._last_frame_monotonic_s = time.monotonic()
+        sample = self.decoder.feed(message)
+        if sample is not None:
+            self._publish_sample(sample)
+        if not publish_frames:
+            return
+        pending = self._pending
+        stamp_ns = frame_stamp_ns(message)
+        if pending.messages and (
+            len(pending.messages) >= BATCH_MAX_FRAMES or stamp_ns - pending.first_stamp_ns >= BATCH_PERIOD_NS
+        ):
+            self._flush()
+        if not pending.messages:
+            pending.first_stamp_ns = stamp_ns
+            pending.opened_monotonic_s = time.monotonic()
+        pending.messages.append(message)
+
+    def _publish_sample(self, sample: ImuSample) -> None:
+        mount = self.decoder.imus[sample.source_address]
+        rates = self.decoder.latest_rates.get(sample.source_address)
+        if rates is not None and not 0 <= sample.stamp_ns - rates.stamp_ns <= RATES_MAX_AGE_NS:
+            rates = None
+        try:
+            self._imu_publishers[mount.body].put(orientation_from_sample(sample, mount, rates))
+        except (ValueError, zenoh.ZError) as exc:  # e.g. a frame without a receive time (stamp 0)
+            self._publish_error("orientation", exc)
+            return
+        self._counters["samples_published"] += 1
+
+    def _flush(self) -> None:
+        pending = self._pending
+        if not pending.messages:
+            return
+        batch = batch_from_messages(pending.messages, self.bus, counts=self._batch_counts)
+        pending.messages = []
+        if not batch.frames:
+            return
+        try:
+            self._frames_publisher.put(batch)
+        except (ValueError, zenoh.ZError) as exc:
+            self._publish_error("frame batch", exc)
+            return
+        self._counters["batches_published"] += 1
+        self._counters["frames_published"] += len(batch.frames)
+
+    def _publish_error(self, what: str, exc: Exception) -> None:
+        self._counters["publish_errors"] += 1
+        n = self._counters["publish_errors"]
+        if n == 1 or n % LOG_EVERY_N == 0:
+            _log.warning("%s: cannot publish %s (#%d): %s", self.service, what, n, exc)
+
+    def _status(self) -> int:
+        last_s = self._last_frame_monotonic_s
+        if last_s is None:
+            return ServiceHealth.STATUS_STARTING
+        if time.monotonic() - last_s >= INPUT_STALE_S:
+            return ServiceHealth.STATUS_DEGRADED
+        return ServiceHealth.STATUS_OK
+
+    def _publish_health(self, status: int) -> None:
+        now_s = time.monotonic()
+        frames = self._counters["frames_received"]
+        elapsed_s = now_s - self._health_mark_s
+        metrics: dict[str, float] = {}
+        if elapsed_s > 0.0:
+            metrics["frame_rate_hz"] = (frames - self._health_frames_mark) / elapsed_s
+        self._health_frames_mark, self._health_mark_s = frames, now_s
+        message = ""
+        if status == ServiceHealth.STATUS_DEGRADED:
+            message = f"no CAN frames for {INPUT_STALE_S:.1f} s or more"
+        elif status == ServiceHealth.STATUS_STARTING:
+            message = "waiting for the first CAN frame"
+        health = ServiceHealth(
+            stamp_ns=now_ns(),
+            frame_id=self.service,
+            status=status,  # type: ignore[arg-type]
+            counters=self.counters(),
+            metrics=metrics,
+            message=message,
+            uptime_ns=round((now_s - self._started_monotonic_s) * NS_PER_S),
+            pid=os.getpid(),
+            version=hitchview.__version__,
+        )
+        try:
+            self._health_publisher.put(health)
+        except (ValueError, zenoh.ZError) as exc:
+            self._publish_error("health", exc)
+
+
+def _read_into(frames: Iterable[can.Message], inbox: queue.Queue[object], stop: threading.Event) -> None:
+    """Reader thread: move frames into `inbox` (blocking while it is full) until the input ends or `stop`."""
+    iterator = iter(frames)
+    try:
+        for message in iterator:
+            while not stop.is_set():
+                try:
+                    inbox.put(message, timeout=POLL_S)
+                    break
+                except queue.Full:
+                    continue
+            if stop.is_set():
+                return
+        _put_final(inbox, _END, stop)
+    except Exception as exc:  # handed to the gateway loop, which raises it after shutting down
+        _put_final(inbox, _ReaderFailed(exc), stop)
+    finally:
+        close = getattr(iterator, "close", None)
+        if close is not None:
+            with contextlib.suppress(Exception):
+                close()
+
+
+def _put_final(inbox: queue.Queue[object], item: object, stop: threading.Event) -> None:
+    while not stop.is_set():
+        try:
+            inbox.put(item, timeout=POLL_S)
+            return
+        except queue.Full:
+            continue

@@ -1,0 +1,420 @@
+"""The can-gateway over real Zenoh sockets on 127.0.0.1: local bus, remote bus, garbage, the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import pytest
+import zenoh
+
+from hitchview.can.gateway import SERVICE_NAME, CanGateway, ZenohBus, batch_from_messages
+from hitchview.can.inputs import bus_messages, open_bus
+from hitchview.can.j1939 import (
+    ANGLE_DEG_PER_BIT,
+    NS_PER_S,
+    PGN_ARI,
+    ImuMount,
+    ImuSample,
+    encode_identifier,
+    stamp_ns_from_timestamp,
+    wrap_deg,
+)
+from hitchview.commands import can as can_command
+from hitchview.errors import ConfigError, HitchviewError
+from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
+from hitchview.sim.imu import frames_for_sample
+from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
+from hitchview.transport.testing import free_port, local_router, wait_until
+
+REPO = Path(__file__).resolve().parents[3]
+SIM_VEHICLE = REPO / "deploy/vehicles/sim-tractor-trailer.yaml"
+VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
+BUS = "can0"
+TRACTOR_SA, TRAILER_SA = 0x80, 0x81
+MOUNTS = {TRACTOR_SA: ImuMount("tractor"), TRAILER_SA: ImuMount("trailer")}
+T0_NS = 1_700_000_000_000_000_000
+CYCLE_NS = 50_000_000  # the CPAC's 20 Hz
+VDS2_DELAY_NS = 2_000_000
+N_CYCLES = 10
+WAIT_S = 5.0  # bound on every wait for delivery
+SETTLE_S = 0.3  # quiet time after which "nothing more arrives" is believed
+RAW_RATE_S = 0.02  # probe period while waiting for a route
+ANGLE_PATTERN_CYCLES = 20
+
+
+def _samples(n_cycles: int = N_CYCLES, t0_ns: int = T0_NS) -> list[ImuSample]:
+    out = []
+    for i in range(n_cycles):
+        k = i % ANGLE_PATTERN_CYCLES  # keeps roll / pitch within the J1939 range on long runs
+        for body, sa, sign in (("tractor", TRACTOR_SA, 1.0), ("trailer", TRAILER_SA, -1.0)):
+            roll_deg, pitch_deg, yaw_deg = sign * 0.7 * k, 2.0 - 0.3 * k, wrap_deg(sign * (17.0 * i - 80.0))
+            out.append(ImuSample(t0_ns + i * CYCLE_NS, body, sa, roll_deg, pitch_deg, yaw_deg))
+    return out
+
+
+def _frames(samples: list[ImuSample]) -> list[can.Message]:
+    out: list[can.Message] = []
+    for sample in samples:
+        out.extend(frames_for_sample(sample, vds2_delay_ns=VDS2_DELAY_NS))
+        # A group the gateway ignores, but still forwards as a raw frame.
+        out.append(
+            can.Message(
+                timestamp=(sample.stamp_ns + 1_000) / NS_PER_S,
+                arbitration_id=0x0CF00400 | sample.source_address,
+                data=bytes(8),
+            )
+        )
+    return out
+
+
+def _angle_diff_deg(a: float, b: float) -> float:
+    return (a - b + 180.0) % 360.0 - 180.0
+
+
+def _assert_samples_equal(got: list[ImuOrientation], want: list[ImuSample]) -> None:
+    key = lambda m: (m.stamp_ns, m.frame_id)  # noqa: E731 - arrival order may differ between two keys
+    got_sorted = sorted(got, key=key)
+    want_sorted = sorted(want, key=key)
+    assert [(m.stamp_ns, m.frame_id, m.source_address) for m in got_sorted] == [
+        (s.stamp_ns, s.frame_id, s.source_address) for s in want_sorted
+    ]
+    for m, s in zip(got_sorted, want_sorted, strict=True):
+        assert abs(m.roll_deg - s.roll_deg) <= ANGLE_DEG_PER_BIT
+        assert abs(m.pitch_deg - s.pitch_deg) <= ANGLE_DEG_PER_BIT
+        assert abs(_angle_diff_deg(m.yaw_deg, s.yaw_deg)) <= ANGLE_DEG_PER_BIT
+        assert m.valid_mask & ImuOrientation.VALID_ROLL and m.valid_mask & ImuOrientation.VALID_YAW
+
+
+@dataclass
+class _Stack:
+    """A router, an observer session and a gateway session, all on 127.0.0.1, closed after the test."""
+
+    endpoint: str
+    observer: zenoh.Session
+    gateway_session: zenoh.Session
+    imu: QueueSubscriber[ImuOrientation] = field(init=False)
+    frames: QueueSubscriber[CanFrameBatch] = field(init=False)
+    health: QueueSubscriber[ServiceHealth] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.imu = QueueSubscriber(
+            self.observer, keys.imu_orientation(VEHICLE, "*"), ImuOrientation, depth=1000
+        )
+        self.frames = QueueSubscriber(self.observer, keys.can_frames(VEHICLE, BUS), CanFrameBatch, depth=1000)
+        self.health = QueueSubscriber(
+            self.observer, keys.health(VEHICLE, SERVICE_NAME), ServiceHealth, depth=100
+        )
+
+
+@pytest.fixture
+def stack() -> Iterator[_Stack]:
+    with (
+        local_router() as endpoint,
+        open_session(client_config(endpoint)) as observer,
+        open_session(client_config(endpoint)) as gateway_session,
+    ):
+        yield _Stack(endpoint, observer, gateway_session)
+
+
+class _Running:
+    """gateway.run on a thread; `stop()` ends it and re-raises what it raised."""
+
+    def __init__(self, target: Callable[[], dict[str, int]], stop: threading.Event) -> None:
+        self._stop = stop
+        self.result: dict[str, int] | None = None
+        self.error: BaseException | None = None
+
+        def body() -> None:
+            try:
+                self.result = target()
+            except BaseException as exc:
+                self.error = exc
+
+        self._thread = threading.Thread(target=body, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> dict[str, int]:
+        self._stop.set()
+        self._thread.join(timeout=WAIT_S)
+        assert not self._thread.is_alive(), "gateway did not stop"
+        if self.error is not None:
+            raise self.error
+        assert self.result is not None
+        return self.result
+
+
+def _drain_until(sub: QueueSubscriber, n: int) -> list:
+    out: list = []
+    deadline = time.monotonic() + WAIT_S
+    while len(out) < n and time.monotonic() < deadline:
+        received = sub.get(timeout_s=0.05)
+        if received is not None:
+            out.append(received.msg)
+    return out
+
+
+def _stopping_health(sub: QueueSubscriber[ServiceHealth]) -> ServiceHealth:
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        received = sub.get(timeout_s=0.05)
+        if received is not None and received.msg.status == ServiceHealth.STATUS_STOPPING:
+            return received.msg
+    raise AssertionError("no STOPPING health")
+
+
+# ---- (a) a local python-can bus ------------------------------------------------------------------------
+def test_virtual_bus_to_zenoh(stack: _Stack) -> None:
+    samples = _samples()
+    sent = _frames(samples)
+    channel = f"hitchview-gateway-{uuid.uuid4().hex[:8]}"
+    gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS)
+    assert gateway.wait_for_subscribers(WAIT_S)
+    stop = threading.Event()
+    with (
+        open_bus("virtual", channel) as rx,
+        can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as tx,
+    ):
+        running = _Running(lambda: gateway.run(bus_messages(rx, stop=stop), stop=stop), stop)
+        for message in sent:
+            tx.send(message)
+        got = [m for m in _drain_until(stack.imu, len(samples))]
+        assert wait_until(lambda: gateway.counters()["frames_published"] == len(sent), WAIT_S)
+        counters = running.stop()
+
+    _assert_samples_equal(got, samples)
+    batches = [r.msg for r in stack.frames.drain()]
+    while len(batches) < counters["batches_published"] and (r := stack.frames.get(timeout_s=WAIT_S)):
+        batches.append(r.msg)
+    frames = [f for b in batches for f in b.frames]
+    assert [(f.stamp_ns, f.arbitration_id, f.is_extended_id, f.data) for f in frames] == [
+        (stamp_ns_from_timestamp(m.timestamp), m.arbitration_id, True, bytes(m.data)) for m in sent
+    ]
+    assert all(b.frame_id == BUS and b.stamp_ns == b.frames[0].stamp_ns for b in batches)
+    # Batches follow the frames' own time: one 10 ms window holds the VDS, VDS2 and the other frame.
+    assert all(b.frames[-1].stamp_ns - b.stamp_ns < 10_000_000 for b in batches)
+    assert counters["samples_published"] == len(samples)
+    assert counters["decoded"] == 2 * len(samples) and counters["ignored"] == len(samples)
+    health = _stopping_health(stack.health)
+    assert health.frame_id == SERVICE_NAME
+    for name in ("decoded", "ignored", "rejected", "published"):
+        assert health.counters[name] == counters[name], name
+
+
+def test_rates_from_ari_fill_the_orientation(stack: _Stack) -> None:
+    sample = ImuSample(T0_NS, "tractor", TRACTOR_SA, 1.0, 2.0, 3.0)
+    # ARI before the pair: pitch rate raw 250 deg/s offset -> 0, roll rate +10, yaw rate +5 (J670 z down).
+    raw = [round((v + 250.0) * 128) for v in (0.0, 10.0, 5.0)]
+    ari = can.Message(
+        timestamp=(T0_NS - 5 * VDS2_DELAY_NS) / NS_PER_S,
+        arbitration_id=encode_identifier(PGN_ARI, TRACTOR_SA, priority=3),
+        data=b"".join(r.to_bytes(2, "little") for r in raw) + b"\xff\xff",
+    )
+    gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS, publish_frames=False)
+    assert gateway.wait_for_subscribers(WAIT_S)
+    gateway.run([ari, *frames_for_sample(sample, vds2_delay_ns=VDS2_DELAY_NS)])
+    (got,) = _drain_until(stack.imu, 1)
+    assert (got.rate_x_deg_s, got.rate_y_deg_s, got.rate_z_deg_s) == (10.0, 0.0, -5.0)
+    assert got.valid_mask == 0b111111
+
+
+# ---- (b) a remote bus: CanFrameBatch in over Zenoh ------------------------------------------------------
+def _probe_batch(i: int) -> CanFrameBatch:
+    """A batch with one frame the gateway ignores (a non-IMU group), for waiting on routes."""
+    message = can.Message(timestamp=(T0_NS - NS_PER_S) / NS_PER_S + i * 1e-3, arbitration_id=0x0CF00400)
+    return batch_from_messages([message], BUS)
+
+
+def _until_routed(publisher: Publisher[CanFrameBatch], done: Callable[[], bool]) -> int:
+    """Publish probes until `done()`; returns how many were sent."""
+    sent = 0
+    deadline = time.monotonic() + WAIT_S
+    while not done():
+        assert time.monotonic() < deadline, "route never came up"
+        publisher.put(_probe_batch(sent))
+        sent += 1
+        time.sleep(RAW_RATE_S)
+    return sent
+
+
+@pytest.fixture
+def remote(stack: _Stack) -> Iterator[tuple[ZenohBus, CanGateway, Publisher[CanFrameBatch], _Running]]:
+    """A gateway on a ZenohBus, a publisher of that bus in another session, routes up."""
+    with (
+        open_session(client_config(stack.endpoint)) as publisher_session,
+        ZenohBus(stack.gateway_session, VEHICLE, BUS) as bus,
+        Publisher(publisher_session, keys.can_frames(VEHICLE, BUS), CanFrameBatch) as publisher,
+    ):
+        gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS)  # publish_frames left on
+        assert gateway.wait_for_subscribers(WAIT_S)
+        stop = threading.Event()
+        running = _Running(lambda: gateway.run(bus, stop=stop), stop)
+        _until_routed(publisher, lambda: bus.counters()["batches_received"] > 0 and stack.frames.received > 0)
+        yield bus, gateway, publisher, running
+        running.stop()
+
+
+def test_remote_bus_to_orientations_without_echo(stack: _Stack, remote) -> None:
+    _bus, _gateway, publisher, running = remote
+    samples = _samples()
+    sent = _frames(samples)
+    time.sleep(SETTLE_S)  # let straggling probes arrive before counting
+    frames_before = stack.frames.received
+    batches = [batch_from_messages(sent[i : i + 3], BUS) for i in range(0, len(sent), 3)]
+    for batch in batches:
+        publisher.put(batch)
+    got = _drain_until(stack.imu, len(samples))
+    _assert_samples_equal(got, samples)
+    time.sleep(SETTLE_S)
+    # Only the test's own batches are on the frames key: the gateway did not publish them again.
+    assert stack.frames.received - frames_before == len(batches)
+    counters = running.stop()
+    assert counters["batches_published"] == 0 and counters["frames_published"] == 0
+    assert counters["samples_published"] == len(samples)
+    assert counters["batches_malformed"] == 0
+
+
+# ---- (c) garbage on the frames key ----------------------------------------------------------------------
+def test_garbage_on_the_frames_key_is_counted(stack: _Stack, remote) -> None:
+    bus, _gateway, publisher, running = remote
+    key = keys.can_frames(VEHICLE, BUS)
+    with open_session(client_config(stack.endpoint)) as raw:
+        raw.put(key, b"\xff\x00 this is not a CanFrameBatch \x00\xff")  # no encoding declared
+        raw.put(key, b"\x0a\x03abc", encoding=encoding_for(CanFrameBatch))  # parses, but no stamp
+        raw.put(key, b"{}", encoding="application/json")  # another schema entirely
+        bad_frames = CanFrameBatch(stamp_ns=T0_NS, frame_id=BUS)
+        bad_frames.frames.add(stamp_ns=T0_NS, arbitration_id=1, is_extended_id=True, data=bytes(9))
+        bad_frames.frames.add(
+            stamp_ns=T0_NS, arbitration_id=1, is_extended_id=True, is_remote_frame=True, data=b"x"
+        )
+        publisher.put(bad_frames)
+        assert wait_until(
+            lambda: bus.counters()["batches_malformed"] >= 2 and bus.counters()["frames_malformed"] == 2,
+            WAIT_S,
+        )
+    # Still decoding afterwards.
+    samples = _samples(n_cycles=2)
+    publisher.put(batch_from_messages(_frames(samples), BUS))
+    _assert_samples_equal(_drain_until(stack.imu, len(samples)), samples)
+    counters = running.stop()
+    assert counters["batches_malformed"] >= 2 and counters["frames_malformed"] == 2
+
+
+# ---- (d) the CLI ----------------------------------------------------------------------------------------
+def _run(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="hitchview")
+    can_command.register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def _write_candump(path: Path, messages: list[can.Message]) -> None:
+    lines = [
+        f"({m.timestamp:.6f}) {BUS} {m.arbitration_id:08X}#{bytes(m.data).hex().upper()}\n" for m in messages
+    ]
+    path.write_text("".join(lines))
+
+
+def test_cli_replays_a_log(stack: _Stack, tmp_path: Path) -> None:
+    samples = _samples()
+    log = tmp_path / "imu.log"
+    _write_candump(log, _frames(samples))
+    argv = ["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--log", str(log), "--connect", stack.endpoint]
+    started = time.monotonic()
+    assert _run([*argv, "--max-seconds", "5", "--wait-subscribers", str(WAIT_S)]) == 0
+    assert time.monotonic() - started < WAIT_S + 2.0
+    _assert_samples_equal(_drain_until(stack.imu, len(samples)), samples)
+    assert sum(len(r.msg.frames) for r in stack.frames.drain()) == len(_frames(samples))
+    assert _stopping_health(stack.health).counters["samples_published"] == len(samples)
+
+
+def test_cli_max_seconds_bounds_a_realtime_replay(stack: _Stack, tmp_path: Path) -> None:
+    # 30 s of recording, replayed at its own pace: --max-seconds ends it early.
+    samples = _samples(n_cycles=600)
+    log = tmp_path / "long.log"
+    _write_candump(log, _frames(samples))
+    argv = ["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--log", str(log), "--realtime"]
+    started = time.monotonic()
+    assert _run([*argv, "--connect", stack.endpoint, "--max-seconds", "0.8", "--wait-subscribers", "3"]) == 0
+    assert time.monotonic() - started < 0.8 + 3.0 + 1.0
+    received = [r.msg for r in stack.imu.drain()]
+    assert 0 < len(received) < len(samples)
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--interface", "virtual"], "--channel"),
+        (["--log", "x.log", "--channel", "can0"], "--channel"),
+        (["--zenoh-bus", BUS, "--realtime"], "--realtime"),
+        (["--zenoh-bus", BUS, "--max-seconds", "0"], "--max-seconds"),
+        (["--zenoh-bus", "bad/bus"], "bus"),
+        (["--log", "missing.log"], r"missing\.log"),
+    ],
+)
+def test_cli_argument_errors(extra: list[str], match: str, tmp_path: Path) -> None:
+    extra = [str(tmp_path / a) if a.endswith(".log") else a for a in extra]
+    with pytest.raises(ConfigError if "missing" not in match else HitchviewError, match=match):
+        _run(
+            [
+                "can",
+                "gateway",
+                "--vehicle",
+                str(SIM_VEHICLE),
+                *extra,
+                "--connect",
+                f"tcp/127.0.0.1:{free_port()}",
+            ]
+        )
+
+
+def test_cli_without_router_is_one_line_error() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
+    with pytest.raises(HitchviewError, match="router") as info:
+        _run(["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--zenoh-bus", BUS, "--connect", endpoint])
+    assert "\n" not in str(info.value)
+
+
+def test_cli_reads_a_python_can_interface(stack: _Stack) -> None:
+    channel = f"hitchview-cli-{uuid.uuid4().hex[:8]}"
+    done = threading.Event()
+
+    def send() -> None:
+        # The CLI opens its bus only after connecting: keep sending until it stops.
+        with can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as tx:
+            while not done.is_set():
+                for message in _frames(_samples(n_cycles=1, t0_ns=time.time_ns())):
+                    tx.send(message)
+                done.wait(RAW_RATE_S)
+
+    sender = threading.Thread(target=send, daemon=True)
+    sender.start()
+    try:
+        argv = [
+            "can",
+            "gateway",
+            "--vehicle",
+            str(SIM_VEHICLE),
+            "--interface",
+            "virtual",
+            "--channel",
+            channel,
+        ]
+        argv += ["--bus", BUS, "--connect", stack.endpoint, "--max-seconds", "1.0", "--wait-subscribers", "3"]
+        started = time.monotonic()
+        assert _run(argv) == 0
+        assert time.monotonic() - started < 3.0
+    finally:
+        done.set()
+        sender.join(timeout=WAIT_S)
+    assert len(stack.imu.drain()) > 0
+    batches = stack.frames.drain()
+    assert batches and all(r.msg.frame_id == BUS for r in batches)
+    health = _stopping_health(stack.health)
+    assert health.counters["samples_published"] > 0
