@@ -283,6 +283,8 @@ def run(args: argparse.Namespace) -> int:
             "rms_yaw_deg",
             "max_yaw_deg",
             "rms_yaw_deg_imu_only",
+            # Beyond the keys: the IMU-only error's peak, the figure "grows past 3 degrees" reads.
+            "max_yaw_deg_imu_only",
             "bias_settle_s",
             "decode_frames_per_s",
             "filter_us_per_step",
