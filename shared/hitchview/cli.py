@@ -18,6 +18,7 @@ COMMANDS: tuple[str, ...] = (
     "hitchview.commands.demo",
     "hitchview.commands.router",
     "hitchview.commands.can",
+    "hitchview.commands.sim",
 )
 
 

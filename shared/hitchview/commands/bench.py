@@ -9,6 +9,7 @@ import importlib
 BENCHES: tuple[str, ...] = (
     "hitchview.bev.bench",
     "hitchview.fusion.bench",
+    "hitchview.sim.bench_quality",
 )
 
 

@@ -37,6 +37,8 @@ __all__ = [
     "schema_for_key",
     "schema_name_for_key",
     "tf",
+    "truth_bev_image",
+    "truth_tf",
 ]
 
 ROOT = "hitchview"
@@ -142,6 +144,18 @@ TF = KeySpec(
 )
 HEALTH = KeySpec(f"{_V}/health/{{service}}", "hitchview.v1.ServiceHealth", "1 Hz", _EVERY_SERVICE)
 LOG = KeySpec(f"{_V}/log/{{service}}", "foxglove.Log", "on event", _EVERY_SERVICE)
+TRUTH_TF = KeySpec(
+    f"{_V}/truth/tf",
+    "foxglove.FrameTransforms",
+    "per camera frame",
+    "simulator (ground truth: world->bev->tractor->trailer)",
+)
+TRUTH_BEV_IMAGE = KeySpec(
+    f"{_V}/truth/bev/image",
+    "foxglove.CompressedImage",
+    "per camera frame",
+    "simulator (ground-truth BEV, PNG, alpha = ground mask)",
+)
 
 KEY_SPECS: tuple[KeySpec, ...] = (
     CAMERA_IMAGE,
@@ -155,6 +169,8 @@ KEY_SPECS: tuple[KeySpec, ...] = (
     TF,
     HEALTH,
     LOG,
+    TRUTH_TF,
+    TRUTH_BEV_IMAGE,
 )
 
 
@@ -211,6 +227,16 @@ def health(vehicle: str, service: str) -> str:
 def log(vehicle: str, service: str) -> str:
     """`hitchview/<vehicle>/log/<service>`: foxglove.Log."""
     return LOG.key(vehicle=vehicle, service=service)
+
+
+def truth_tf(vehicle: str) -> str:
+    """`hitchview/<vehicle>/truth/tf`: foxglove.FrameTransforms, the simulator's true poses."""
+    return TRUTH_TF.key(vehicle=vehicle)
+
+
+def truth_bev_image(vehicle: str) -> str:
+    """`hitchview/<vehicle>/truth/bev/image`: foxglove.CompressedImage (PNG, BGRA), frame_id "bev"."""
+    return TRUTH_BEV_IMAGE.key(vehicle=vehicle)
 
 
 def all_keys(vehicle: str = WILDCARD) -> str:

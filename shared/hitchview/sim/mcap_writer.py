@@ -1,0 +1,244 @@
+"""Write a scenario into MCAP with the live system's keys and schemas, so replay plays it through services.
+
+Channels (topic = the Zenoh key, message bytes = hitchview.msgs.encode(msg), schema from mcap_schema,
+log_time = publish_time = the message's stamp):
+- keys.camera_image(vehicle, cam_id): foxglove.CompressedImage, JPEG, frame_id = cam_id;
+- keys.can_frames(vehicle, bus): hitchview.v1.CanFrameBatch, the IMUs' J1939 frames in 10 ms batches;
+- keys.truth_tf(vehicle): foxglove.FrameTransforms world->bev, bev->tractor, tractor->trailer;
+- keys.truth_bev_image(vehicle): foxglove.CompressedImage, PNG with 4 channels (BGR + alpha =
+  ground mask, 255 = ground), frame_id "bev", on the vehicle's BEV grid.
+The vehicle config (YAML text, as rendered: scaled intrinsics when --size changed the images) is an
+attachment `vehicle.yaml`; metadata `hitchview.sim` records the scenario.
+"""
+
+from __future__ import annotations
+
+import heapq
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import can
+import cv2
+import numpy as np
+import yaml
+from google.protobuf.message import Message
+from mcap.writer import Writer
+
+from hitchview.msgs import codec
+from hitchview.sim.scenario import Scenario, SimFrame
+from hitchview.transport import keys
+
+DEFAULT_BUS = "can0"
+CAN_BATCH_NS = 10_000_000  # the can-gateway's 10 ms batches
+JPEG_QUALITY = 90
+# Fast PNG compression: the truth BEV is large and written every frame.
+PNG_COMPRESSION = 1
+PROGRESS_WIDTH = 30
+
+
+def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a rotation matrix, w >= 0 (Shepperd's method)."""
+    m = np.asarray(R, np.float64)
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0.0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        v = [0.0, 0.0, 0.0]
+        v[i] = 0.25 * s
+        v[j] = (m[j, i] + m[i, j]) / s
+        v[k] = (m[k, i] + m[i, k]) / s
+        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / s)
+    q_arr = np.array(q) / np.linalg.norm(q)
+    if q_arr[3] < 0.0:
+        q_arr = -q_arr
+    return float(q_arr[0]), float(q_arr[1]), float(q_arr[2]), float(q_arr[3])
+
+
+def _transform(stamp_ns: int, parent: str, child: str, T: np.ndarray) -> codec.FrameTransform:
+    msg = codec.FrameTransform(parent_frame_id=parent, child_frame_id=child)
+    msg.timestamp.CopyFrom(codec.timestamp_from_ns(stamp_ns))
+    msg.translation.x, msg.translation.y, msg.translation.z = (float(v) for v in T[:3, 3])
+    msg.rotation.x, msg.rotation.y, msg.rotation.z, msg.rotation.w = quaternion_xyzw(T[:3, :3])
+    return msg
+
+
+def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
+    """world->bev, bev->tractor, tractor->trailer (the articulation with the hitch offset) at the frame."""
+    pose = frame.pose
+    T_tractor_from_trailer = np.linalg.inv(pose.T_world_from_tractor) @ pose.T_world_from_trailer
+    msg = codec.FrameTransforms()
+    msg.transforms.extend(
+        [
+            _transform(frame.stamp_ns, "world", "bev", pose.T_world_from_bev),
+            _transform(frame.stamp_ns, "bev", "tractor", pose.T_bev_from("tractor")),
+            _transform(frame.stamp_ns, "tractor", "trailer", T_tractor_from_trailer),
+        ]
+    )
+    return msg
+
+
+def _image_msg(stamp_ns: int, frame_id: str, data: bytes, fmt: str) -> codec.CompressedImage:
+    msg = codec.CompressedImage(frame_id=frame_id, data=data, format=fmt)
+    msg.timestamp.CopyFrom(codec.timestamp_from_ns(stamp_ns))
+    return msg
+
+
+def encode_jpeg(image: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    return buf.tobytes()
+
+
+def encode_truth_png(image: np.ndarray, mask: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", np.dstack([image, mask]), [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
+    assert ok
+    return buf.tobytes()
+
+
+def can_batches(frames: list[can.Message], bus: str, start_ns: int) -> Iterator[codec.CanFrameBatch]:
+    """Frames grouped into the gateway's 10 ms batches (stamp = the oldest frame's), empty ones skipped."""
+    batch: codec.CanFrameBatch | None = None
+    window = None
+    for frame in frames:
+        stamp_ns = round(frame.timestamp * 1e6) * 1000
+        w = (stamp_ns - start_ns) // CAN_BATCH_NS
+        if batch is None or w != window:
+            if batch is not None:
+                yield batch
+            batch = codec.CanFrameBatch(stamp_ns=stamp_ns, frame_id=bus)
+            window = w
+        batch.frames.append(
+            codec.CanFrame(
+                stamp_ns=stamp_ns,
+                arbitration_id=frame.arbitration_id,
+                is_extended_id=frame.is_extended_id,
+                data=bytes(frame.data),
+                dlc=frame.dlc,
+            )
+        )
+    if batch is not None:
+        yield batch
+
+
+def vehicle_yaml(scenario: Scenario) -> str:
+    """The vehicle config as rendered (the cameras' size and intrinsics as in the images)."""
+    data = scenario.vehicle.model_dump(mode="json", exclude_none=True)
+    for cam_data, cam in zip(data["cameras"], scenario.raycaster.cameras, strict=True):
+        cam_data["width"], cam_data["height"] = cam.config.width, cam.config.height
+        cam_data["K"] = [list(row) for row in cam.config.K]
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+class _Channels:
+    def __init__(self, writer: Writer) -> None:
+        self._writer = writer
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+
+    def write(self, topic: str, msg: Message, stamp_ns: int) -> None:
+        if topic not in self._channels:
+            info = codec.mcap_schema(type(msg))
+            if info.name not in self._schemas:
+                self._schemas[info.name] = self._writer.register_schema(info.name, info.encoding, info.data)
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding=codec.MCAP_MESSAGE_ENCODING, schema_id=self._schemas[info.name]
+            )
+        self._writer.add_message(
+            self._channels[topic], log_time=stamp_ns, data=codec.encode(msg), publish_time=stamp_ns
+        )
+
+
+@dataclass(frozen=True)
+class WriteStats:
+    frames: int
+    messages: int
+    seconds: float
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else float("inf")
+
+
+def _progress(done: int, total: int, stream: IO[str]) -> None:
+    filled = PROGRESS_WIDTH * done // max(total, 1)
+    stream.write(f"\r[{'#' * filled}{'.' * (PROGRESS_WIDTH - filled)}] {done}/{total} frames")
+    if done == total:
+        stream.write("\n")
+    stream.flush()
+
+
+def write_mcap(
+    scenario: Scenario,
+    path: str | Path,
+    *,
+    bus: str = DEFAULT_BUS,
+    progress: bool | None = None,
+    on_frame: Callable[[SimFrame], None] | None = None,
+) -> WriteStats:
+    """Render the scenario into `path` (see the module docstring). progress None: only on a tty."""
+    show = sys.stderr.isatty() if progress is None else progress
+    vehicle = scenario.vehicle.name
+    cfg = scenario.config
+    started = time.perf_counter()
+    count = 0
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="", library="hitchview-sim")
+        writer.add_attachment(
+            create_time=cfg.start_stamp_ns,
+            log_time=cfg.start_stamp_ns,
+            name="vehicle.yaml",
+            media_type="application/yaml",
+            data=vehicle_yaml(scenario).encode("utf-8"),
+        )
+        writer.add_metadata(
+            "hitchview.sim",
+            {
+                "world": cfg.world,
+                "manoeuvre": cfg.manoeuvre,
+                "site": cfg.site,
+                "seed": str(cfg.seed),
+                "fps": repr(cfg.fps),
+                "duration_s": repr(cfg.duration_s),
+                "vehicle": vehicle,
+            },
+        )
+        channels = _Channels(writer)
+        can_topic = keys.can_frames(vehicle, bus)
+        # CAN batches interleave with the frames in stamp order.
+        pending = list(can_batches(scenario.can_frames(), bus, cfg.start_stamp_ns))
+        heapq.heapify(pending_keys := [(b.stamp_ns, i) for i, b in enumerate(pending)])
+        total = scenario.frame_count
+        for frame in scenario.frames():
+            while pending_keys and pending_keys[0][0] <= frame.stamp_ns:
+                stamp_ns, i = heapq.heappop(pending_keys)
+                channels.write(can_topic, pending[i], stamp_ns)
+                count += 1
+            for cam_id, image in frame.images.items():
+                msg = _image_msg(frame.stamp_ns, cam_id, encode_jpeg(image), "jpeg")
+                channels.write(keys.camera_image(vehicle, cam_id), msg, frame.stamp_ns)
+                count += 1
+            channels.write(keys.truth_tf(vehicle), truth_transforms(frame), frame.stamp_ns)
+            png = encode_truth_png(frame.truth_bev, frame.truth_mask)
+            channels.write(
+                keys.truth_bev_image(vehicle), _image_msg(frame.stamp_ns, "bev", png, "png"), frame.stamp_ns
+            )
+            count += 2
+            if on_frame is not None:
+                on_frame(frame)
+            if show:
+                _progress(frame.index + 1, total, sys.stderr)
+        while pending_keys:
+            stamp_ns, i = heapq.heappop(pending_keys)
+            channels.write(can_topic, pending[i], stamp_ns)
+            count += 1
+        writer.finish()
+    return WriteStats(scenario.frame_count, count, time.perf_counter() - started)

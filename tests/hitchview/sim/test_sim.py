@@ -1,0 +1,165 @@
+"""The simulator: determinism, ground truth vs the BEV renderer on flat ground, motion, MCAP output, IMUs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from hitchview.bev.renderer import BevRenderer, BevSettings
+from hitchview.can.j1939 import ImuDecoder, ImuMount, wrap_deg
+from hitchview.cli import main
+from hitchview.geometry.rotations import rpy_deg_from_matrix
+from hitchview.msgs import codec
+from hitchview.sim import bench_quality
+from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG
+from hitchview.sim.mcap_writer import encode_jpeg
+from hitchview.sim.motion import PlanarState, pose_on_terrain, start_state, trajectory
+from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
+from hitchview.sim.scenario import Scenario, ScenarioConfig
+from hitchview.sim.worlds import make_world
+from hitchview.testing import SEED_ORIENTATIONS_DEG, load_shipped
+from hitchview.transport import keys
+
+SIM = load_shipped("sim")
+
+
+def test_rendering_is_deterministic() -> None:
+    def render() -> list[bytes]:
+        scenario = Scenario(
+            ScenarioConfig("hill", SIM, "straight", duration_s=0.2, fps=10, size=(96, 96), seed=3)
+        )
+        out = [encode_jpeg(img) for frame in scenario.frames() for img in frame.images.values()]
+        out += [bytes(frame.truth_bev) for frame in scenario.frames()]
+        scenario.close()
+        return out
+
+    assert render() == render()
+
+
+def test_ground_truth_bev_matches_renderer_on_flat_world() -> None:
+    world = make_world("parking", 0)
+    pose = pose_on_terrain(world, SIM, start_state(SIM, world.sites["start"]))
+    assert (
+        np.allclose(pose.T_world_from_tractor[:3, :3], np.eye(3))
+        and abs(pose.T_world_from_tractor[2, 3]) < 1e-9
+    )
+    images = VehicleRaycaster(world, SIM, threads=1).render(pose)
+    truth, mask = ground_truth_bev(world, SIM, pose)
+    renderer = BevRenderer(SIM, BevSettings(gain_compensation=False, draw_vehicle=False))
+    image, valid = bench_quality.render_bev(renderer, images, pose, "tilted")
+    # Near the vehicle the cameras resolve the ground well: compare there, on ground both cover.
+    grid = SIM.bev
+    rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
+    centre_c, centre_r = grid.T_pix_from_world[:2, 2]
+    near = (np.abs(cols - centre_c) * grid.m_per_px < 3.5) & (
+        np.abs(rows - centre_r - 110) * grid.m_per_px < 6.0
+    )
+    both = near & (mask > 0) & (valid > 0)
+    diff = np.abs(bench_quality._grey(image) - bench_quality._grey(truth))[both]
+    # Texture contrast (std of grey) is ~15-30; interpolation of the coarse cameras leaves a few levels.
+    assert diff.size > 10_000
+    assert float(np.median(diff)) < 6.0, float(np.median(diff))
+    errors = bench_quality.mark_errors_cm(
+        image, valid, truth, mask, bench_quality.mark_pixels(world, SIM, pose), grid.m_per_px
+    )
+    found = errors[np.isfinite(errors)]
+    assert found.size >= 20
+    assert float(np.median(found)) < 5.0  # cm: two BEV pixels
+
+
+def test_articulation_sign_and_trailer_kinematics() -> None:
+    world = make_world("parking", 0)
+    start = start_state(SIM, world.sites["start"])
+    pose = pose_on_terrain(world, SIM, PlanarState(0.0, start.x_m, start.y_m, 0.0, math.radians(20.0)))
+    yaw = rpy_deg_from_matrix(pose.R_tractor_from_trailer)[2]
+    assert yaw == pytest.approx(20.0, abs=1e-6)
+    # Trailer turned left about the hitch: its origin (behind the hitch) swings to the right.
+    trailer_in_tractor = np.linalg.inv(pose.T_world_from_tractor) @ pose.T_world_from_trailer
+    assert trailer_in_tractor[1, 3] < -0.5
+    # Driving forward in a left turn, the trailer lags: its articulation becomes negative.
+    traj = trajectory(SIM, "figure8", start, 10.0)
+    assert traj.articulation_rad[-1] < math.radians(-3.0)
+    # Articulate in place reaches +-35 degrees with a fixed hitch.
+    traj = trajectory(SIM, "articulate", start, 12.0)
+    assert math.degrees(traj.articulation_rad.max()) == pytest.approx(35.0, abs=0.1)
+    assert math.degrees(traj.articulation_rad.min()) == pytest.approx(-35.0, abs=0.1)
+    # Reversing, the controller holds the trailer on its target.
+    traj = trajectory(SIM, "reverse_park", start, 12.0)
+    assert math.degrees(traj.articulation_rad[-1]) == pytest.approx(25.0, abs=1.0)
+
+
+def test_body_tilts_follow_the_terrain() -> None:
+    world = make_world("tilted_road", 0)
+    pose = pose_on_terrain(world, SIM, start_state(SIM, world.sites["table_4_2"]))
+    tractor, trailer = SEED_ORIENTATIONS_DEG["table_4_2_tilted_road"]
+    # Within 0.15 deg: at 34 deg articulation a footprint corner of each body reaches the fold.
+    assert pose.tractor_rpy_deg[:2] == pytest.approx(tractor[:2], abs=0.15)
+    assert pose.trailer_rpy_deg[:2] == pytest.approx(trailer[:2], abs=0.15)
+    # On the crest world's 12 degree ramp, heading uphill: nose up (negative pitch), no roll; the
+    # trailer behind on the same slope; the body origins on the ground.
+    crest = make_world("crest", 0)
+    pose = pose_on_terrain(crest, SIM, PlanarState(0.0, 9.0, 0.0, 0.0, 0.0))
+    assert pose.tractor_rpy_deg[:2] == pytest.approx((0.0, -12.0), abs=0.05)
+    assert pose.trailer_rpy_deg[:2] == pytest.approx((0.0, -12.0), abs=0.05)
+    assert pose.T_world_from_tractor[2, 3] == pytest.approx(
+        float(crest.height_m(np.array(9.0), np.array(0.0))), abs=0.01
+    )
+
+
+def test_sim_render_writes_replayable_mcap(tmp_path: Path) -> None:
+    out = tmp_path / "sim.mcap"
+    rc = main(["sim", "render", "parking", "--manoeuvre", "straight", "--duration", "1", "--fps", "4",
+               "--size", "120x120", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    vehicle = SIM.name
+    with out.open("rb") as stream:
+        reader = make_reader(stream)
+        messages = list(reader.iter_messages())
+        attachments = list(reader.iter_attachments())
+    topics = {channel.topic for _, channel, _ in messages}
+    expected = {keys.camera_image(vehicle, cam.id) for cam in SIM.cameras}
+    expected |= {keys.can_frames(vehicle, "can0"), keys.truth_tf(vehicle), keys.truth_bev_image(vehicle)}
+    assert topics == expected
+    decoder = ImuDecoder({imu.source_address: ImuMount.from_rpy_deg(imu.body) for imu in SIM.imus})
+    samples = []
+    for schema, channel, message in messages:
+        assert schema.name == keys.schema_name_for_key(channel.topic)
+        msg = codec.decode(schema.name, message.data)
+        if isinstance(msg, codec.CompressedImage):
+            assert codec.ns_from_timestamp(msg.timestamp) == message.log_time
+        elif isinstance(msg, codec.CanFrameBatch):
+            assert msg.stamp_ns == message.log_time
+            for frame in msg.frames:
+                sample = decoder.feed_raw(frame.stamp_ns / 1e9, frame.arbitration_id, frame.data)
+                if sample is not None:
+                    samples.append(sample)
+    assert attachments[0].name == "vehicle.yaml" and b"sim-tractor-trailer" in attachments[0].data
+    # The J1939 frames decode back to the true (level, straight) poses within noise; yaw = the offset.
+    assert len(samples) >= 2 * 20
+    assert max(abs(s.roll_deg) for s in samples) < 0.05
+    assert max(abs(s.pitch_deg) for s in samples) < 0.05
+    for address in (0x80, 0x81):
+        yaws = [s.yaw_deg for s in samples if s.source_address == address]
+        assert max(abs(wrap_deg(y - yaws[0])) for y in yaws) < 0.5
+
+
+def test_scenario_imu_noise_matches_configuration() -> None:
+    scenario = Scenario(
+        ScenarioConfig("hill", SIM, "still", duration_s=60.0, fps=1.0, site="table_4_3", seed=5)
+    )
+    samples = scenario.imu_samples()
+    truth = {
+        "tractor": scenario.pose_at_ns(scenario.stamp_ns(0)).tractor_rpy_deg,
+        "trailer": scenario.pose_at_ns(scenario.stamp_ns(0)).trailer_rpy_deg,
+    }
+    for body in ("tractor", "trailer"):
+        rolls = np.array([s.roll_deg for s in samples if s.frame_id == body]) - truth[body][0]
+        pitches = np.array([s.pitch_deg for s in samples if s.frame_id == body]) - truth[body][1]
+        assert len(rolls) >= 1190  # 20 Hz for 60 s
+        for residual in (rolls, pitches):
+            assert abs(residual.mean()) < 0.002
+            assert residual.std() == pytest.approx(TABLE_3_1_ROLL_PITCH_SIGMA_DEG, rel=0.15)
