@@ -47,10 +47,12 @@ from hitchview.can.j1939 import ImuSample, wrap_deg
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import (
     is_rotation,
+    matrix_from_rpy,
     matrix_from_rpy_deg,
     relative_rotation,
     rot_z,
     rpy_deg_from_matrix,
+    rpy_from_matrix,
 )
 
 Vector = NDArray[np.float64]
@@ -278,6 +280,18 @@ class _ImuPair:
     R_trailer_world_from_trailer: Matrix
 
 
+def straight_articulation(pair: _ImuPair) -> Matrix:
+    """R_tractor_from_trailer of a vehicle standing straight, as the IMU pair sees its bodies' tilts.
+
+    Straight means the trailer heads where the tractor heads (equal level-plane headings, the ZYX
+    yaws); each body's roll and pitch are gravity-referenced, so the IMUs know them. On ground that
+    tilts differently under the two bodies this is not the identity: its yaw angle is not zero.
+    """
+    roll_rad, pitch_rad, _ = rpy_from_matrix(pair.R_trailer_world_from_trailer)
+    tractor_yaw_rad = rpy_from_matrix(pair.R_world_from_tractor)[2]
+    return pair.R_world_from_tractor.T @ matrix_from_rpy(roll_rad, pitch_rad, tractor_yaw_rad)
+
+
 @dataclass(slots=True)
 class _Event:
     """One measurement event of the history, with the filter's posterior after it.
@@ -440,7 +454,7 @@ class ArticulationFilter:
         if self._first_pair is None:
             self._first_pair = pair
         if not cfg.init_yaw_from_visual:
-            self._initialise(pair, np.eye(3), cfg.straight_start_yaw_sigma_deg)
+            self._initialise(pair, straight_articulation(pair), cfg.straight_start_yaw_sigma_deg)
             return self.output(pair.stamp_ns)
         self._pending_pairs.append(pair)
         horizon_ns = pair.stamp_ns - round(cfg.history_length_s * NS_PER_S)
@@ -450,7 +464,7 @@ class ArticulationFilter:
             return None
         # No confident visual estimate in time: assume the vehicle started straight.
         first = self._first_pair
-        self._initialise(first, np.eye(3), cfg.straight_start_yaw_sigma_deg)
+        self._initialise(first, straight_articulation(first), cfg.straight_start_yaw_sigma_deg)
         self._replay_pending(after_ns=first.stamp_ns)
         return self.output(pair.stamp_ns)
 

@@ -257,7 +257,9 @@ def test_startup_straight_vs_visual_initialisation() -> None:
     straight = ArticulationFilter()
     out = _feed_pair(straight, T0_NS, R_world_from_tractor, R_rel, reference_yaw_deg)
     assert out is not None and out.status in ("ok", "degraded")
-    assert abs(out.yaw_rel_deg) < 1e-9  # assumed straight: the articulation went into the bias
+    # Assumed straight: the trailer heads where the tractor heads; the articulation went into the bias.
+    expected = _straight(R_world_from_tractor, R_world_from_tractor @ R_rel)
+    assert out.yaw_rel_deg == pytest.approx(rpy_deg_from_matrix(expected)[2], abs=1e-6)
     assert out.yaw_bias_deg == pytest.approx(reference_yaw_deg + 25.0, abs=0.1)
 
     visual = ArticulationFilter(FusionConfig(init_yaw_from_visual=True))
@@ -272,6 +274,27 @@ def test_startup_straight_vs_visual_initialisation() -> None:
         0.2, abs=0.01
     )
     assert out.stamp_ns == T0_NS + DT_NS  # the buffered later pair was replayed
+
+
+def _straight(R_world_from_tractor: np.ndarray, R_world_from_trailer: np.ndarray) -> np.ndarray:
+    """R_tractor_from_trailer with the trailer turned to the tractor's heading, its tilts kept."""
+    roll, pitch, _ = rpy_deg_from_matrix(R_world_from_trailer)
+    tractor_yaw = rpy_deg_from_matrix(R_world_from_tractor)[2]
+    return R_world_from_tractor.T @ matrix_from_rpy_deg(roll, pitch, tractor_yaw)
+
+
+def test_straight_start_on_differently_tilted_ground_is_exact() -> None:
+    """A straight vehicle whose bodies stand on different slopes: the relative rotation is not the
+    identity (its yaw angle is not zero), and a straight start must reproduce it, not zero it."""
+    R_world_from_tractor = matrix_from_rpy_deg(13.0, -6.0, 40.0)
+    R_world_from_trailer = matrix_from_rpy_deg(-2.0, 12.0, 40.0)  # same heading: straight
+    R_rel = R_world_from_tractor.T @ R_world_from_trailer
+    assert abs(rpy_deg_from_matrix(R_rel)[2]) > 2.0  # the Euler yaw of a straight vehicle
+    fusion = ArticulationFilter()
+    out = _feed_pair(fusion, T0_NS, R_world_from_tractor, R_rel, trailer_reference_yaw_deg=75.0)
+    assert out is not None
+    error_deg = math.degrees(angle_between(out.R_tractor_from_trailer, R_rel))
+    assert error_deg < 0.01
 
 
 def test_visual_initialisation_falls_back_to_straight() -> None:
