@@ -30,11 +30,10 @@ from hitchview.commands import can as can_command
 from hitchview.errors import ConfigError, HitchviewError
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.sim.imu import frames_for_sample
+from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
 from hitchview.transport.testing import free_port, local_router, wait_until
 
-REPO = Path(__file__).resolve().parents[3]
-SIM_VEHICLE = REPO / "deploy/vehicles/sim-tractor-trailer.yaml"
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 BUS = "can0"
 TRACTOR_SA, TRAILER_SA = 0x80, 0x81

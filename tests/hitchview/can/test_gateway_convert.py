@@ -36,9 +36,8 @@ from hitchview.errors import CanInputError, ConfigError, HitchviewError
 from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix
 from hitchview.msgs import CanFrame, CanFrameBatch, ImuOrientation, decode, encode
 from hitchview.sim.imu import frames_for_sample
+from hitchview.testing import SIM_VEHICLE
 
-REPO = Path(__file__).resolve().parents[3]
-SIM_VEHICLE = REPO / "deploy/vehicles/sim-tractor-trailer.yaml"
 BUS = "can0"
 T0_NS = 1_700_000_000_123_456_789  # deliberately not on whole microseconds
 # Angles through a mounting rotation: 1/128-degree quantization of each J1939 angle, mixed by R.

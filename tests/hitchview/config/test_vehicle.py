@@ -15,10 +15,9 @@ import yaml
 from hitchview.config.vehicle import MAX_BEV_SIDE_PX, load_vehicle, vehicle_to_json
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import rot_x, rot_z
+from hitchview.testing import SIM_VEHICLE, WHEEL_LOADER
 
-REPO = Path(__file__).resolve().parents[3]
-SIM = REPO / "deploy/vehicles/sim-tractor-trailer.yaml"
-LOADER = REPO / "deploy/vehicles/wheel-loader.yaml"
+SIM, LOADER = SIM_VEHICLE, WHEEL_LOADER
 
 # The seed's appendix in its own axes (x right, y forward, z up): position, yaw psi, tilt alpha.
 SEED_SIM = {
