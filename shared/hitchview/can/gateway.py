@@ -30,8 +30,6 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from types import TracebackType
-from typing import Self
 
 import can
 import numpy as np
@@ -48,6 +46,7 @@ from hitchview.can.j1939 import (
     frame_stamp_ns,
     imu_mounts,
 )
+from hitchview.closing import Closeable
 from hitchview.msgs import CanFrame, CanFrameBatch, ImuOrientation, ServiceHealth, now_ns
 from hitchview.msgs.codec import CAN_EXTENDED_ID_MAX, CAN_FD_MAX_DATA_LEN, CAN_STANDARD_ID_MAX
 from hitchview.transport import Publisher, QueueSubscriber, keys
@@ -257,7 +256,7 @@ def orientation_from_sample(
 
 
 # ==== A remote bus ======================================================================================
-class ZenohBus:
+class ZenohBus(Closeable):
     """A remote bus: the `CanFrameBatch`es on `hitchview/<vehicle>/can/<bus>/frames`, as frames.
 
     Malformed payloads are dropped and counted by the subscriber (`batches_malformed`), invalid frames
@@ -303,14 +302,6 @@ class ZenohBus:
     def close(self) -> None:
         self._subscriber.close()
 
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
-
 
 # ==== The gateway =======================================================================================
 _END = object()  # the reader's "input exhausted"
@@ -328,7 +319,7 @@ class _PendingBatch:
     opened_monotonic_s: float = 0.0
 
 
-class CanGateway:
+class CanGateway(Closeable):
     """Decodes and republishes one bus (see the module docstring for keys and policies).
 
     session: an open zenoh session (the caller closes it). vehicle: the vehicle name of the keys.
@@ -482,14 +473,6 @@ class CanGateway:
         """Undeclare the publishers (idempotent; closing the session does it as well)."""
         for publisher in (*self._imu_publishers.values(), self._frames_publisher, self._health_publisher):
             publisher.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
     # --- internals ------------------------------------------------------------------------------------
     def _handle(self, message: can.Message, publish_frames: bool) -> None:

@@ -14,12 +14,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Generic, Self, TypeVar
+from typing import Generic, TypeVar
 
 import zenoh
 from google.protobuf.message import Message
 
+from hitchview.closing import Closeable
 from hitchview.errors import DecodeError
 from hitchview.msgs import codec
 from hitchview.transport import keys
@@ -71,7 +71,7 @@ def _check_key_schema(key: str, schema: type[Message]) -> None:
         raise ValueError(f"key {key!r} carries {expected}, not {actual} (one schema per key)")
 
 
-class _Declared:
+class _Declared(Closeable):
     """A zenoh publisher or subscriber held by one of ours: closed once, usable as a context manager."""
 
     _closed: bool = False
@@ -84,14 +84,6 @@ class _Declared:
         if not self._closed:
             self._closed = True
             self._undeclare()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 class Publisher(_Declared, Generic[M]):
