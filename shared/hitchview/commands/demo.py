@@ -21,11 +21,14 @@ from hitchview.bev.poses import BodyPoses
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, imu_mounts
 from hitchview.config.vehicle import load_vehicle
+from hitchview.errors import ConfigError
 from hitchview.fusion.filter import ArticulationFilter
 from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix, rpy_from_matrix
 from hitchview.sim.bench_quality import mark_pixels, score
 from hitchview.sim.mcap_writer import write_mcap
+from hitchview.sim.motion import MANOEUVRES
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame
+from hitchview.sim.worlds import WORLD_NAMES
 from hitchview.testing import SIM_VEHICLE
 
 # A banked, climbing road: both bodies tilt, so the tilted planes matter, and the ground stays
@@ -43,8 +46,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="simulate a drive and run it through decoding, fusion and the BEV, scored against truth"
     )
     parser.add_argument("--out", default="out/demo", help="folder for the MCAP, BEV images and summary")
-    parser.add_argument("--world", default=DEMO_WORLD, help="simulated world")
-    parser.add_argument("--manoeuvre", default=DEMO_MANOEUVRE, help="scripted manoeuvre")
+    parser.add_argument("--world", choices=WORLD_NAMES, default=DEMO_WORLD, help="simulated world")
+    parser.add_argument("--manoeuvre", choices=MANOEUVRES, default=DEMO_MANOEUVRE, help="scripted manoeuvre")
     parser.add_argument("--duration", type=float, default=DEMO_DURATION_S, help="seconds of driving")
     parser.add_argument("--fps", type=float, default=DEMO_FPS, help="camera frames per second")
     parser.set_defaults(func=run)
@@ -107,6 +110,8 @@ class _Pipeline:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.duration > 0.0 or not args.fps > 0.0:
+        raise ConfigError("--duration and --fps: expected positive numbers")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     vehicle = load_vehicle(SIM_VEHICLE)
@@ -125,8 +130,10 @@ def run(args: argparse.Namespace) -> int:
         f"demo: {vehicle.name} on {args.world}, {args.manoeuvre}, {args.duration:g} s at {args.fps:g} fps "
         f"({scenario.frame_count} frames x {len(vehicle.cameras)} cameras) -> {mcap_path}"
     )
-    stats = write_mcap(scenario, mcap_path, on_frame=pipeline.on_frame)
-    scenario.close()
+    try:
+        stats = write_mcap(scenario, mcap_path, on_frame=pipeline.on_frame)
+    finally:
+        scenario.close()
     rows = pipeline.rows
     summary = {
         "mcap": str(mcap_path),
