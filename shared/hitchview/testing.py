@@ -20,17 +20,14 @@ from hitchview.geometry.camera import make_camera
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.geometry.transforms import make_transform
 
+# Re-exported: the tests' reference poses.
+from hitchview.seed import SEED_ORIENTATIONS_DEG as SEED_ORIENTATIONS_DEG
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 VEHICLES_DIR = REPO_ROOT / "deploy" / "vehicles"
 SIM_VEHICLE = VEHICLES_DIR / "sim-tractor-trailer.yaml"
 WHEEL_LOADER = VEHICLES_DIR / "wheel-loader.yaml"
 
-# The seed's Tables 4.1-4.3: world roll, pitch, yaw (deg) of tractor and trailer.
-SEED_ORIENTATIONS_DEG: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
-    "table_4_1_flat": ((-0.001227, 0.001932, 0.0), (-1.267520, 0.013200, -30.264430)),
-    "table_4_2_tilted_road": ((6.1245, 4.5596, 0.0), (5.5999, -0.2071, 33.8491)),
-    "table_4_3_hill": ((10.986900, -2.426951, 0.0), (8.842300, -5.557131, 14.719390)),
-}
 
 BACKGROUND_GREY = 70
 MARKER_GREY = 235

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitchview.geometry.rotations import matrix_from_rpy_deg
-from hitchview.testing import SEED_ORIENTATIONS_DEG
+from hitchview.seed import SEED_ORIENTATIONS_DEG
 
 FloatArray = NDArray[np.float64]
 HeightFn = Callable[[FloatArray, FloatArray], FloatArray]

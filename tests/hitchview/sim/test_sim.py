@@ -14,6 +14,7 @@ from hitchview.can.j1939 import ImuDecoder, ImuMount, wrap_deg
 from hitchview.cli import main
 from hitchview.geometry.rotations import rpy_deg_from_matrix
 from hitchview.msgs import codec
+from hitchview.seed import SEED_ORIENTATIONS_DEG
 from hitchview.sim import bench_quality
 from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG
 from hitchview.sim.mcap_writer import encode_jpeg
@@ -21,7 +22,7 @@ from hitchview.sim.motion import PlanarState, pose_on_terrain, start_state, traj
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import make_world
-from hitchview.testing import SEED_ORIENTATIONS_DEG, load_shipped
+from hitchview.testing import load_shipped
 from hitchview.transport import keys
 
 SIM = load_shipped("sim")
