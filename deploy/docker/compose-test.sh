@@ -6,7 +6,10 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 COMPOSE_VERSION="${COMPOSE_VERSION:-v5.6.0}"
-PLUGIN="$HOME/.docker/cli-plugins/docker-compose"
+# A system-wide plugin folder the docker CLI searches, so it does not depend on $HOME.
+PLUGIN="${COMPOSE_PLUGIN:-/usr/local/lib/docker/cli-plugins/docker-compose}"
+: "${HOME:=/root}"
+export HOME
 # A port of its own, so that a router of a developer's stack on 7447 is left alone.
 export HITCHVIEW_ROUTER="${HITCHVIEW_ROUTER:-tcp/127.0.0.1:17447}"
 DOCKERD_WAIT_S=60
