@@ -268,6 +268,9 @@ def _all_corners(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
 PLANE_TABLE_SEARCH_STEP_M = 0.25
 # Margin (m) kept around what the coarse search found, so the table's edge never cuts a view.
 PLANE_TABLE_MARGIN_M = 0.5
+# Plane-table value where the camera does not see: so far outside the image that a bilinear mix
+# with even the smallest weight OpenCV's fixed-point interpolation uses (1/1024) stays outside.
+SENTINEL_PX = -1.0e7
 
 
 @dataclass(frozen=True)
@@ -275,20 +278,19 @@ class PlaneTable:
     """A camera's fixed view of its own body's ground plane (z_body = 0).
 
     A camera is rigid on its body, so where it sees each point of that plane never changes; per
-    frame only the (affine) map from BEV pixels to plane points does. So a frame remaps the image
-    once onto the plane with fixed-point maps made once, and warps that affinely into the BEV,
-    both fast OpenCV paths, instead of recomputing a table.
+    frame only the (affine) map from BEV pixels to plane points does. So a frame warps this table
+    affinely into the BEV (a fast OpenCV path) and remaps the image once through the result,
+    instead of projecting through the lens again.
 
-    map1, map2: cv2.convertMaps form (CV_16SC2, CV_16UC1) of the plane grid's table (h, w);
-    valid: (h, w) uint8 255 where the camera sees, shrunk by a pixel so that the black outside
-    never bleeds into the warp's interpolation; T_pix_from_body: 3x3 body (x, y, 1) metres ->
-    plane-grid (column, row, 1), laid out as the BEV (up = +x, right = -y).
+    map_px: (h, w, 2) float32 image (u, v) of each plane-grid pixel, SENTINEL_PX where the camera
+    does not see (outside the image or the field of view), so that any interpolation touching such
+    a pixel lands outside the image and is invalid; T_pix_from_body: 3x3 body (x, y, 1) metres ->
+    plane-grid (column, row, 1), laid out as the BEV (up = +x, right = -y); image_size: (w, h).
     """
 
-    map1: NDArray[np.int16]
-    map2: NDArray[np.uint16]
-    valid: NDArray[np.uint8]
+    map_px: NDArray[np.float32]
     T_pix_from_body: NDArray[np.float64]
+    image_size: tuple[int, int]
 
     def affine_from_bev_pixels(
         self,
@@ -316,47 +318,53 @@ class PlaneTable:
         strips: list[tuple[slice, slice]],
         out: NDArray[np.uint8],
         valid: NDArray[np.uint8],
+        map_step_px: int = 1,
     ) -> None:
         """The camera's BEV pixels over `strips` (roi-local) into out (roi, 3) and valid (roi).
 
-        The image is remapped onto the plane grid only under the strips (carried there by the
-        affine map); then each BEV strip is warped from the plane grid.
+        Per strip the table, warped affinely, gives the strip's own remap table, which decides
+        validity and samples the raw image. With map_step_px > 1 the warp samples every
+        map_step_px-th pixel (one node beyond each edge, as compute_lut places them) and
+        cv2.resize interpolates the rest: the table is smooth, and a resize costs a fraction of
+        a warp. `out` is left undefined where `valid` is 0.
         """
-        h, w = self.valid.shape
-        offset = np.array([roi.col0, roi.row0], float)
-        quads = [
-            offset
-            + np.array([[c.start, r.start], [c.stop, r.start], [c.stop, r.stop], [c.start, r.stop]], float)
-            for r, c in strips
-        ]
-        tiles = polygon_strips(
-            [q @ A_plane_from_bev_px[:, :2].T + A_plane_from_bev_px[:, 2] for q in quads], w, h
-        )
-        out[:] = 0
+        w, h = self.image_size
+        low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
+        high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        step = map_step_px
         valid[:] = 0
-        if tiles is None:
-            return
-        window, plane_strips = tiles
-        image_on_plane = np.zeros((window.height, window.width, 3), np.uint8)
-        valid_on_plane = np.zeros((window.height, window.width), np.uint8)
-        for rows, cols in plane_strips:
-            grid_rows = slice(window.row0 + rows.start, window.row0 + rows.stop)
-            grid_cols = slice(window.col0 + cols.start, window.col0 + cols.stop)
-            cv2.remap(
-                image,
-                self.map1[grid_rows, grid_cols],
-                self.map2[grid_rows, grid_cols],
-                cv2.INTER_LINEAR,
-                dst=image_on_plane[rows, cols],
-            )
-            valid_on_plane[rows, cols] = self.valid[grid_rows, grid_cols]
         for rows, cols in strips:
+            n_cols, n_rows = cols.stop - cols.start, rows.stop - rows.start
             A = A_plane_from_bev_px.copy()
-            A[:, 2] += A[:, :2] @ (roi.col0 + cols.start, roi.row0 + rows.start) - (window.col0, window.row0)
-            size = (cols.stop - cols.start, rows.stop - rows.start)
-            inverse = cv2.WARP_INVERSE_MAP
-            cv2.warpAffine(image_on_plane, A, size, dst=out[rows, cols], flags=cv2.INTER_LINEAR | inverse)
-            cv2.warpAffine(valid_on_plane, A, size, dst=valid[rows, cols], flags=cv2.INTER_NEAREST | inverse)
+            if step == 1:
+                A[:, 2] += A[:, :2] @ (roi.col0 + cols.start, roi.row0 + rows.start)
+                size = (n_cols, n_rows)
+            else:
+                # Node k sits at strip pixel (k - 1 + 0.5) * step - 0.5, where cv2.resize by `step`
+                # puts sample k; fine pixel p of the resized table is strip pixel p - step.
+                first = (k0 := 0.5 * step - 0.5 - step)
+                A[:, 2] += A[:, :2] @ (roi.col0 + cols.start + first, roi.row0 + rows.start + k0)
+                A[:, :2] *= step
+                size = (-(-n_cols // step) + 2, -(-n_rows // step) + 2)
+            map_px = cv2.warpAffine(
+                self.map_px,
+                A,
+                size,
+                flags=flags,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=(SENTINEL_PX, SENTINEL_PX),
+            )
+            if step > 1:
+                fine = cv2.resize(map_px, (size[0] * step, size[1] * step), interpolation=cv2.INTER_LINEAR)
+                map_px = fine[step : step + n_rows, step : step + n_cols]
+            cv2.inRange(map_px, low, high, dst=valid[rows, cols])
+            # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
+            map1, map2 = cv2.convertMaps(map_px, None, cv2.CV_16SC2)
+            # Replicated edges: samples up to the validity margin outside the image see no black.
+            cv2.remap(
+                image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_REPLICATE
+            )
 
 
 def compute_plane_table(
@@ -400,9 +408,8 @@ def compute_plane_table(
         step_px,
         tolerance_px,
     )
-    map1, map2 = cv2.convertMaps(lut.map_px, None, cv2.CV_16SC2)
-    valid = cv2.erode(lut.valid(), np.ones((3, 3), np.uint8))
-    return PlaneTable(map1, map2, valid, table.T_pix_from_world)
+    map_px = np.where(lut.valid()[..., None] > 0, lut.map_px, np.float32(SENTINEL_PX)).astype(np.float32)
+    return PlaneTable(map_px, table.T_pix_from_world, (camera.width, camera.height))
 
 
 def _grid(forward_m: tuple[float, float], left_m: tuple[float, float], m_per_px: float) -> BevGridConfig:

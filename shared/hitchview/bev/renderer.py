@@ -9,8 +9,10 @@ the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -28,10 +30,13 @@ from hitchview.bev.lut import (
 )
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
+from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import transform_points
+
+_T = TypeVar("_T")
 
 # Label of blend-zone pixels in the region label image (cameras are 1..N).
 BAND_LABEL = 255
@@ -50,6 +55,9 @@ GAIN_LIMITS = (0.5, 2.0)
 GAIN_MIN_OVERLAP_PX = 50
 # Gains are measured on every n-th blend-zone pixel: means over thousands of pixels need no more.
 GAIN_SAMPLE_STRIDE = 4
+# Feather weights are fixed-point with this many fractional bits: 8-bit colour x weight fits uint16.
+WEIGHT_BITS = 8
+WEIGHT_ONE = 1 << WEIGHT_BITS
 
 
 @dataclass(frozen=True)
@@ -67,6 +75,13 @@ class BevSettings:
     gain_compensation: bool = True
     gain_smoothing: float = 0.3
     draw_vehicle: bool = True
+    # Plane tables are this many times coarser than the BEV: they are smooth and sampled
+    # bilinearly, and a frame streams a quarter of the memory through the cache.
+    plane_table_scale: int = 2
+    # Per frame, a camera's remap table is warped on every n-th BEV pixel and interpolated between.
+    map_step_px: int = 2
+    # Cameras are warped in parallel: OpenCV's own threads gain little on strips this small.
+    worker_threads: int = 2
 
     def __post_init__(self) -> None:
         if self.plane_mode not in PLANE_MODES:
@@ -77,6 +92,12 @@ class BevSettings:
             raise ValueError("lut_step_px: expected >= 1")
         if not self.lut_tolerance_px > 0.0:
             raise ValueError("lut_tolerance_px: expected > 0")
+        if self.plane_table_scale < 1:
+            raise ValueError("plane_table_scale: expected >= 1")
+        if self.map_step_px < 1:
+            raise ValueError("map_step_px: expected >= 1")
+        if self.worker_threads < 1:
+            raise ValueError("worker_threads: expected >= 1")
         if not 0.0 < self.gain_smoothing <= 1.0:
             raise ValueError("gain_smoothing: expected a weight in (0, 1] for the newest gains")
 
@@ -115,24 +136,36 @@ class _CameraState:
 
 @dataclass(frozen=True)
 class _Band:
+    """A blend zone's n pixels and the left camera's feather weight, in 1/WEIGHT_ONE steps (uint16)."""
+
     seam: Seam
     rows: NDArray[np.intp]
     cols: NDArray[np.intp]
-    weight_left: NDArray[np.float32]
+    weight_left: NDArray[np.uint16]
+
+
+@dataclass(frozen=True)
+class _Warped:
+    """A camera's part of the BEV: image (roi, 3) and valid (roi) over `strips` (roi-local)."""
+
+    roi: Roi
+    strips: list[tuple[slice, slice]]
+    image: NDArray[np.uint8]
+    valid: NDArray[np.uint8]
 
 
 @dataclass(frozen=True)
 class _BandSamples:
-    """Both cameras' colours (n, 3) and validity (n,) 0/1, float32, at a band's n pixels."""
+    """Both cameras' colours (n, 3) uint8 and validity (n,) bool at a band's n pixels."""
 
-    left: NDArray[np.float32]
-    right: NDArray[np.float32]
-    valid_left: NDArray[np.float32]
-    valid_right: NDArray[np.float32]
+    left: NDArray[np.uint8]
+    right: NDArray[np.uint8]
+    valid_left: NDArray[np.bool_]
+    valid_right: NDArray[np.bool_]
 
 
-class BevRenderer:
-    """Renders BEV frames for one vehicle; keeps per-camera tables and gains between frames."""
+class BevRenderer(Closeable):
+    """Renders BEV frames for one vehicle; keeps per-camera tables, gains and worker threads."""
 
     def __init__(self, vehicle: VehicleConfig, settings: BevSettings | None = None) -> None:
         self.vehicle = vehicle
@@ -148,6 +181,7 @@ class BevRenderer:
         ]
         self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
         self._gains = np.ones((len(self._cameras), 3))
+        self._pool: ThreadPoolExecutor | None = None
         self._ring = self._ring_order()
         # A body's plane table must reach every BEV pixel whatever the articulation: the grid's
         # farthest corner from the tractor origin, plus the trailer origin's farthest offset.
@@ -179,8 +213,8 @@ class BevRenderer:
                 state.config.T_body_from_camera,
                 state.config.body,
                 self._table_reach_m,
-                self.grid.m_per_px,
-                self.settings.lut_step_px,
+                self.grid.m_per_px * self.settings.plane_table_scale,
+                max(self.settings.lut_step_px // self.settings.plane_table_scale, 1),
                 self.settings.lut_tolerance_px,
             )
         return state.plane_table
@@ -217,6 +251,56 @@ class BevRenderer:
         assert state.lut is not None
         return state.lut
 
+    def _warp_camera(
+        self,
+        index: int,
+        image: NDArray[np.uint8],
+        polys_px: list[NDArray[np.float64]],
+        T_bev_from_camera: NDArray[np.float64],
+        planes: Mapping[str, GroundPlane],
+        poses: BodyPoses,
+    ) -> _Warped | None:
+        """The camera's image over the strips covering its polygons (its region and blend zones)."""
+        state = self._cameras[index]
+        tiles = polygon_strips(polys_px, self.grid.width, self.grid.height)
+        if tiles is None:
+            return None
+        roi, strips = tiles
+        out = np.empty((roi.height, roi.width, 3), np.uint8)
+        valid = np.zeros((roi.height, roi.width), np.uint8)
+        plane = planes[state.config.body]
+        if plane.body == state.config.body:
+            # On its own body's plane a camera's view is fixed: its table only moves affinely.
+            table = self._plane_table(index)
+            A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
+            table.render_into(image, A, roi, strips, out, valid, self.settings.map_step_px)
+            return _Warped(roi, strips, out, valid)
+        lut = self._lut_for(index, T_bev_from_camera, plane, roi)
+        rs, cs = lut.roi.sub(roi)
+        image_size = (state.model.width, state.model.height)
+        for rows, cols in strips:
+            map_px = lut.map_px[rs, cs][rows, cols]
+            cv2.remap(
+                image, map_px, None, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_CONSTANT
+            )
+            table_validity(
+                map_px, lut.angle_rad[rs, cs][rows, cols], lut.max_angle_rad, image_size, valid[rows, cols]
+            )
+        return _Warped(roi, strips, out, valid)
+
+    def _map(self, fn: Callable[[int], _T], items: list[int]) -> list[_T]:
+        """fn over items on the worker threads (in order), or here with a single worker."""
+        if self.settings.worker_threads == 1 or len(items) < 2:
+            return [fn(i) for i in items]
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.settings.worker_threads, thread_name_prefix="bev")
+        return list(self._pool.map(fn, items))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
     def _band(self, seam: Seam, poly_px: NDArray[np.float64]) -> _Band | None:
         """The blend zone's pixels and the left camera's feather weight on each."""
         rows, cols = _convex_polygon_pixels(poly_px, self.grid.width, self.grid.height)
@@ -225,8 +309,8 @@ class BevRenderer:
         x, y = bev_xy_of_pixels(self.T_world_from_pix, cols, rows)
         n = seam.normal_xy
         d = n[0] * (x - seam.start_xy[0]) + n[1] * (y - seam.start_xy[1])
-        weight_left = np.clip(0.5 + d / self.settings.blend_width_m, 0.0, 1.0).astype(np.float32)
-        return _Band(seam, rows, cols, weight_left)
+        weight_left = np.clip(0.5 + d / self.settings.blend_width_m, 0.0, 1.0)
+        return _Band(seam, rows, cols, np.round(weight_left * WEIGHT_ONE).astype(np.uint16))
 
     # -- rendering ------------------------------------------------------------------------------------
 
@@ -266,70 +350,49 @@ class BevRenderer:
             if band is not None:
                 labels[band.rows, band.cols] = BAND_LABEL
 
-        missing: list[str] = []
-        warped: dict[int, tuple[Roi, NDArray[np.uint8], NDArray[np.uint8]]] = {}
-        for i, state in enumerate(self._cameras):
-            image = images.get(state.config.id)
-            if image is None or image.shape[:2] != (state.model.height, state.model.width):
-                missing.append(state.config.id)
-                continue
+        missing = [
+            s.config.id
+            for s in self._cameras
+            if (image := images.get(s.config.id)) is None
+            or image.shape[:2] != (s.model.height, s.model.width)
+        ]
+        present = [i for i, s in enumerate(self._cameras) if s.config.id not in missing]
+
+        def warp(i: int) -> _Warped | None:
             polys = [region_px[i]] + [
                 poly
                 for seam, poly in zip(seams, band_px, strict=True)
                 if poly is not None and i in (seam.left_index, seam.right_index)
             ]
-            tiles = polygon_strips(polys, self.grid.width, self.grid.height)
-            if tiles is None:
-                continue
-            roi, strips = tiles
-            out = np.empty((roi.height, roi.width, 3), np.uint8)
-            valid = np.zeros((roi.height, roi.width), np.uint8)
-            plane = planes[state.config.body]
-            if plane.body == state.config.body:
-                # On its own body's plane a camera's view is fixed: remap once, warp affinely.
-                table = self._plane_table(i)
-                A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
-                table.render_into(image, A, roi, strips, out, valid)
-            else:
-                lut = self._lut_for(i, T_cams[i], plane, roi)
-                rs, cs = lut.roi.sub(roi)
-                image_size = (state.model.width, state.model.height)
-                for rows, cols in strips:
-                    map_px = lut.map_px[rs, cs][rows, cols]
-                    cv2.remap(
-                        image,
-                        map_px,
-                        None,
-                        cv2.INTER_LINEAR,
-                        dst=out[rows, cols],
-                        borderMode=cv2.BORDER_CONSTANT,
-                    )
-                    table_validity(
-                        map_px,
-                        lut.angle_rad[rs, cs][rows, cols],
-                        lut.max_angle_rad,
-                        image_size,
-                        valid[rows, cols],
-                    )
-            warped[i] = (roi, out, valid)
+            image = images[self._cameras[i].config.id]
+            assert image is not None
+            return self._warp_camera(i, image, polys, T_cams[i], planes, poses)
 
+        results = zip(present, self._map(warp, present), strict=True)
+        warped = {i: result for i, result in results if result is not None}
         band_samples = self._band_samples(bands, warped)
         if settings.gain_compensation:
             self._update_gains(bands, band_samples, n_cams)
         gains = self._gains if settings.gain_compensation else np.ones((n_cams, 3))
 
+        def apply_gain(i: int) -> None:
+            if settings.gain_compensation and not np.allclose(gains[i], 1.0):
+                table = _gain_lut(gains[i])
+                w = warped[i]
+                for rows, cols in w.strips:
+                    cv2.LUT(w.image[rows, cols], table, dst=w.image[rows, cols])
+
+        list(self._map(apply_gain, list(warped)))
         image_out = np.zeros((H, W, 3), np.uint8)
         valid_out = np.zeros((H, W), np.uint8)
-        for i, (roi, out, valid) in warped.items():
-            if settings.gain_compensation and not np.allclose(gains[i], 1.0):
-                out = cv2.LUT(out, _gain_lut(gains[i]))
-            own = cv2.bitwise_and(cv2.compare(labels[roi.slices], i + 1, cv2.CMP_EQ), valid)
-            cv2.copyTo(out, own, image_out[roi.slices])
-            cv2.bitwise_or(valid_out[roi.slices], own, valid_out[roi.slices])
+        # Masked copies into one image stay on this thread: regions share cache lines at their edges.
+        for i, w in warped.items():
+            own = cv2.bitwise_and(cv2.compare(labels[w.roi.slices], i + 1, cv2.CMP_EQ), w.valid)
+            cv2.copyTo(w.image, own, image_out[w.roi.slices])
+            cv2.bitwise_or(valid_out[w.roi.slices], own, valid_out[w.roi.slices])
         for band, samples in zip(bands, band_samples, strict=True):
-            if band is None or samples is None:
-                continue
-            self._blend_band(band, samples, gains, image_out, valid_out)
+            if band is not None and samples is not None:
+                self._blend_band(band, samples, gains, image_out, valid_out)
 
         if settings.draw_vehicle:
             self._draw_vehicle(image_out, poses)
@@ -348,19 +411,18 @@ class BevRenderer:
     def _band_samples(
         self,
         bands: list[_Band | None],
-        warped: dict[int, tuple[Roi, NDArray[np.uint8], NDArray[np.uint8]]],
+        warped: dict[int, _Warped],
     ) -> list[_BandSamples | None]:
         """Both cameras' samples at each band's pixels (a missing camera gives zeros, invalid)."""
 
-        def side(band: _Band, index: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        def side(band: _Band, index: int) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
             if index not in warped:
                 n = band.rows.shape[0]
-                return np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
-            roi, out, valid = warped[index]
+                return np.zeros((n, 3), np.uint8), np.zeros(n, np.bool_)
+            w = warped[index]
             # One flat index per pixel: a single gather instead of a two-axis fancy index.
-            flat = (band.rows - roi.row0) * roi.width + (band.cols - roi.col0)
-            colours = out.reshape(-1, 3).take(flat, axis=0).astype(np.float32)
-            return colours, (valid.reshape(-1).take(flat) > 0).astype(np.float32)
+            flat = (band.rows - w.roi.row0) * w.roi.width + (band.cols - w.roi.col0)
+            return w.image.reshape(-1, 3).take(flat, axis=0), w.valid.reshape(-1).take(flat) > 0
 
         result: list[_BandSamples | None] = []
         for band in bands:
@@ -387,14 +449,14 @@ class BevRenderer:
             if samples is None or band is None:
                 continue
             stride = slice(None, None, GAIN_SAMPLE_STRIDE)
-            both = samples.valid_left[stride] * samples.valid_right[stride]
-            count = float(both.sum())
+            both = samples.valid_left[stride] & samples.valid_right[stride]
+            count = int(np.count_nonzero(both))
             # The overlap's size in pixels, of which every GAIN_SAMPLE_STRIDE-th was measured.
             n = count * GAIN_SAMPLE_STRIDE
             if n < GAIN_MIN_OVERLAP_PX:
                 continue
-            m_l = (both @ samples.left[stride]).astype(np.float64) / count
-            m_r = (both @ samples.right[stride]).astype(np.float64) / count
+            m_l = samples.left[stride][both].mean(axis=0, dtype=np.float64)
+            m_r = samples.right[stride][both].mean(axis=0, dtype=np.float64)
             i, j = band.seam.left_index, band.seam.right_index
             # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
             # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
@@ -417,18 +479,26 @@ class BevRenderer:
         image_out: NDArray[np.uint8],
         valid_out: NDArray[np.uint8],
     ) -> None:
-        """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains."""
-        w_l = band.weight_left * samples.valid_left
-        w_r = (1.0 - band.weight_left) * samples.valid_right
-        total = w_l + w_r
-        inv = np.divide(1.0, total, out=np.zeros_like(total), where=total > 0)
-        a = (w_l * inv)[:, None] * gains[band.seam.left_index].astype(np.float32)
-        b = (w_r * inv)[:, None] * gains[band.seam.right_index].astype(np.float32)
-        colour = samples.left * a + samples.right * b + 0.5
-        seen = total > 0
-        flat = (band.rows * image_out.shape[1] + band.cols)[seen]
-        image_out.reshape(-1, 3)[flat] = np.minimum(colour[seen], 255.0).astype(np.uint8)
-        valid_out.reshape(-1)[flat] = 255
+        """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains.
+
+        In integers: weights in 1/WEIGHT_ONE steps, where a pixel only one camera sees takes all of
+        its weight; 8-bit colours times such weights stay within uint16.
+        """
+        left = _apply_gain(samples.left, gains[band.seam.left_index])
+        right = _apply_gain(samples.right, gains[band.seam.right_index])
+        both = samples.valid_left & samples.valid_right
+        one = np.uint16(WEIGHT_ONE)
+        w_l = np.where(both, band.weight_left, samples.valid_left * one).astype(np.uint16)[:, None]
+        colour = left * w_l
+        colour += right * (one - w_l)
+        colour += np.uint16(WEIGHT_ONE // 2)
+        colour >>= WEIGHT_BITS
+        seen = samples.valid_left | samples.valid_right
+        # Pixels neither camera sees stay black, as everywhere else.
+        colour *= seen[:, None]
+        flat = band.rows * image_out.shape[1] + band.cols
+        image_out.reshape(-1, 3)[flat] = colour
+        valid_out.reshape(-1)[flat] = seen * np.uint8(255)
 
     def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
         for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):
@@ -484,6 +554,13 @@ def _convex_polygon_pixels(
     starts = np.repeat(c_lo - np.cumsum(lengths) + lengths, lengths)
     cols = starts + np.arange(total, dtype=np.intp)
     return rows, cols
+
+
+def _apply_gain(colours: NDArray[np.uint8], gain_bgr: NDArray[np.float64]) -> NDArray[np.uint16]:
+    """(n, 3) uint8 colours times their per-channel gains, as uint16 for the blend's arithmetic."""
+    if np.allclose(gain_bgr, 1.0):
+        return colours.astype(np.uint16)
+    return cv2.LUT(colours[:, None, :], _gain_lut(gain_bgr))[:, 0, :].astype(np.uint16)
 
 
 def _gain_lut(gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:
