@@ -12,6 +12,7 @@ import math
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TypeVar
 
 import cv2
@@ -155,6 +156,15 @@ class _Warped:
 
 
 @dataclass(frozen=True)
+class _Blended:
+    """A blend zone's result: flat BEV pixel indices (n,), colours (n, 3) and validity (n,) uint8."""
+
+    flat: NDArray[np.intp]
+    colour: NDArray[np.uint8]
+    valid: NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
 class _BandSamples:
     """Both cameras' colours (n, 3) uint8 and validity (n,) bool at a band's n pixels."""
 
@@ -288,13 +298,13 @@ class BevRenderer(Closeable):
             )
         return _Warped(roi, strips, out, valid)
 
-    def _map(self, fn: Callable[[int], _T], items: list[int]) -> list[_T]:
-        """fn over items on the worker threads (in order), or here with a single worker."""
-        if self.settings.worker_threads == 1 or len(items) < 2:
-            return [fn(i) for i in items]
+    def _run(self, jobs: list[Callable[[], _T]]) -> list[_T]:
+        """The jobs' results in order, run on the worker threads (or here, with a single worker)."""
+        if self.settings.worker_threads == 1 or len(jobs) < 2:
+            return [job() for job in jobs]
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.settings.worker_threads, thread_name_prefix="bev")
-        return list(self._pool.map(fn, items))
+        return [future.result() for future in [self._pool.submit(job) for job in jobs]]
 
     def close(self) -> None:
         if self._pool is not None:
@@ -342,14 +352,6 @@ class BevRenderer(Closeable):
             self._to_px(band_polygon(seam, settings.blend_width_m)) if settings.blend_width_m > 0.0 else None
             for seam in seams
         ]
-        bands = [
-            None if poly is None else self._band(seam, poly)
-            for seam, poly in zip(seams, band_px, strict=True)
-        ]
-        for band in bands:
-            if band is not None:
-                labels[band.rows, band.cols] = BAND_LABEL
-
         missing = [
             s.config.id
             for s in self._cameras
@@ -368,8 +370,20 @@ class BevRenderer(Closeable):
             assert image is not None
             return self._warp_camera(i, image, polys, T_cams[i], planes, poses)
 
-        results = zip(present, self._map(warp, present), strict=True)
-        warped = {i: result for i, result in results if result is not None}
+        def band(k: int) -> _Band | None:
+            poly = band_px[k]
+            return None if poly is None else self._band(seams[k], poly)
+
+        # Cameras and blend zones are independent: one batch of jobs for the worker threads.
+        jobs: list[Callable[[], object]] = [partial(warp, i) for i in present]
+        jobs += [partial(band, k) for k in range(len(seams))]
+        done = self._run(jobs)
+        results = zip(present, done[: len(present)], strict=True)
+        warped = {i: result for i, result in results if isinstance(result, _Warped)}
+        bands = [b if isinstance(b, _Band) else None for b in done[len(present) :]]
+        for b in bands:
+            if b is not None:
+                labels[b.rows, b.cols] = BAND_LABEL
         band_samples = self._band_samples(bands, warped)
         if settings.gain_compensation:
             self._update_gains(bands, band_samples, n_cams)
@@ -382,7 +396,13 @@ class BevRenderer(Closeable):
                 for rows, cols in w.strips:
                     cv2.LUT(w.image[rows, cols], table, dst=w.image[rows, cols])
 
-        list(self._map(apply_gain, list(warped)))
+        def blend(k: int) -> _Blended | None:
+            b, samples = bands[k], band_samples[k]
+            return None if b is None or samples is None else _blend(b, samples, gains, W)
+
+        jobs = [partial(apply_gain, i) for i in warped]
+        jobs += [partial(blend, k) for k in range(len(bands))]
+        blended = [b for b in self._run(jobs)[len(warped) :] if isinstance(b, _Blended)]
         image_out = np.zeros((H, W, 3), np.uint8)
         valid_out = np.zeros((H, W), np.uint8)
         # Masked copies into one image stay on this thread: regions share cache lines at their edges.
@@ -390,9 +410,9 @@ class BevRenderer(Closeable):
             own = cv2.bitwise_and(cv2.compare(labels[w.roi.slices], i + 1, cv2.CMP_EQ), w.valid)
             cv2.copyTo(w.image, own, image_out[w.roi.slices])
             cv2.bitwise_or(valid_out[w.roi.slices], own, valid_out[w.roi.slices])
-        for band, samples in zip(bands, band_samples, strict=True):
-            if band is not None and samples is not None:
-                self._blend_band(band, samples, gains, image_out, valid_out)
+        for b in blended:
+            image_out.reshape(-1, 3)[b.flat] = b.colour
+            valid_out.reshape(-1)[b.flat] = b.valid
 
         if settings.draw_vehicle:
             self._draw_vehicle(image_out, poses)
@@ -471,35 +491,6 @@ class BevRenderer(Closeable):
         alpha = self.settings.gain_smoothing
         self._gains = (1.0 - alpha) * self._gains + alpha * new
 
-    def _blend_band(
-        self,
-        band: _Band,
-        samples: _BandSamples,
-        gains: NDArray[np.float64],
-        image_out: NDArray[np.uint8],
-        valid_out: NDArray[np.uint8],
-    ) -> None:
-        """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains.
-
-        In integers: weights in 1/WEIGHT_ONE steps, where a pixel only one camera sees takes all of
-        its weight; 8-bit colours times such weights stay within uint16.
-        """
-        left = _apply_gain(samples.left, gains[band.seam.left_index])
-        right = _apply_gain(samples.right, gains[band.seam.right_index])
-        both = samples.valid_left & samples.valid_right
-        one = np.uint16(WEIGHT_ONE)
-        w_l = np.where(both, band.weight_left, samples.valid_left * one).astype(np.uint16)[:, None]
-        colour = left * w_l
-        colour += right * (one - w_l)
-        colour += np.uint16(WEIGHT_ONE // 2)
-        colour >>= WEIGHT_BITS
-        seen = samples.valid_left | samples.valid_right
-        # Pixels neither camera sees stay black, as everywhere else.
-        colour *= seen[:, None]
-        flat = band.rows * image_out.shape[1] + band.cols
-        image_out.reshape(-1, 3)[flat] = colour
-        valid_out.reshape(-1)[flat] = seen * np.uint8(255)
-
     def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
         for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):
             fp = getattr(self.vehicle.bodies, body).footprint
@@ -554,6 +545,27 @@ def _convex_polygon_pixels(
     starts = np.repeat(c_lo - np.cumsum(lengths) + lengths, lengths)
     cols = starts + np.arange(total, dtype=np.intp)
     return rows, cols
+
+
+def _blend(band: _Band, samples: _BandSamples, gains: NDArray[np.float64], width: int) -> _Blended:
+    """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains.
+
+    In integers: weights in 1/WEIGHT_ONE steps, where a pixel only one camera sees takes all of
+    its weight; 8-bit colours times such weights stay within uint16.
+    """
+    left = _apply_gain(samples.left, gains[band.seam.left_index])
+    right = _apply_gain(samples.right, gains[band.seam.right_index])
+    both = samples.valid_left & samples.valid_right
+    one = np.uint16(WEIGHT_ONE)
+    w_l = np.where(both, band.weight_left, samples.valid_left * one).astype(np.uint16)[:, None]
+    colour = left * w_l
+    colour += right * (one - w_l)
+    colour += np.uint16(WEIGHT_ONE // 2)
+    colour >>= WEIGHT_BITS
+    seen = samples.valid_left | samples.valid_right
+    # Pixels neither camera sees stay black, as everywhere else.
+    colour *= seen[:, None]
+    return _Blended(band.rows * width + band.cols, colour.astype(np.uint8), seen * np.uint8(255))
 
 
 def _apply_gain(colours: NDArray[np.uint8], gain_bgr: NDArray[np.float64]) -> NDArray[np.uint16]:
