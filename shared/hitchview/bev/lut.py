@@ -71,17 +71,17 @@ class Roi:
 
 
 def polygon_strips(
-    polygons_px: list[NDArray[np.float64]], width: int, height: int
+    polygons_px: list[NDArray[np.float64]], width: int, height: int, margin_px: float = STRIP_MARGIN_PX
 ) -> tuple[Roi, list[tuple[slice, slice]]] | None:
     """Strips covering polygons (each (N, 2), convex) on a width x height grid: their Roi and the strips.
 
-    One strip per STRIP_ROWS_PX rows, spanning the columns where any polygon meets those rows
-    (widened by STRIP_MARGIN_PX for interpolation), computed from the polygons' edges, so work
-    covers the polygons, not their bounding box. Strips are Roi-local slices.
+    One strip per STRIP_ROWS_PX rows, spanning the columns where any polygon comes within
+    `margin_px` of those rows (by default STRIP_MARGIN_PX, for interpolation), computed from the
+    polygons' edges, so work covers the polygons, not their bounding box. Strips are Roi-local.
     """
     tops = np.arange(0, height, STRIP_ROWS_PX, dtype=np.float64)
-    y_lo = tops - STRIP_MARGIN_PX
-    y_hi = np.minimum(tops + STRIP_ROWS_PX, height) + STRIP_MARGIN_PX
+    y_lo = tops - margin_px
+    y_hi = np.minimum(tops + STRIP_ROWS_PX, height) + margin_px
     # All edges of all polygons at once: (E, 2) starts p and ends q.
     p = np.concatenate(polygons_px)
     q = np.concatenate([np.roll(poly, -1, axis=0) for poly in polygons_px])
@@ -96,8 +96,8 @@ def polygon_strips(
     x_at_hi = np.where(flat, np.maximum(p[:, 0], q[:, 0]), p[:, 0] + (e_hi - p[:, 1]) * slope)
     x_lo = np.where(meets, np.minimum(x_at_lo, x_at_hi), np.inf).min(axis=1)
     x_hi = np.where(meets, np.maximum(x_at_lo, x_at_hi), -np.inf).max(axis=1)
-    c0 = np.clip(np.floor(x_lo - STRIP_MARGIN_PX), 0, width)
-    c1 = np.clip(np.ceil(x_hi + STRIP_MARGIN_PX) + 1, 0, width)
+    c0 = np.clip(np.floor(x_lo - margin_px), 0, width)
+    c1 = np.clip(np.ceil(x_hi + margin_px) + 1, 0, width)
     used = np.nonzero(c1 > c0)[0]
     if used.size == 0:
         return None
@@ -134,6 +134,59 @@ class CameraLut:
         out = np.zeros((self.roi.height, self.roi.width), np.uint8)
         self.valid_into(slice(None), slice(None), out)
         return out
+
+
+@dataclass(frozen=True)
+class StripMaps:
+    """A camera's fixed-point remap tables over strips of `roi`, ready to sample its raw image.
+
+    strips: roi-local (rows, cols) slices; maps: per strip cv2.convertMaps's (CV_16SC2, CV_16UC1)
+    pair; valid: (roi.height, roi.width) uint8, 255 where a strip's table lands in the image
+    within the field of view. A frame whose camera pose and strips are those of an earlier frame
+    reuses them: only the remap is left.
+    """
+
+    roi: Roi
+    strips: list[tuple[slice, slice]]
+    maps: list[tuple[NDArray[np.int16], NDArray[np.uint16]]]
+    valid: NDArray[np.uint8]
+
+    def remap(self, image: NDArray[np.uint8], out: NDArray[np.uint8]) -> None:
+        """The image sampled over the strips into out (roi, 3); undefined where `valid` is 0."""
+        for (rows, cols), (map1, map2) in zip(self.strips, self.maps, strict=True):
+            # Replicated edges: samples up to the validity margin outside the image see no black.
+            cv2.remap(
+                image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_REPLICATE
+            )
+
+    def covers(self, roi: Roi, strips: list[tuple[slice, slice]]) -> bool:
+        """Whether these tables span every strip of another frame's (roi, strips).
+
+        Strips start on fixed rows, so a seam that moved by a fraction of a pixel gives the same
+        strips or narrower ones: the tables stay usable.
+        """
+        spans = {
+            (r0 + r.start, r0 + r.stop): (c0 + c.start, c0 + c.stop)
+            for r0, c0 in [(self.roi.row0, self.roi.col0)]
+            for r, c in self.strips
+        }
+        for r, c in strips:
+            span = spans.get((roi.row0 + r.start, roi.row0 + r.stop))
+            if span is None or not span[0] <= roi.col0 + c.start or not roi.col0 + c.stop <= span[1]:
+                return False
+        return True
+
+    @classmethod
+    def from_lut(cls, lut: CameraLut, roi: Roi, strips: list[tuple[slice, slice]]) -> StripMaps:
+        """The strips of a table computed over a roi containing `roi`."""
+        rs, cs = lut.roi.sub(roi)
+        valid = np.zeros((roi.height, roi.width), np.uint8)
+        maps = []
+        for rows, cols in strips:
+            map_px, angle_rad = lut.map_px[rs, cs][rows, cols], lut.angle_rad[rs, cs][rows, cols]
+            table_validity(map_px, angle_rad, lut.max_angle_rad, lut.image_size, valid[rows, cols])
+            maps.append(cv2.convertMaps(map_px, None, cv2.CV_16SC2))
+        return cls(roi, strips, maps, valid)
 
 
 def table_validity(
@@ -310,30 +363,27 @@ class PlaneTable:
         origin = table_px[0]
         return np.column_stack([table_px[1] - origin, table_px[2] - origin, origin])
 
-    def render_into(
+    def strip_maps(
         self,
-        image: NDArray[np.uint8],
         A_plane_from_bev_px: NDArray[np.float64],
         roi: Roi,
         strips: list[tuple[slice, slice]],
-        out: NDArray[np.uint8],
-        valid: NDArray[np.uint8],
         map_step_px: int = 1,
-    ) -> None:
-        """The camera's BEV pixels over `strips` (roi-local) into out (roi, 3) and valid (roi).
+    ) -> StripMaps:
+        """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map.
 
-        Per strip the table, warped affinely, gives the strip's own remap table, which decides
-        validity and samples the raw image. With map_step_px > 1 the warp samples every
-        map_step_px-th pixel (one node beyond each edge, as compute_lut places them) and
-        cv2.resize interpolates the rest: the table is smooth, and a resize costs a fraction of
-        a warp. `out` is left undefined where `valid` is 0.
+        Per strip the table, warped affinely, gives the strip's own remap table. With
+        map_step_px > 1 the warp samples every map_step_px-th pixel (one node beyond each edge,
+        as compute_lut places them) and cv2.resize interpolates the rest: the table is smooth,
+        and a resize costs a fraction of a warp.
         """
         w, h = self.image_size
         low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
         high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         step = map_step_px
-        valid[:] = 0
+        valid = np.zeros((roi.height, roi.width), np.uint8)
+        maps = []
         for rows, cols in strips:
             n_cols, n_rows = cols.stop - cols.start, rows.stop - rows.start
             A = A_plane_from_bev_px.copy()
@@ -343,8 +393,8 @@ class PlaneTable:
             else:
                 # Node k sits at strip pixel (k - 1 + 0.5) * step - 0.5, where cv2.resize by `step`
                 # puts sample k; fine pixel p of the resized table is strip pixel p - step.
-                first = (k0 := 0.5 * step - 0.5 - step)
-                A[:, 2] += A[:, :2] @ (roi.col0 + cols.start + first, roi.row0 + rows.start + k0)
+                k0 = 0.5 * step - 0.5 - step
+                A[:, 2] += A[:, :2] @ (roi.col0 + cols.start + k0, roi.row0 + rows.start + k0)
                 A[:, :2] *= step
                 size = (-(-n_cols // step) + 2, -(-n_rows // step) + 2)
             map_px = cv2.warpAffine(
@@ -360,11 +410,23 @@ class PlaneTable:
                 map_px = fine[step : step + n_rows, step : step + n_cols]
             cv2.inRange(map_px, low, high, dst=valid[rows, cols])
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            map1, map2 = cv2.convertMaps(map_px, None, cv2.CV_16SC2)
-            # Replicated edges: samples up to the validity margin outside the image see no black.
-            cv2.remap(
-                image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_REPLICATE
-            )
+            maps.append(cv2.convertMaps(map_px, None, cv2.CV_16SC2))
+        return StripMaps(roi, strips, maps, valid)
+
+    def render_into(
+        self,
+        image: NDArray[np.uint8],
+        A_plane_from_bev_px: NDArray[np.float64],
+        roi: Roi,
+        strips: list[tuple[slice, slice]],
+        out: NDArray[np.uint8],
+        valid: NDArray[np.uint8],
+        map_step_px: int = 1,
+    ) -> None:
+        """The camera's BEV pixels over `strips` into out (roi, 3), undefined where valid (roi) is 0."""
+        maps = self.strip_maps(A_plane_from_bev_px, roi, strips, map_step_px)
+        valid[:] = maps.valid
+        maps.remap(image, out)
 
 
 def compute_plane_table(

@@ -20,14 +20,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitchview.bev.lut import (
+    STRIP_MARGIN_PX,
     CameraLut,
     PlaneTable,
     Roi,
+    StripMaps,
     bev_xy_of_pixels,
     compute_lut,
     compute_plane_table,
     polygon_strips,
-    table_validity,
 )
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
@@ -44,6 +45,9 @@ BAND_LABEL = 255
 # A table is reused while its camera moves less than recompute_threshold x this lever (m), the
 # distance at which a rotation below the threshold moves a point by the same amount.
 RECOMPUTE_LEVER_M = 10.0
+# Remap tables span this much more than their frame needs (BEV px), so that they stay usable while
+# the seams move by less (IMU noise on a standing vehicle moves them by hundredths of a pixel).
+REUSE_MARGIN_PX = 3
 # Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
 TRACTOR_BGR = (0, 0, 255)
 TRAILER_BGR = (255, 0, 0)
@@ -133,6 +137,11 @@ class _CameraState:
     # The camera pose and plane `lut` was computed for.
     lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
     recomputed: int = 0
+    # The last frame's remap tables over its strips, the pose and plane they were made for, and
+    # how many times they were made.
+    maps: StripMaps | None = None
+    maps_source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    maps_built: int = 0
 
 
 @dataclass(frozen=True)
@@ -229,23 +238,36 @@ class BevRenderer(Closeable):
             )
         return state.plane_table
 
+    def _unmoved(
+        self,
+        source: tuple[NDArray[np.float64], GroundPlane] | None,
+        T_bev_from_camera: NDArray[np.float64],
+        plane: GroundPlane,
+    ) -> bool:
+        """Whether the camera and its plane moved less than the recompute threshold since `source`."""
+        if source is None:
+            return False
+        T_then, plane_then = source
+        threshold = math.radians(self.settings.recompute_threshold_deg)
+        # Translations move with the rotations about the hitch: bound them by threshold x lever.
+        shift_limit_m = threshold * RECOMPUTE_LEVER_M
+        return (
+            angle_between(T_then[:3, :3], T_bev_from_camera[:3, :3]) < threshold
+            and plane_then.tilt_to(plane) < threshold
+            and float(np.linalg.norm(T_then[:3, 3] - T_bev_from_camera[:3, 3])) < shift_limit_m
+            and abs(float(plane_then.normal_in_bev @ (plane.origin_in_bev - plane_then.origin_in_bev)))
+            < shift_limit_m
+        )
+
     def _lut_for(
         self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
     ) -> CameraLut:
         state = self._cameras[index]
-        threshold = math.radians(self.settings.recompute_threshold_deg)
-        reusable = False
-        if state.lut is not None and state.lut_source is not None and state.lut.roi.contains(roi):
-            T_then, plane_then = state.lut_source
-            # Translations move with the rotations about the hitch: bound them by threshold x lever.
-            shift_limit_m = threshold * RECOMPUTE_LEVER_M
-            reusable = (
-                angle_between(T_then[:3, :3], T_bev_from_camera[:3, :3]) < threshold
-                and plane_then.tilt_to(plane) < threshold
-                and float(np.linalg.norm(T_then[:3, 3] - T_bev_from_camera[:3, 3])) < shift_limit_m
-                and abs(float(plane_then.normal_in_bev @ (plane.origin_in_bev - plane_then.origin_in_bev)))
-                < shift_limit_m
-            )
+        reusable = (
+            state.lut is not None
+            and state.lut.roi.contains(roi)
+            and self._unmoved(state.lut_source, T_bev_from_camera, plane)
+        )
         if not reusable:
             state.lut = compute_lut(
                 state.model,
@@ -276,27 +298,31 @@ class BevRenderer(Closeable):
         if tiles is None:
             return None
         roi, strips = tiles
-        out = np.empty((roi.height, roi.width, 3), np.uint8)
-        valid = np.zeros((roi.height, roi.width), np.uint8)
         plane = planes[state.config.body]
-        if plane.body == state.config.body:
-            # On its own body's plane a camera's view is fixed: its table only moves affinely.
-            table = self._plane_table(index)
-            A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
-            table.render_into(image, A, roi, strips, out, valid, self.settings.map_step_px)
-            return _Warped(roi, strips, out, valid)
-        lut = self._lut_for(index, T_bev_from_camera, plane, roi)
-        rs, cs = lut.roi.sub(roi)
-        image_size = (state.model.width, state.model.height)
-        for rows, cols in strips:
-            map_px = lut.map_px[rs, cs][rows, cols]
-            cv2.remap(
-                image, map_px, None, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_CONSTANT
-            )
-            table_validity(
-                map_px, lut.angle_rad[rs, cs][rows, cols], lut.max_angle_rad, image_size, valid[rows, cols]
-            )
-        return _Warped(roi, strips, out, valid)
+        maps = state.maps
+        if (
+            maps is None
+            or not maps.covers(roi, strips)
+            or not self._unmoved(state.maps_source, T_bev_from_camera, plane)
+        ):
+            # Tables are made a little wider than needed, so that seams moving by less than
+            # that keep them usable.
+            margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
+            tiles = polygon_strips(polys_px, self.grid.width, self.grid.height, margin_px)
+            assert tiles is not None
+            roi, strips = tiles
+            if plane.body == state.config.body:
+                # On its own body's plane a camera's view is fixed: its table only moves affinely.
+                table = self._plane_table(index)
+                A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
+                maps = table.strip_maps(A, roi, strips, self.settings.map_step_px)
+            else:
+                maps = StripMaps.from_lut(self._lut_for(index, T_bev_from_camera, plane, roi), roi, strips)
+            state.maps, state.maps_source = maps, (T_bev_from_camera.copy(), plane)
+            state.maps_built += 1
+        out = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
+        maps.remap(image, out)
+        return _Warped(maps.roi, maps.strips, out, maps.valid)
 
     def _run(self, jobs: list[Callable[[], _T]]) -> list[_T]:
         """The jobs' results in order, run on the worker threads (or here, with a single worker)."""

@@ -205,6 +205,36 @@ def test_trailer_articulation_does_not_recompute_tractor_tables() -> None:
     assert {s.config.id: s.recomputed for s in renderer._cameras} == after
 
 
+def test_remap_tables_are_reused_below_the_threshold_and_for_unmoved_cameras() -> None:
+    """tilted: a frame rebuilds only the remap tables of cameras whose pose or strips changed."""
+    casts, info = scene_images("sim", "table_4_1_flat")
+    vehicle = info["vehicle"]
+    renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted"))
+    images = {k: v.image for k, v in casts.items()}
+
+    def built() -> dict[str, int]:
+        return {s.config.id: s.maps_built for s in renderer._cameras}
+
+    first = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (1, 2, 0), (0, 0, 10.0)))
+    start = built()
+    assert all(n == 1 for n in start.values())
+    # Below the threshold (IMU noise on a standing vehicle) every table is reused; the seams move by
+    # a hundredth of a pixel, so the picture stays all but the same.
+    small = BevSettings().recompute_threshold_deg / 4
+    again = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (1, 2, 0), (0, 0, 10.0 + small)))
+    assert built() == start
+    changed = np.abs(again.image.astype(int) - first.image.astype(int)).max(axis=2) > 2
+    assert changed.mean() < 1e-3
+    # An articulation moves the trailer's cameras and the seams beside them, not the front camera.
+    renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (1, 2, 0), (0, 0, 14.0)))
+    after = built()
+    assert after["cam1"] == start["cam1"]
+    assert all(after[c] == start[c] + 1 for c in ("cam3", "cam4", "cam5"))
+    # A tractor tilt moves the tractor's cameras (the bev frame is level: not the trailer's).
+    renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (2, 2, 0), (0, 0, 14.0)))
+    assert all(built()[c] == after[c] + 1 for c in ("cam1", "cam2", "cam6"))
+
+
 def test_own_plane_tables_are_computed_once() -> None:
     """tilted: every camera on its own body's plane keeps one fixed table, whatever the motion."""
     casts, info = scene_images("sim", "table_4_1_flat")
