@@ -2,7 +2,11 @@
 
 Channels (topic = the Zenoh key, message bytes = hitchview.msgs.encode(msg), schema from mcap_schema,
 log_time = publish_time = the message's stamp):
-- keys.camera_image(vehicle, cam_id): foxglove.CompressedImage, JPEG, frame_id = cam_id;
+- keys.camera_image(vehicle, cam_id): foxglove.CompressedImage, JPEG, frame_id = the camera's optical
+  frame `<cam_id>_optical` (hitchview.msgs.calibration.camera_frame_id);
+- keys.camera_calibration(vehicle, cam_id): foxglove.CameraCalibration of the camera as rendered
+  (scaled intrinsics when --size changed the images), at the first frame and then at 1 Hz (the
+  first frame at least CALIBRATION_PERIOD_NS after the previous calibration), as camera agents do;
 - keys.can_frames(vehicle, bus): hitchview.v1.CanFrameBatch, the IMUs' J1939 frames in 10 ms batches;
 - keys.truth_tf(vehicle): foxglove.FrameTransforms world->bev, bev->tractor, tractor->trailer;
 - keys.truth_bev_image(vehicle): foxglove.CompressedImage, PNG with 4 channels (BGR + alpha =
@@ -29,6 +33,7 @@ from google.protobuf.message import Message
 from mcap.writer import Writer
 
 from hitchview.msgs import codec
+from hitchview.msgs.calibration import camera_calibration, camera_frame_id
 from hitchview.sim.scenario import Scenario, SimFrame
 from hitchview.transport import keys
 
@@ -38,6 +43,8 @@ JPEG_QUALITY = 90
 # Fast PNG compression: the truth BEV is large and written every frame.
 PNG_COMPRESSION = 1
 PROGRESS_WIDTH = 30
+# Camera agents publish their calibration at 1 Hz (transport.keys); the simulator does the same.
+CALIBRATION_PERIOD_NS = 1_000_000_000
 
 
 def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -217,13 +224,23 @@ def write_mcap(
         pending = list(can_batches(scenario.can_frames(), bus, cfg.start_stamp_ns))
         heapq.heapify(pending_keys := [(b.stamp_ns, i) for i, b in enumerate(pending)])
         total = scenario.frame_count
+        # The cameras as rendered: their size and intrinsics are those of the images.
+        cameras = {cam.config.id: cam.config for cam in scenario.raycaster.cameras}
+        last_calibration_ns: int | None = None
         for frame in scenario.frames():
             while pending_keys and pending_keys[0][0] <= frame.stamp_ns:
                 stamp_ns, i = heapq.heappop(pending_keys)
                 channels.write(can_topic, pending[i], stamp_ns)
                 count += 1
+            if last_calibration_ns is None or frame.stamp_ns - last_calibration_ns >= CALIBRATION_PERIOD_NS:
+                for cam_id, camera in cameras.items():
+                    calibration = camera_calibration(camera, frame.stamp_ns)
+                    channels.write(keys.camera_calibration(vehicle, cam_id), calibration, frame.stamp_ns)
+                    count += 1
+                last_calibration_ns = frame.stamp_ns
             for cam_id, image in frame.images.items():
-                msg = _image_msg(frame.stamp_ns, cam_id, encode_jpeg(image), "jpeg")
+                frame_id = camera_frame_id(cameras[cam_id])
+                msg = _image_msg(frame.stamp_ns, frame_id, encode_jpeg(image), "jpeg")
                 channels.write(keys.camera_image(vehicle, cam_id), msg, frame.stamp_ns)
                 count += 1
             channels.write(keys.truth_tf(vehicle), truth_transforms(frame), frame.stamp_ns)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -12,20 +13,54 @@ from mcap.reader import make_reader
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, ImuMount, wrap_deg
 from hitchview.cli import main
+from hitchview.config.vehicle import CameraConfig, VehicleConfig
+from hitchview.geometry.camera import make_camera
 from hitchview.geometry.rotations import rpy_deg_from_matrix
 from hitchview.msgs import codec
+from hitchview.msgs.calibration import camera_frame_id
 from hitchview.seed import SEED_ORIENTATIONS_DEG
 from hitchview.sim import bench_quality
 from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG
 from hitchview.sim.mcap_writer import encode_jpeg
 from hitchview.sim.motion import PlanarState, pose_on_terrain, start_state, trajectory
-from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
+from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev, scaled_camera
 from hitchview.sim.scenario import Scenario, ScenarioConfig
-from hitchview.sim.worlds import make_world
+from hitchview.sim.worlds import SKY_BGR, make_world
+from hitchview.testing import WHEEL_LOADER as WHEEL_LOADER_YAML
 from hitchview.testing import load_shipped
 from hitchview.transport import keys
 
 SIM = load_shipped("sim")
+WHEEL_LOADER = load_shipped("wheel-loader")
+# The wheel loader's 1920x1080 fisheyes at a sixth of their size: the tests stay fast.
+SMALL_SIZE = (320, 180)
+# The wheel loader's BEV check: ground within this distance (m, level) of a camera, both BEVs
+# blurred to about the small cameras' resolution there, median grey difference below this.
+NEAR_CAMERA_M = 4.0
+COMPARE_BLUR_PX = 3.0
+# (measured 0.3; a BEV shifted by 1 m: 4.6, so the check can fail.)
+MEDIAN_GREY_DIFF_MAX = 2.0
+WRONG_PLACE_RATIO_MIN = 5.0
+
+
+def _calibrations(messages: list) -> dict[str, list[tuple[int, codec.CameraCalibration]]]:
+    """Decoded calibration messages by camera id, as (log time, message), in log-time order."""
+    out: dict[str, list[tuple[int, codec.CameraCalibration]]] = {}
+    for schema, channel, message in messages:
+        if schema.name == "foxglove.CameraCalibration":
+            msg = codec.decode(schema.name, message.data)
+            assert isinstance(msg, codec.CameraCalibration)
+            assert codec.ns_from_timestamp(msg.timestamp) == message.log_time
+            out.setdefault(channel.topic.split("/")[-2], []).append((message.log_time, msg))
+    return {cam_id: sorted(items, key=lambda item: item[0]) for cam_id, items in out.items()}
+
+
+def _assert_calibration_is(msg: codec.CameraCalibration, cam: CameraConfig) -> None:
+    assert msg.frame_id == camera_frame_id(cam)
+    assert (msg.width, msg.height) == (cam.width, cam.height)
+    np.testing.assert_array_equal(np.reshape(msg.K, (3, 3)), cam.K_matrix)
+    D = list(cam.D) + [0.0] * (len(msg.D) - len(cam.D))  # plumb_bob pads to five coefficients
+    assert list(msg.D) == D
 
 
 def test_rendering_is_deterministic() -> None:
@@ -123,8 +158,15 @@ def test_sim_render_writes_replayable_mcap(tmp_path: Path) -> None:
         attachments = list(reader.iter_attachments())
     topics = {channel.topic for _, channel, _ in messages}
     expected = {keys.camera_image(vehicle, cam.id) for cam in SIM.cameras}
+    expected |= {keys.camera_calibration(vehicle, cam.id) for cam in SIM.cameras}
     expected |= {keys.can_frames(vehicle, "can0"), keys.truth_tf(vehicle), keys.truth_bev_image(vehicle)}
     assert topics == expected
+    # Calibration at the first frame and 1 s later (1 Hz), of the cameras as rendered (120x120).
+    calibrations = _calibrations(messages)
+    for cam in SIM.cameras:
+        stamps = [stamp for stamp, _ in calibrations[cam.id]]
+        assert [s - stamps[0] for s in stamps] == [0, 1_000_000_000]
+        _assert_calibration_is(calibrations[cam.id][0][1], scaled_camera(cam, 120, 120))
     decoder = ImuDecoder({imu.source_address: ImuMount.from_rpy_deg(imu.body) for imu in SIM.imus})
     samples = []
     for schema, channel, message in messages:
@@ -164,3 +206,109 @@ def test_scenario_imu_noise_matches_configuration() -> None:
         for residual in (rolls, pitches):
             assert abs(residual.mean()) < 0.002
             assert residual.std() == pytest.approx(TABLE_3_1_ROLL_PITCH_SIGMA_DEG, rel=0.15)
+
+
+def _small_wheel_loader() -> VehicleConfig:
+    """The wheel loader with its cameras as rendered at SMALL_SIZE (what the BEV renderer must know)."""
+    cameras = tuple(scaled_camera(cam, *SMALL_SIZE) for cam in WHEEL_LOADER.cameras)
+    return WHEEL_LOADER.model_copy(update={"cameras": cameras})
+
+
+def test_wheel_loader_scenario_is_deterministic_and_its_cameras_see_ground_below_the_horizon() -> None:
+    def render() -> list[dict[str, np.ndarray]]:
+        scenario = Scenario(
+            ScenarioConfig(
+                "parking", WHEEL_LOADER, "straight", duration_s=0.2, fps=5, size=SMALL_SIZE, seed=1
+            )
+        )
+        frames = [(frame.pose, frame.images) for frame in scenario.frames()]
+        scenario.close()
+        return frames
+
+    first, second = render(), render()
+    assert len(first) == 2
+    for (pose, images), (_, again) in zip(first, second, strict=True):
+        assert set(images) == {cam.id for cam in WHEEL_LOADER.cameras}
+        for cam in _small_wheel_loader().cameras:
+            image = images[cam.id]
+            assert image.shape == (SMALL_SIZE[1], SMALL_SIZE[0], 3)
+            assert np.array_equal(image, again[cam.id])
+            # Each pixel's ray in the world: well below the horizon the camera must see ground.
+            model = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
+            cols, rows = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
+            rays_in_camera, valid = model.unproject(np.stack([cols, rows], -1).astype(np.float64))
+            T_world_from_body = (
+                pose.T_world_from_tractor if cam.body == "tractor" else pose.T_world_from_trailer
+            )
+            T_world_from_camera = T_world_from_body @ cam.T_body_from_camera
+            rays_in_world = rays_in_camera @ T_world_from_camera[:3, :3].T
+            down = valid & (rays_in_world[..., 2] < -math.sin(math.radians(30.0)))
+            up = valid & (rays_in_world[..., 2] > math.sin(math.radians(20.0)))
+            sky = np.all(image == np.array(SKY_BGR, np.uint8), axis=-1)
+            assert down.mean() > 0.1, cam.id
+            assert sky[down].mean() < 0.01, (cam.id, sky[down].mean())
+            # The test tells sky from ground: what looks well above the horizon is mostly sky.
+            if up.sum() > 100:
+                assert sky[up].mean() > 0.5, (cam.id, sky[up].mean())
+
+
+def test_wheel_loader_ground_truth_bev_matches_renderer_on_flat_world() -> None:
+    vehicle = _small_wheel_loader()
+    world = make_world("parking", 0)
+    pose = pose_on_terrain(world, vehicle, start_state(vehicle, world.sites["start"]))
+    assert np.allclose(pose.T_world_from_tractor[:3, :3], np.eye(3))
+    images = VehicleRaycaster(world, vehicle, threads=1).render(pose)
+    truth, mask = ground_truth_bev(world, vehicle, pose)
+    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
+    image, valid = bench_quality.render_bev(renderer, images, pose, "tilted")
+    # Within a few metres of a camera the small fisheyes still resolve the ground's colour patches;
+    # compare there, blurred to the cameras' resolution, on ground both cover.
+    grid = vehicle.bev
+    rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
+    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_world)
+    bev_xy = np.stack([cols, rows, np.ones_like(cols)], -1) @ T_bev_from_pix[:2].T
+    cameras_xy = [(pose.T_bev_from(cam.body) @ cam.T_body_from_camera)[:2, 3] for cam in vehicle.cameras]
+    near = np.min([np.hypot(*(bev_xy - xy).transpose(2, 0, 1)) for xy in cameras_xy], axis=0) < NEAR_CAMERA_M
+    both = near & (mask > 0) & (valid > 0)
+    blur = lambda im: cv2.GaussianBlur(bench_quality._grey(im), (0, 0), COMPARE_BLUR_PX)  # noqa: E731
+    diff = np.abs(blur(image) - blur(truth))[both]
+    assert diff.size > 10_000
+    assert float(np.median(diff)) < MEDIAN_GREY_DIFF_MAX, float(np.median(diff))
+    # Against a BEV of the wrong place (the truth shifted by 1 m) the same comparison fails.
+    shift_px = round(1.0 / grid.m_per_px)
+    shifted = np.abs(blur(image)[:, shift_px:] - blur(truth)[:, :-shift_px])[both[:, shift_px:]]
+    assert float(np.median(shifted)) > WRONG_PLACE_RATIO_MIN * float(np.median(diff)), float(
+        np.median(shifted)
+    )
+
+
+def test_wheel_loader_mcap_carries_fisheye_calibration(tmp_path: Path) -> None:
+    out = tmp_path / "wl.mcap"
+    rc = main(["sim", "render", "parking", "--vehicle", str(WHEEL_LOADER_YAML), "--duration", "0",
+               "--size", f"{SMALL_SIZE[0]}x{SMALL_SIZE[1]}", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    with out.open("rb") as stream:
+        messages = list(make_reader(stream).iter_messages())
+    calibrations = _calibrations(messages)
+    assert set(calibrations) == {cam.id for cam in WHEEL_LOADER.cameras}
+    images = {
+        msg.frame_id
+        for schema, _, message in messages
+        if schema.name == "foxglove.CompressedImage"
+        and (msg := codec.decode(schema.name, message.data)).format == "jpeg"
+    }
+    rng = np.random.default_rng(3)
+    for cam in _small_wheel_loader().cameras:
+        [(_, msg)] = calibrations[cam.id]
+        assert msg.distortion_model == "kannala_brandt"
+        _assert_calibration_is(msg, cam)
+        assert msg.frame_id in images  # the images name the same optical frame
+        # OpenCV with the message's K and D projects as hitchview.geometry does with the config's.
+        points = rng.uniform((-3.0, -2.0, 0.5), (3.0, 2.0, 4.0), (50, 3))
+        K, D = np.reshape(msg.K, (3, 3)), np.array(msg.D)
+        opencv_px, _ = cv2.fisheye.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+        ours_px, ok = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height).project(
+            points
+        )
+        assert ok.all()
+        np.testing.assert_allclose(opencv_px.reshape(-1, 2), ours_px, atol=1e-6)
