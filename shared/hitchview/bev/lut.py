@@ -372,45 +372,43 @@ class PlaneTable:
     ) -> StripMaps:
         """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map.
 
-        Per strip the table, warped affinely, gives the strip's own remap table. With
-        map_step_px > 1 the warp samples every map_step_px-th pixel (one node beyond each edge,
-        as compute_lut places them) and cv2.resize interpolates the rest: the table is smooth,
-        and a resize costs a fraction of a warp.
+        The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
+        samples every map_step_px-th pixel (one node beyond each edge, as compute_lut places
+        them) and cv2.resize interpolates the rest: the table is smooth, and a resize costs a
+        fraction of a warp.
         """
         w, h = self.image_size
         low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
         high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
-        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         step = map_step_px
+        # Node k sits at roi pixel (k - 1 + 0.5) * step - 0.5, where cv2.resize by `step` puts
+        # sample k; fine pixel p of the resized table is roi pixel p - step (step 1: nodes = pixels).
+        k0 = 0.5 * step - 0.5 - step if step > 1 else 0.0
+        A = A_plane_from_bev_px.copy()
+        A[:, 2] += A[:, :2] @ (roi.col0 + k0, roi.row0 + k0)
+        A[:, :2] *= step
+        # One warp and one resize over the whole roi: per-strip calls would cost more in overhead
+        # than the pixels between the strips.
+        nodes = 2 if step > 1 else 0
+        size = (-(-roi.width // step) + nodes, -(-roi.height // step) + nodes)
+        map_px = cv2.warpAffine(
+            self.map_px,
+            A,
+            size,
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(SENTINEL_PX, SENTINEL_PX),
+        )
+        if step > 1:
+            fine = cv2.resize(map_px, (size[0] * step, size[1] * step), interpolation=cv2.INTER_LINEAR)
+            map_px = fine[step : step + roi.height, step : step + roi.width]
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
         for rows, cols in strips:
-            n_cols, n_rows = cols.stop - cols.start, rows.stop - rows.start
-            A = A_plane_from_bev_px.copy()
-            if step == 1:
-                A[:, 2] += A[:, :2] @ (roi.col0 + cols.start, roi.row0 + rows.start)
-                size = (n_cols, n_rows)
-            else:
-                # Node k sits at strip pixel (k - 1 + 0.5) * step - 0.5, where cv2.resize by `step`
-                # puts sample k; fine pixel p of the resized table is strip pixel p - step.
-                k0 = 0.5 * step - 0.5 - step
-                A[:, 2] += A[:, :2] @ (roi.col0 + cols.start + k0, roi.row0 + rows.start + k0)
-                A[:, :2] *= step
-                size = (-(-n_cols // step) + 2, -(-n_rows // step) + 2)
-            map_px = cv2.warpAffine(
-                self.map_px,
-                A,
-                size,
-                flags=flags,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=(SENTINEL_PX, SENTINEL_PX),
-            )
-            if step > 1:
-                fine = cv2.resize(map_px, (size[0] * step, size[1] * step), interpolation=cv2.INTER_LINEAR)
-                map_px = fine[step : step + n_rows, step : step + n_cols]
-            cv2.inRange(map_px, low, high, dst=valid[rows, cols])
+            strip = map_px[rows, cols]
+            cv2.inRange(strip, low, high, dst=valid[rows, cols])
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            maps.append(cv2.convertMaps(map_px, None, cv2.CV_16SC2))
+            maps.append(cv2.convertMaps(strip, None, cv2.CV_16SC2))
         return StripMaps(roi, strips, maps, valid)
 
     def render_into(

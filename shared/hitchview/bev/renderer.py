@@ -294,22 +294,23 @@ class BevRenderer(Closeable):
     ) -> _Warped | None:
         """The camera's image over the strips covering its polygons (its region and blend zones)."""
         state = self._cameras[index]
-        tiles = polygon_strips(polys_px, self.grid.width, self.grid.height)
-        if tiles is None:
-            return None
-        roi, strips = tiles
         plane = planes[state.config.body]
         maps = state.maps
-        if (
-            maps is None
-            or not maps.covers(roi, strips)
-            or not self._unmoved(state.maps_source, T_bev_from_camera, plane)
-        ):
+        if maps is not None and self._unmoved(state.maps_source, T_bev_from_camera, plane):
+            needed = polygon_strips(polys_px, self.grid.width, self.grid.height)
+            if needed is None:
+                return None
+            if not maps.covers(*needed):
+                maps = None
+        else:
+            maps = None
+        if maps is None:
             # Tables are made a little wider than needed, so that seams moving by less than
             # that keep them usable.
             margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
             tiles = polygon_strips(polys_px, self.grid.width, self.grid.height, margin_px)
-            assert tiles is not None
+            if tiles is None:
+                return None
             roi, strips = tiles
             if plane.body == state.config.body:
                 # On its own body's plane a camera's view is fixed: its table only moves affinely.
@@ -501,8 +502,9 @@ class BevRenderer(Closeable):
             n = count * GAIN_SAMPLE_STRIDE
             if n < GAIN_MIN_OVERLAP_PX:
                 continue
-            m_l = samples.left[stride][both].mean(axis=0, dtype=np.float64)
-            m_r = samples.right[stride][both].mean(axis=0, dtype=np.float64)
+            mask = both.view(np.uint8)[:, None]
+            m_l = np.array(cv2.mean(samples.left[stride][:, None, :], mask)[:3])
+            m_r = np.array(cv2.mean(samples.right[stride][:, None, :], mask)[:3])
             i, j = band.seam.left_index, band.seam.right_index
             # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
             # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
