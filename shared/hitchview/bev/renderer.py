@@ -175,12 +175,16 @@ class _Blended:
 
 @dataclass(frozen=True)
 class _BandSamples:
-    """Both cameras' colours (n, 3) uint8 and validity (n,) bool at a band's n pixels."""
+    """Both cameras' colours (n, 3) uint8 and validity (n,) bool at a band's n pixels, and their
+    overlap: its size in pixels and each camera's mean BGR (3,) over it."""
 
     left: NDArray[np.uint8]
     right: NDArray[np.uint8]
     valid_left: NDArray[np.bool_]
     valid_right: NDArray[np.bool_]
+    overlap_px: int
+    mean_left: NDArray[np.float64]
+    mean_right: NDArray[np.float64]
 
 
 class BevRenderer(Closeable):
@@ -411,7 +415,7 @@ class BevRenderer(Closeable):
         for b in bands:
             if b is not None:
                 labels[b.rows, b.cols] = BAND_LABEL
-        band_samples = self._band_samples(bands, warped)
+        band_samples = self._run([_none if b is None else partial(_sample_band, b, warped) for b in bands])
         if settings.gain_compensation:
             self._update_gains(bands, band_samples, n_cams)
         gains = self._gains if settings.gain_compensation else np.ones((n_cams, 3))
@@ -455,32 +459,6 @@ class BevRenderer(Closeable):
             seams=seams,
         )
 
-    def _band_samples(
-        self,
-        bands: list[_Band | None],
-        warped: dict[int, _Warped],
-    ) -> list[_BandSamples | None]:
-        """Both cameras' samples at each band's pixels (a missing camera gives zeros, invalid)."""
-
-        def side(band: _Band, index: int) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
-            if index not in warped:
-                n = band.rows.shape[0]
-                return np.zeros((n, 3), np.uint8), np.zeros(n, np.bool_)
-            w = warped[index]
-            # One flat index per pixel: a single gather instead of a two-axis fancy index.
-            flat = (band.rows - w.roi.row0) * w.roi.width + (band.cols - w.roi.col0)
-            return w.image.reshape(-1, 3).take(flat, axis=0), w.valid.reshape(-1).take(flat) > 0
-
-        result: list[_BandSamples | None] = []
-        for band in bands:
-            if band is None:
-                result.append(None)
-                continue
-            left, valid_left = side(band, band.seam.left_index)
-            right, valid_right = side(band, band.seam.right_index)
-            result.append(_BandSamples(left, right, valid_left, valid_right))
-        return result
-
     def _update_gains(
         self, bands: list[_Band | None], band_samples: list[_BandSamples | None], n_cams: int
     ) -> None:
@@ -493,18 +471,9 @@ class BevRenderer(Closeable):
             b[:, k] += prior
         inv_noise = 1.0 / GAIN_SIGMA_INTENSITY**2
         for band, samples in zip(bands, band_samples, strict=True):
-            if samples is None or band is None:
+            if samples is None or band is None or samples.overlap_px < GAIN_MIN_OVERLAP_PX:
                 continue
-            stride = slice(None, None, GAIN_SAMPLE_STRIDE)
-            both = samples.valid_left[stride] & samples.valid_right[stride]
-            count = int(np.count_nonzero(both))
-            # The overlap's size in pixels, of which every GAIN_SAMPLE_STRIDE-th was measured.
-            n = count * GAIN_SAMPLE_STRIDE
-            if n < GAIN_MIN_OVERLAP_PX:
-                continue
-            mask = both.view(np.uint8)[:, None]
-            m_l = np.array(cv2.mean(samples.left[stride][:, None, :], mask)[:3])
-            m_r = np.array(cv2.mean(samples.right[stride][:, None, :], mask)[:3])
+            n, m_l, m_r = samples.overlap_px, samples.mean_left, samples.mean_right
             i, j = band.seam.left_index, band.seam.right_index
             # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
             # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
@@ -573,6 +542,34 @@ def _convex_polygon_pixels(
     starts = np.repeat(c_lo - np.cumsum(lengths) + lengths, lengths)
     cols = starts + np.arange(total, dtype=np.intp)
     return rows, cols
+
+
+def _none() -> None:
+    return None
+
+
+def _sample_band(band: _Band, warped: Mapping[int, _Warped]) -> _BandSamples:
+    """Both cameras' samples at the band's pixels (a missing camera gives zeros, invalid)."""
+
+    def side(index: int) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
+        if index not in warped:
+            n = band.rows.shape[0]
+            return np.zeros((n, 3), np.uint8), np.zeros(n, np.bool_)
+        w = warped[index]
+        # One flat index per pixel: a single gather instead of a two-axis fancy index.
+        flat = (band.rows - w.roi.row0) * w.roi.width + (band.cols - w.roi.col0)
+        return w.image.reshape(-1, 3).take(flat, axis=0), w.valid.reshape(-1).take(flat) > 0
+
+    left, valid_left = side(band.seam.left_index)
+    right, valid_right = side(band.seam.right_index)
+    stride = slice(None, None, GAIN_SAMPLE_STRIDE)
+    both = valid_left[stride] & valid_right[stride]
+    mask = both.view(np.uint8)[:, None]
+    mean_left = np.array(cv2.mean(left[stride][:, None, :], mask)[:3])
+    mean_right = np.array(cv2.mean(right[stride][:, None, :], mask)[:3])
+    # The overlap's size in pixels, of which every GAIN_SAMPLE_STRIDE-th was measured.
+    overlap_px = int(np.count_nonzero(both)) * GAIN_SAMPLE_STRIDE
+    return _BandSamples(left, right, valid_left, valid_right, overlap_px, mean_left, mean_right)
 
 
 def _blend(band: _Band, samples: _BandSamples, gains: NDArray[np.float64], width: int) -> _Blended:
