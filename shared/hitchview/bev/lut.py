@@ -378,8 +378,6 @@ class PlaneTable:
         fraction of a warp.
         """
         w, h = self.image_size
-        low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
-        high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
         step = map_step_px
         # Node k sits at roi pixel (k - 1 + 0.5) * step - 0.5, where cv2.resize by `step` puts
         # sample k; fine pixel p of the resized table is roi pixel p - step (step 1: nodes = pixels).
@@ -405,10 +403,11 @@ class PlaneTable:
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
         for rows, cols in strips:
-            strip = map_px[rows, cols]
-            cv2.inRange(strip, low, high, dst=valid[rows, cols])
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            maps.append(cv2.convertMaps(strip, None, cv2.CV_16SC2))
+            map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)
+            # map1 holds each sample point's pixel cell: the image's cells are [0, w) x [0, h).
+            cv2.inRange(map1, (0, 0), (w - 1, h - 1), dst=valid[rows, cols])
+            maps.append((map1, map2))
         return StripMaps(roi, strips, maps, valid)
 
     def render_into(
