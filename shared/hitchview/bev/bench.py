@@ -66,20 +66,22 @@ def run(args: argparse.Namespace) -> int:
         image = raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample=1).image
         images[cam.id] = np.clip(image.astype(np.float32) * gain, 0, 255).astype(np.uint8)
     renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))
+    baseline = SeedBevRenderer(vehicle)
     frames = max(args.frames, 1)
-    times = []
+    # The baseline's frames are spread among the renderer's, so that both see the machine alike.
+    baseline_every = max(frames // max(args.baseline_frames, 1), 1)
+    times, cpu_times, base_times = [], [], []
     for k in range(frames):
         poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         renderer.render(images, poses)
         times.append(time.perf_counter() - t0)
-    baseline = SeedBevRenderer(vehicle)
-    base_times = []
-    for k in range(max(args.baseline_frames, 1)):
-        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
-        t0 = time.perf_counter()
-        baseline.render(images, poses)
-        base_times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
+        if k % baseline_every == 0 and len(base_times) < max(args.baseline_frames, 1):
+            t0 = time.perf_counter()
+            baseline.render(images, poses)
+            base_times.append(time.perf_counter() - t0)
+    renderer.close()
     fps = 1.0 / float(np.median(times))
     baseline_fps = 1.0 / float(np.median(base_times))
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -95,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
     }
     print(
         f"renderer: median {1000 * np.median(times):.1f} ms/frame ({fps:.1f} fps, p90 "
-        f"{1000 * np.percentile(times, 90):.1f} ms) over {frames} frames\n"
+        f"{1000 * np.percentile(times, 90):.1f} ms, CPU {1000 * np.median(cpu_times):.1f} ms on "
+        f"{renderer.settings.worker_threads} worker threads) over {frames} frames\n"
         f"seed's method: median {1000 * np.median(base_times):.1f} ms/frame ({baseline_fps:.2f} fps) "
         f"over {len(base_times)} frames\nratio {fps / baseline_fps:.1f}x, peak RSS {peak_rss_mb:.0f} MB",
         file=log,

@@ -134,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         stats = write_mcap(scenario, mcap_path, on_frame=pipeline.on_frame)
     finally:
         scenario.close()
+        pipeline.renderer.close()
     rows = pipeline.rows
     summary = {
         "mcap": str(mcap_path),

@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
             )
         frames[cam_id] = image
     poses = BodyPoses.from_imu_rpy_deg(vehicle, tuple(args.tractor_rpy), tuple(args.trailer_rpy))
-    frame = renderer.render(frames, poses)
+    with renderer:
+        frame = renderer.render(frames, poses)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), frame.image):
