@@ -10,6 +10,7 @@ BENCHES: tuple[str, ...] = (
     "hitchview.bev.bench",
     "hitchview.fusion.bench",
     "hitchview.sim.bench_quality",
+    "hitchview.sim.bench_render",
 )
 
 
