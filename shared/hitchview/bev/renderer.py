@@ -204,6 +204,7 @@ class BevRenderer(Closeable):
         ]
         self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
         self._gains = np.ones((len(self._cameras), 3))
+        self._gains_estimated = False
         self._pool: ThreadPoolExecutor | None = None
         self._ring = self._ring_order()
         # A body's plane table must reach every BEV pixel whatever the articulation: the grid's
@@ -390,6 +391,9 @@ class BevRenderer(Closeable):
             or image.shape[:2] != (s.model.height, s.model.width)
         ]
         present = [i for i, s in enumerate(self._cameras) if s.config.id not in missing]
+        # From the second frame on, each camera's gains (estimated up to the frame before, and
+        # smoothed over time anyway) are applied right after its remap, while its pixels are in cache.
+        early = self._gains.copy() if settings.gain_compensation and self._gains_estimated else None
 
         def warp(i: int) -> _Warped | None:
             polys = [region_px[i]] + [
@@ -399,7 +403,10 @@ class BevRenderer(Closeable):
             ]
             image = images[self._cameras[i].config.id]
             assert image is not None
-            return self._warp_camera(i, image, polys, T_cams[i], planes, poses)
+            warped = self._warp_camera(i, image, polys, T_cams[i], planes, poses)
+            if warped is not None and early is not None:
+                _apply_gain_lut(warped, early[i])
+            return warped
 
         def band(k: int) -> _Band | None:
             poly = band_px[k]
@@ -416,24 +423,25 @@ class BevRenderer(Closeable):
             if b is not None:
                 labels[b.rows, b.cols] = BAND_LABEL
         band_samples = self._run([_none if b is None else partial(_sample_band, b, warped) for b in bands])
+        ones = np.ones((n_cams, 3))
         if settings.gain_compensation:
-            self._update_gains(bands, band_samples, n_cams)
-        gains = self._gains if settings.gain_compensation else np.ones((n_cams, 3))
+            self._update_gains(bands, band_samples, n_cams, ones if early is None else early)
+        if early is not None:
+            gains, late = early, ones
+        else:
+            gains = late = self._gains if settings.gain_compensation else ones
+            self._gains_estimated = settings.gain_compensation
 
         def apply_gain(i: int) -> None:
-            if settings.gain_compensation and not np.allclose(gains[i], 1.0):
-                table = _gain_lut(gains[i])
-                w = warped[i]
-                for rows, cols in w.strips:
-                    cv2.LUT(w.image[rows, cols], table, dst=w.image[rows, cols])
+            _apply_gain_lut(warped[i], late[i])
 
         def blend(k: int) -> _Blended | None:
             b, samples = bands[k], band_samples[k]
-            return None if b is None or samples is None else _blend(b, samples, gains, W)
+            return None if b is None or samples is None else _blend(b, samples, late, W)
 
-        jobs = [partial(apply_gain, i) for i in warped]
+        jobs = [partial(apply_gain, i) for i in warped] if early is None else []
         jobs += [partial(blend, k) for k in range(len(bands))]
-        blended = [b for b in self._run(jobs)[len(warped) :] if isinstance(b, _Blended)]
+        blended = [b for b in self._run(jobs) if isinstance(b, _Blended)]
         image_out = np.zeros((H, W, 3), np.uint8)
         valid_out = np.zeros((H, W), np.uint8)
         # Masked copies into one image stay on this thread: regions share cache lines at their edges.
@@ -460,9 +468,16 @@ class BevRenderer(Closeable):
         )
 
     def _update_gains(
-        self, bands: list[_Band | None], band_samples: list[_BandSamples | None], n_cams: int
+        self,
+        bands: list[_Band | None],
+        band_samples: list[_BandSamples | None],
+        n_cams: int,
+        applied: NDArray[np.float64],
     ) -> None:
-        """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time."""
+        """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time.
+
+        applied: (n_cams, 3) the gains the samples already carry, divided out of their means.
+        """
         A = np.zeros((3, n_cams, n_cams))
         b = np.zeros((3, n_cams))
         prior = 1.0 / GAIN_SIGMA_GAIN**2
@@ -473,8 +488,9 @@ class BevRenderer(Closeable):
         for band, samples in zip(bands, band_samples, strict=True):
             if samples is None or band is None or samples.overlap_px < GAIN_MIN_OVERLAP_PX:
                 continue
-            n, m_l, m_r = samples.overlap_px, samples.mean_left, samples.mean_right
             i, j = band.seam.left_index, band.seam.right_index
+            n = samples.overlap_px
+            m_l, m_r = samples.mean_left / applied[i], samples.mean_right / applied[j]
             # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
             # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
             A[:, i, i] += n * (m_l * m_l * inv_noise + prior)
@@ -598,6 +614,15 @@ def _apply_gain(colours: NDArray[np.uint8], gain_bgr: NDArray[np.float64]) -> ND
     if np.allclose(gain_bgr, 1.0):
         return colours.astype(np.uint16)
     return cv2.LUT(colours[:, None, :], _gain_lut(gain_bgr))[:, 0, :].astype(np.uint16)
+
+
+def _apply_gain_lut(warped: _Warped, gain_bgr: NDArray[np.float64]) -> None:
+    """A camera's warped strips times its per-channel gains, in place."""
+    if np.allclose(gain_bgr, 1.0):
+        return
+    table = _gain_lut(gain_bgr)
+    for rows, cols in warped.strips:
+        cv2.LUT(warped.image[rows, cols], table, dst=warped.image[rows, cols])
 
 
 def _gain_lut(gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:
