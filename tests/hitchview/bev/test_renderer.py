@@ -251,7 +251,7 @@ def test_own_plane_tables_are_computed_once() -> None:
 
 
 def test_plane_table_path_equals_exact_tables() -> None:
-    """Remap onto the plane + affine warp gives what one remap through the exact table gives."""
+    """The plane table warped affinely per frame gives what one remap through the exact table gives."""
     vehicle = testing.load_shipped("wheel-loader")
     renderer = BevRenderer(vehicle)
     poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_3_hill"])
