@@ -85,8 +85,10 @@ class BevSettings:
     plane_table_scale: int = 2
     # Per frame, a camera's remap table is warped on every n-th BEV pixel and interpolated between.
     map_step_px: int = 2
-    # Cameras are warped in parallel: OpenCV's own threads gain little on strips this small.
-    worker_threads: int = 2
+    # Cameras and blend zones are worked on in parallel. One thread more than the two cores we
+    # target: while one job holds the GIL in numpy, the others keep both cores busy in OpenCV
+    # (measured: 2 threads gain 2 %, 3 threads 12 % over one).
+    worker_threads: int = 3
 
     def __post_init__(self) -> None:
         if self.plane_mode not in PLANE_MODES:
