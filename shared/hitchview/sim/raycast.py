@@ -26,6 +26,8 @@ results are deterministic (per-ray arithmetic only: the same whatever the batchi
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -92,6 +94,9 @@ MIN_DEPTH_WEIGHT = 0.05
 # three samples' spread and above this share of the larger outer inverse depth.
 JUMP_OF_SPREAD = 0.5
 JUMP_OF_INVERSE_DEPTH = 0.05
+# Rays whose terrain hit is nearer than an object's bounding sphere less this (m) are not tested
+# against the object (float32 rounding of the intersection is far smaller).
+SPHERE_MARGIN_M = 0.01
 # Rays near occlusion edges are marched from this share of the nearest hit at their cell's corners.
 FALLBACK_START_FRACTION = 0.75
 
@@ -149,10 +154,16 @@ class CoarseGrid:
         Two separable passes of gathers (no BLAS: its worker threads spin and starve the render
         threads on two cores).
         """
-        left, right = grid[:, self.cell_u], grid[:, self.cell_u + 1]
-        along_u = left + self.fraction_u * (right - left)
-        top, bottom = along_u[self.cell_v], along_u[self.cell_v + 1]
-        return top + self.fraction_v * (bottom - top)
+        left = grid[:, self.cell_u]
+        along_u = grid[:, self.cell_u + 1] - left
+        along_u *= self.fraction_u
+        along_u += left
+        # Differences between grid rows first (small), then one gather of each per image row: the
+        # same values as bottom - top of the gathered rows, with a full-image pass fewer.
+        out = np.diff(along_u, axis=0)[self.cell_v]
+        out *= self.fraction_v
+        out += along_u[self.cell_v]
+        return out
 
 
 def _interpolation(grid_px: NDArray[np.int64], size_px: int) -> tuple[NDArray[np.int64], F32]:
@@ -251,6 +262,25 @@ def scaled_camera(config: CameraConfig, width: int, height: int) -> CameraConfig
 
 # --- terrain -------------------------------------------------------------------------------------
 
+# One-channel copies of worlds' height rasters (`_heights`), by id(world), dropped with the world.
+_HEIGHTS: dict[int, F32] = {}
+_HEIGHTS_LOCK = threading.Lock()
+
+
+def _heights(world: World) -> F32:
+    """(n, n) float32 contiguous copy of the world's height raster's h channel, made once per world:
+    the march needs only h, and a one-channel remap does a third of the three-channel one's work."""
+    key = id(world)
+    heights = _HEIGHTS.get(key)
+    if heights is None:
+        with _HEIGHTS_LOCK:
+            heights = _HEIGHTS.get(key)
+            if heights is None:
+                heights = np.ascontiguousarray(world.height_grid[..., 0])
+                _HEIGHTS[key] = heights
+                weakref.finalize(world, _HEIGHTS.pop, key, None)
+    return heights
+
 
 @dataclass(frozen=True)
 class _RaySet:
@@ -296,7 +326,23 @@ class _RaySet:
         n = len(t)
         if n == 0:
             return np.zeros((0, 3), np.float32)
-        # cv2.remap wants maps with fewer than 2**15 columns: long lists are laid out in rows.
+        return self._remap(world.height_grid, t).reshape(-1, 3)[:n]
+
+    def height_above(self, world: World, t: F32, z: F32) -> F32:
+        """(N,) height above the terrain (m) of the rays' points at t (N,), whose heights are z (N,).
+
+        Samples the one-channel height raster (`_heights`): a third of the three-channel remap's
+        work, and the same value (cv2's bilinear weights do not depend on the channel count).
+        """
+        if len(t) == 0:
+            return np.zeros(0, np.float32)
+        h = self._remap(_heights(world), t).reshape(-1)[: len(t)]
+        return np.subtract(z, h, out=h)
+
+    def _remap(self, src: F32, t: F32) -> F32:
+        """cv2.remap (INTER_LINEAR, BORDER_REPLICATE) of src at the rays' points at t (N,), laid out
+        in rows of REMAP_ROW_PX (cv2.remap wants maps with fewer than 2**15 columns); padded."""
+        n = len(t)
         cols = min(n, REMAP_ROW_PX)
         rows = -(-n // cols)
         map_col = np.zeros(rows * cols, np.float32)
@@ -305,14 +351,13 @@ class _RaySet:
         map_col[:n] += self.col0
         np.multiply(t, self.drow, out=map_row[:n])
         map_row[:n] += self.row0
-        out = cv2.remap(
-            world.height_grid,
+        return cv2.remap(
+            src,
             map_col.reshape(rows, cols),
             map_row.reshape(rows, cols),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
-        return out.reshape(-1, 3)[:n]
 
     def residual(self, world: World, t: F32) -> tuple[F32, F32]:
         """(N,) height above the terrain at t (N,) (m) and (N, 3) the raster's (h, dh/dx, dh/dy) there."""
@@ -325,8 +370,9 @@ class _RaySet:
 
 
 def _newton(world: World, rays: _RaySet, t: F32, out: F32, index: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Newton from t (N,) on rays (N); writes converged distances to out[index]; returns the indices
-    (into out) of the rays that did not converge within NEWTON_ITERATIONS.
+    """Newton from t (N,) on rays (N); writes converged distances to out[index] (inf on entry, and
+    left inf for the others); returns the indices (into out) of the rays that did not converge
+    within NEWTON_ITERATIONS.
 
     f(t) = z(t) - h(x(t), y(t)), f'(t) = d_z - grad h . d_xy.
     """
@@ -334,10 +380,13 @@ def _newton(world: World, rays: _RaySet, t: F32, out: F32, index: NDArray[np.int
     for _ in range(NEWTON_ITERATIONS):
         residual, hg = rays.residual(world, ta)
         done = np.abs(residual) < HIT_TOLERANCE_M
-        out[active[done]] = ta[done]
+        # out[index] is inf on entry: active rays' entries are rewritten until they converge.
+        out[active] = np.where(done, ta, np.float32(np.inf))
         # Above the terrain at the end of the range: sky.
-        keep = ~done & ~((ta >= MAX_RANGE_M) & (residual > 0.0))
-        if not keep.all():
+        done |= (ta >= MAX_RANGE_M) & (residual > 0.0)
+        # Compacted by index, found once (a boolean mask is scanned again for every array).
+        keep = np.flatnonzero(~done)
+        if keep.size < done.size:
             active, ta, rays, residual, hg = active[keep], ta[keep], rays.take(keep), residual[keep], hg[keep]
         if active.size == 0:
             break
@@ -358,35 +407,55 @@ def _march(
     Geometric steps until a step ends below the terrain, then safeguarded Newton in that bracket
     (`_bracketed_newton`). A ray already below the terrain at its t_start is marched from its
     origin instead; a ray that rises above the world's highest ground sees sky.
+
+    The loop is overhead-bound (few rays, many steps): each step is as few numpy calls as will do.
+    Brackets are kept in arrays of the rays still stepped (written back when those are compacted);
+    a ray rises above the ground when its height exceeds its `ceiling` (the highest ground if it
+    climbs, inf if not: the same test as `dz >= 0 and z > top` in one comparison).
     """
     n = len(rays)
     top_m = np.float32(highest_ground_m)
+    far_m = np.float32(max_range_m)
     t_lo = t_start.astype(np.float32, copy=True)
     # Heights above the terrain at both ends of each bracket: their false position starts Newton.
-    r_lo, _ = rays.residual(world, t_lo)
+    r_lo = rays.height_above(world, t_lo, rays.z0 + t_lo * rays.dz)
     late = np.nonzero((t_lo > 0.0) & (r_lo <= 0.0))[0]
     if late.size:
         t_lo[late] = 0.0
-        r_lo[late], _ = rays.take(late).residual(world, t_lo[late])
+        late_rays = rays.take(late)
+        r_lo[late] = late_rays.height_above(world, t_lo[late], late_rays.z0 + t_lo[late] * late_rays.dz)
     t_hi = np.full(n, np.inf, np.float32)
     r_hi = np.zeros(n, np.float32)
-    todo = np.nonzero(~((rays.dz >= 0.0) & (rays.z0 + t_lo * rays.dz > top_m)))[0]
-    sub, t_cur = rays.take(todo), t_lo[todo]
+    ceiling_all = np.where(rays.dz >= 0.0, top_m, np.float32(np.inf)).astype(np.float32)
+    todo = np.nonzero(~(rays.z0 + t_lo * rays.dz > ceiling_all))[0]
+    sub, ceiling = rays.take(todo), ceiling_all[todo]
+    lo_t, lo_r = t_lo[todo], r_lo[todo]
+    hi_t, hi_r = t_hi[todo], r_hi[todo]
+    t_cur = lo_t.copy()
     alive = np.ones(len(todo), bool)
+    growth, first_m = np.float32(MARCH_GROWTH), np.float32(MARCH_FIRST_M)
     while todo.size:
-        t_next = np.minimum(np.maximum(t_cur * MARCH_GROWTH, t_cur + MARCH_FIRST_M), np.float32(max_range_m))
-        residual, _ = sub.residual(world, t_next)
+        t_next = np.maximum(t_cur * growth, t_cur + first_m)
+        np.minimum(t_next, far_m, out=t_next)
+        z_next = sub.z0 + t_next * sub.dz
+        residual = sub.height_above(world, t_next, z_next)
         below = (residual <= 0.0) & alive
-        t_hi[todo[below]] = t_next[below]
-        r_hi[todo[below]] = residual[below]
-        rising_above = (sub.dz >= 0.0) & (sub.z0 + t_next * sub.dz > top_m)
-        alive &= ~below & (t_next < max_range_m) & ~rising_above
-        t_lo[todo[alive]] = t_next[alive]
-        r_lo[todo[alive]] = residual[alive]
+        np.copyto(hi_t, t_next, where=below)
+        np.copyto(hi_r, residual, where=below)
+        alive &= residual > 0.0
+        alive &= t_next < far_m
+        alive &= z_next <= ceiling
+        np.copyto(lo_t, t_next, where=alive)
+        np.copyto(lo_r, residual, where=alive)
         t_cur = t_next
         # Finished rays step on (harmless) until few are left: compacting every step costs more.
-        if np.count_nonzero(alive) < COMPACT_SHARE * len(todo):
-            todo, t_cur, sub, alive = todo[alive], t_cur[alive], sub.take(alive), alive[alive]
+        live = np.count_nonzero(alive)
+        if live < COMPACT_SHARE * len(todo):
+            t_lo[todo], r_lo[todo], t_hi[todo], r_hi[todo] = lo_t, lo_r, hi_t, hi_r
+            keep = np.nonzero(alive)[0]
+            todo, t_cur, sub, ceiling = todo[keep], t_cur[keep], sub.take(keep), ceiling[keep]
+            lo_t, lo_r, hi_t, hi_r = lo_t[keep], lo_r[keep], hi_t[keep], hi_r[keep]
+            alive = np.ones(live, bool)
     out = np.full(n, np.inf, np.float32)
     idx = np.nonzero(np.isfinite(t_hi))[0]
     lo, hi, above_m, below_m = t_lo[idx], t_hi[idx], r_lo[idx], r_hi[idx]
@@ -409,8 +478,9 @@ def _bracketed_newton(world: World, rays: _RaySet, lo: F32, hi: F32, t: F32) -> 
     for _ in range(REFINE_STEPS):
         residual, hg = rays.residual(world, ta)
         out[active] = ta
-        keep = np.abs(residual) >= HIT_TOLERANCE_M
-        if not keep.all():
+        # Compacted by index, found once (a boolean mask is scanned again for every array).
+        keep = np.flatnonzero(np.abs(residual) >= HIT_TOLERANCE_M)
+        if keep.size < len(ta):
             active, ta, rays, residual, hg = active[keep], ta[keep], rays.take(keep), residual[keep], hg[keep]
             lo, hi, previous_step = lo[keep], hi[keep], previous_step[keep]
         if active.size == 0:
@@ -718,7 +788,10 @@ class CameraRaycaster:
             config.model, config.K_matrix, config.D_vector, config.width, config.height, config.fov_deg
         )
         self.rays = CameraRays.build(config, model)
-        self._spheres = [_bounding_sphere(obj) for obj in world.objects]
+        spheres = [_bounding_sphere(obj) for obj in world.objects]
+        # Bounding spheres of all objects: (O, 3) centres and (O,) radii, tested against tiles at once.
+        self._sphere_centres = np.array([c for c, _ in spheres], np.float64).reshape(-1, 3)
+        self._sphere_radii = np.array([r for _, r in spheres], np.float64)
         # Rays that rise above this (m) see sky: nothing is higher.
         self.highest_ground_m = float(world.height_grid[..., 0].max())
         self._pixel_angle_texels = (self.rays.pixel_angle_rad / np.float32(world.texel_m)).astype(np.float32)
@@ -766,8 +839,10 @@ class CameraRaycaster:
         t_best = terrain.finish(t_march)
         object_hit = np.zeros(n, bool)
         object_colours: list[tuple[NDArray[np.int64], NDArray[np.uint8]]] = []
-        for obj, (centre, radius) in zip(world.objects, self._spheres, strict=True):
-            candidates = self._candidate_rays(T_world_from_camera, centre, radius)
+        for k, candidates, nearest_m in self._candidate_rays(T_world_from_camera):
+            obj = world.objects[k]
+            # Rays whose terrain hit is nearer than the object's bounding sphere cannot see it.
+            candidates = candidates[t_best[candidates] > nearest_m]
             if candidates.size == 0:
                 continue
             d_candidates = d[candidates]
@@ -807,13 +882,18 @@ class CameraRaycaster:
         t_ground = np.where(terrain, t, np.float32(0.0))
         scale = np.float32(1.0 / world.texel_m)
         offset = np.float32(world.half_extent_m / world.texel_m - 0.5)
-        col = (np.float32(origin[0]) * scale + offset) + t_ground * (d[0] * scale)
-        row = (np.float32(origin[1]) * scale + offset) + t_ground * (d[1] * scale)
         # Clamped into the texture, bilinear sampling is BORDER_REPLICATE's; every other ray samples
         # far outside, where the constant border is the sky (cheaper than painting the sky after).
+        # In place, one pass per operation (these full-image passes are much of the shading's cost).
         last = np.float32(world.texture_mips[0].shape[0] - 1)
-        col = np.where(terrain, np.clip(col, 0.0, last), np.float32(OUTSIDE_TEXTURE_PX))
-        row = np.where(terrain, np.clip(row, 0.0, last), np.float32(OUTSIDE_TEXTURE_PX))
+        not_terrain = ~terrain
+        col, row = d[0] * scale, d[1] * scale
+        for v, o in ((col, origin[0]), (row, origin[1])):
+            v *= t_ground
+            v += np.float32(o) * scale + offset
+            np.maximum(v, np.float32(0.0), out=v)
+            np.minimum(v, last, out=v)
+            np.copyto(v, np.float32(OUTSIDE_TEXTURE_PX), where=not_terrain)
         # Laid out as the image: one cv2.remap call.
         rays = self.rays
         height, width = rays.model.height, rays.model.width
@@ -851,35 +931,60 @@ class CameraRaycaster:
         return colour
 
     def _candidate_rays(
-        self, T_world_from_camera: NDArray[np.float64], centre: NDArray[np.float64], radius: float
-    ) -> NDArray[np.int64]:
-        """Indices of the rays of tiles whose cones meet the sphere (all rays if the camera is inside)."""
+        self, T_world_from_camera: NDArray[np.float64]
+    ) -> Iterator[tuple[int, NDArray[np.int64], np.float32]]:
+        """(object index, indices of the rays of tiles whose cones meet its bounding sphere (all rays if
+        the camera is inside it), a distance (m) nearer than any point of the sphere, less
+        SPHERE_MARGIN_M) for the objects that some tile may see, in object order.
+
+        All objects' spheres against all tiles in one (tiles, objects) test: per-object calls cost
+        more than the arithmetic.
+        """
         rays = self.rays
-        to_centre = T_world_from_camera[:3, :3].T @ (centre - T_world_from_camera[:3, 3])
-        distance = float(np.linalg.norm(to_centre))
-        if distance > MAX_RANGE_M + radius:
-            return np.zeros(0, np.int64)
-        if distance <= radius:
-            return np.arange(len(rays.rays_in_camera))
-        angular_radius = math.asin(radius / distance)
+        n_objects = len(self._sphere_radii)
+        if n_objects == 0:
+            return
+        R = T_world_from_camera[:3, :3]
+        offset = self._sphere_centres - T_world_from_camera[:3, 3]
+        # R.T @ offset per object, as explicit products (no BLAS on the render path).
+        to_centre = (offset[:, :, None] * R[None, :, :]).sum(axis=1)
+        distance = np.sqrt((to_centre * to_centre).sum(axis=1))
+        radius = self._sphere_radii
+        nearest_m = (distance - radius - SPHERE_MARGIN_M).astype(np.float32)
+        inside = distance <= radius
+        with np.errstate(divide="ignore", invalid="ignore"):
+            angular_radius = np.arcsin(np.minimum(radius / distance, 1.0))
+            unit = to_centre / distance[:, None]
         # Outside the cone around the optical axis that holds every ray: no tile to test.
-        if (
-            math.acos(max(-1.0, min(1.0, to_centre[2] / distance)))
-            > rays.view_half_angle_rad + angular_radius
-        ):
-            return np.zeros(0, np.int64)
-        axis, unit = rays.tile_axis_in_camera, to_centre / distance
-        cos_angle = axis[:, 0] * unit[0] + axis[:, 1] * unit[1] + axis[:, 2] * unit[2]
-        angle = np.arccos(np.clip(cos_angle, -1.0, 1.0))
-        tiles = np.nonzero(angle <= rays.tile_half_angle_rad + angular_radius)[0]
-        if tiles.size == 0:
-            return np.zeros(0, np.int64)
-        starts, stops = rays.tile_start[tiles], rays.tile_start[tiles + 1]
-        lengths = stops - starts
-        # The tiles' runs of tile_order, concatenated without a Python loop over tiles.
-        run_start = np.cumsum(lengths) - lengths
-        positions = np.arange(int(lengths.sum())) + np.repeat(starts - run_start, lengths)
-        return rays.tile_order[positions]
+        seen = (distance <= MAX_RANGE_M + radius) & (
+            np.arccos(np.clip(unit[:, 2], -1.0, 1.0)) <= rays.view_half_angle_rad + angular_radius
+        )
+        tested = np.nonzero(seen & ~inside)[0]
+        axis = rays.tile_axis_in_camera
+        cos_angle = (
+            axis[:, 0, None] * unit[None, tested, 0]
+            + axis[:, 1, None] * unit[None, tested, 1]
+            + axis[:, 2, None] * unit[None, tested, 2]
+        )
+        meets = np.arccos(np.clip(cos_angle, -1.0, 1.0)) <= (
+            rays.tile_half_angle_rad[:, None] + angular_radius[None, tested]
+        )
+        column = dict(zip(tested.tolist(), range(len(tested)), strict=True))
+        for k in range(n_objects):
+            if inside[k] and distance[k] <= MAX_RANGE_M + radius[k]:
+                yield k, np.arange(len(rays.rays_in_camera)), nearest_m[k]
+                continue
+            if k not in column:
+                continue
+            tiles = np.nonzero(meets[:, column[k]])[0]
+            if tiles.size == 0:
+                continue
+            starts, stops = rays.tile_start[tiles], rays.tile_start[tiles + 1]
+            lengths = stops - starts
+            # The tiles' runs of tile_order, concatenated without a Python loop over tiles.
+            run_start = np.cumsum(lengths) - lengths
+            positions = np.arange(int(lengths.sum())) + np.repeat(starts - run_start, lengths)
+            yield k, rays.tile_order[positions], nearest_m[k]
 
 
 def _coarse_hits(
