@@ -85,10 +85,12 @@ class BevSettings:
     plane_table_scale: int = 2
     # Per frame, a camera's remap table is warped on every n-th BEV pixel and interpolated between.
     map_step_px: int = 2
-    # Cameras and blend zones are worked on in parallel. One thread more than the two cores we
-    # target: while one job holds the GIL in numpy, the others keep both cores busy in OpenCV
-    # (measured: 2 threads gain 2 %, 3 threads 12 % over one).
-    worker_threads: int = 3
+    # Cameras and blend zones are worked on in parallel, one job per worker thread.
+    worker_threads: int = 2
+    # OpenCV's own thread count while a frame renders with several workers (process-wide, restored
+    # after the frame; None leaves it alone): nested thread pools compete for the cores (on 2 cores,
+    # 2 workers with OpenCV at 1 thread render 10 % faster than 3 workers with OpenCV at 2).
+    opencv_threads: int | None = 1
 
     def __post_init__(self) -> None:
         if self.plane_mode not in PLANE_MODES:
@@ -105,6 +107,8 @@ class BevSettings:
             raise ValueError("map_step_px: expected >= 1")
         if self.worker_threads < 1:
             raise ValueError("worker_threads: expected >= 1")
+        if self.opencv_threads is not None and self.opencv_threads < 1:
+            raise ValueError("opencv_threads: expected >= 1 or None")
         if not 0.0 < self.gain_smoothing <= 1.0:
             raise ValueError("gain_smoothing: expected a weight in (0, 1] for the newest gains")
 
@@ -365,6 +369,22 @@ class BevRenderer(Closeable):
         plane_mode: PlaneMode | None = None,
     ) -> BevFrame:
         """Render one BEV from BGR images by camera id (any subset; missing ones stay empty)."""
+        limit = self.settings.opencv_threads if self.settings.worker_threads > 1 else None
+        if limit is None:
+            return self._render(images, poses, plane_mode)
+        previous = cv2.getNumThreads()
+        cv2.setNumThreads(limit)
+        try:
+            return self._render(images, poses, plane_mode)
+        finally:
+            cv2.setNumThreads(previous)
+
+    def _render(
+        self,
+        images: Mapping[str, NDArray[np.uint8] | None],
+        poses: BodyPoses,
+        plane_mode: PlaneMode | None,
+    ) -> BevFrame:
         settings = self.settings
         mode = plane_mode or settings.plane_mode
         planes = planes_for_mode(poses, mode, math.radians(settings.auto_tilt_threshold_deg))
