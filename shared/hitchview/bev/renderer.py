@@ -8,6 +8,7 @@ the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's 
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -466,14 +467,26 @@ class BevRenderer(Closeable):
         blended = [b for b in self._run(jobs) if isinstance(b, _Blended)]
         image_out = np.zeros((H, W, 3), np.uint8)
         valid_out = np.zeros((H, W), np.uint8)
-        # Masked copies into one image stay on this thread: regions share cache lines at their edges.
-        for i, w in warped.items():
-            own = cv2.bitwise_and(cv2.compare(labels[w.roi.slices], i + 1, cv2.CMP_EQ), w.valid)
-            cv2.copyTo(w.image, own, image_out[w.roi.slices])
-            cv2.bitwise_or(valid_out[w.roi.slices], own, valid_out[w.roi.slices])
-        for b in blended:
-            image_out.reshape(-1, 3)[b.flat] = b.colour
-            valid_out.reshape(-1)[b.flat] = b.valid
+
+        def compose(r0: int, r1: int) -> None:
+            """Each region's own pixels, then the blend zones, into rows [r0, r1) of the output."""
+            for i, w in warped.items():
+                a, z = max(r0, w.roi.row0), min(r1, w.roi.row0 + w.roi.height)
+                if a >= z:
+                    continue
+                local, cols = slice(a - w.roi.row0, z - w.roi.row0), w.roi.slices[1]
+                own = cv2.bitwise_and(cv2.compare(labels[a:z, cols], i + 1, cv2.CMP_EQ), w.valid[local])
+                cv2.copyTo(w.image[local], own, image_out[a:z, cols])
+                cv2.bitwise_or(valid_out[a:z, cols], own, valid_out[a:z, cols])
+            for b in blended:
+                # A band's pixels run row by row: its part in these rows is one slice.
+                a, z = np.searchsorted(b.flat, (r0 * W, r1 * W))
+                image_out.reshape(-1, 3)[b.flat[a:z]] = b.colour[a:z]
+                valid_out.reshape(-1)[b.flat[a:z]] = b.valid[a:z]
+
+        # Each job owns whole rows of the output, so no two write the same memory.
+        bounds = np.linspace(0, H, settings.worker_threads + 1).astype(int)
+        self._run([partial(compose, int(a), int(z)) for a, z in itertools.pairwise(bounds)])
 
         if settings.draw_vehicle:
             self._draw_vehicle(image_out, poses)

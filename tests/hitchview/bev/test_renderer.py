@@ -235,6 +235,24 @@ def test_remap_tables_are_reused_below_the_threshold_and_for_unmoved_cameras() -
     assert all(built()[c] == after[c] + 1 for c in ("cam1", "cam2", "cam6"))
 
 
+def test_worker_threads_do_not_change_the_picture() -> None:
+    """The same frames, byte for byte, from one worker or several (jobs own disjoint output rows)."""
+    casts, info = scene_images("sim", "table_4_3_hill")
+    vehicle = info["vehicle"]
+    images = {k: v.image for k, v in casts.items()}
+    images["cam2"] = cv2.convertScaleAbs(images["cam2"], alpha=1.3)
+    frames = {}
+    for workers in (1, 2, 3):
+        with BevRenderer(vehicle, BevSettings(worker_threads=workers)) as renderer:
+            for rpy in ((1, 2, 0), (2, 1, 0), (0, 3, 0)):
+                frame = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, rpy, (0, 0, 20.0)))
+            frames[workers] = frame
+    for workers in (2, 3):
+        assert np.array_equal(frames[workers].image, frames[1].image)
+        assert np.array_equal(frames[workers].valid, frames[1].valid)
+    assert frames[1].valid.mean() > 0.5
+
+
 def test_own_plane_tables_are_computed_once() -> None:
     """tilted: every camera on its own body's plane keeps one fixed table, whatever the motion."""
     casts, info = scene_images("sim", "table_4_1_flat")
