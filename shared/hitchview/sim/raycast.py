@@ -26,8 +26,6 @@ results are deterministic (per-ray arithmetic only: the same whatever the batchi
 from __future__ import annotations
 
 import math
-import threading
-import weakref
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -262,25 +260,6 @@ def scaled_camera(config: CameraConfig, width: int, height: int) -> CameraConfig
 
 # --- terrain -------------------------------------------------------------------------------------
 
-# One-channel copies of worlds' height rasters (`_heights`), by id(world), dropped with the world.
-_HEIGHTS: dict[int, F32] = {}
-_HEIGHTS_LOCK = threading.Lock()
-
-
-def _heights(world: World) -> F32:
-    """(n, n) float32 contiguous copy of the world's height raster's h channel, made once per world:
-    the march needs only h, and a one-channel remap does a third of the three-channel one's work."""
-    key = id(world)
-    heights = _HEIGHTS.get(key)
-    if heights is None:
-        with _HEIGHTS_LOCK:
-            heights = _HEIGHTS.get(key)
-            if heights is None:
-                heights = np.ascontiguousarray(world.height_grid[..., 0])
-                _HEIGHTS[key] = heights
-                weakref.finalize(world, _HEIGHTS.pop, key, None)
-    return heights
-
 
 @dataclass(frozen=True)
 class _RaySet:
@@ -331,12 +310,12 @@ class _RaySet:
     def height_above(self, world: World, t: F32, z: F32) -> F32:
         """(N,) height above the terrain (m) of the rays' points at t (N,), whose heights are z (N,).
 
-        Samples the one-channel height raster (`_heights`): a third of the three-channel remap's
+        Samples the one-channel height raster (`World.heights_m`): a third of the three-channel remap's
         work, and the same value (cv2's bilinear weights do not depend on the channel count).
         """
         if len(t) == 0:
             return np.zeros(0, np.float32)
-        h = self._remap(_heights(world), t).reshape(-1)[: len(t)]
+        h = self._remap(world.heights_m, t).reshape(-1)[: len(t)]
         return np.subtract(z, h, out=h)
 
     def _remap(self, src: F32, t: F32) -> F32:

@@ -126,6 +126,12 @@ class World:
     def texture(self) -> NDArray[np.uint8]:
         return self.texture_mips[0]
 
+    @functools.cached_property
+    def heights_m(self) -> NDArray[np.float32]:
+        """(n, n) float32 contiguous copy of the height raster's h channel, made on first use: a
+        ray march needs only h, and a one-channel remap does a third of the three-channel one's work."""
+        return np.ascontiguousarray(self.height_grid[..., 0])
+
     def raster_coords(self, x: NDArray, y: NDArray, m_per_px: float) -> tuple[NDArray, NDArray]:
         """Float32 (column, row) of world (x, y) in a raster of `m_per_px` covering the world."""
         scale = 1.0 / m_per_px
