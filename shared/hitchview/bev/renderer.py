@@ -26,7 +26,6 @@ from hitchview.bev.lut import (
     PlaneTable,
     Roi,
     StripMaps,
-    bev_xy_of_pixels,
     compute_lut,
     compute_plane_table,
     polygon_strips,
@@ -61,9 +60,6 @@ GAIN_LIMITS = (0.5, 2.0)
 GAIN_MIN_OVERLAP_PX = 50
 # Gains are measured on every n-th blend-zone pixel: means over thousands of pixels need no more.
 GAIN_SAMPLE_STRIDE = 4
-# Feather weights are fixed-point with this many fractional bits: 8-bit colour x weight fits uint16.
-WEIGHT_BITS = 8
-WEIGHT_ONE = 1 << WEIGHT_BITS
 
 
 @dataclass(frozen=True)
@@ -153,12 +149,14 @@ class _CameraState:
 
 @dataclass(frozen=True)
 class _Band:
-    """A blend zone's n pixels and the left camera's feather weight, in 1/WEIGHT_ONE steps (uint16)."""
+    """A blend zone's n pixels (rows, cols, and flat = row * width + col, in row order) and the left
+    camera's feather weight (n,) float32 in [0, 1]."""
 
     seam: Seam
     rows: NDArray[np.intp]
     cols: NDArray[np.intp]
-    weight_left: NDArray[np.uint16]
+    flat: NDArray[np.intp]
+    weight_left: NDArray[np.float32]
 
 
 @dataclass(frozen=True)
@@ -355,11 +353,12 @@ class BevRenderer(Closeable):
         rows, cols = _convex_polygon_pixels(poly_px, self.grid.width, self.grid.height)
         if rows.size == 0:
             return None
-        x, y = bev_xy_of_pixels(self.T_world_from_pix, cols, rows)
-        n = seam.normal_xy
-        d = n[0] * (x - seam.start_xy[0]) + n[1] * (y - seam.start_xy[1])
-        weight_left = np.clip(0.5 + d / self.settings.blend_width_m, 0.0, 1.0)
-        return _Band(seam, rows, cols, np.round(weight_left * WEIGHT_ONE).astype(np.uint16))
+        # The signed distance from the seam is affine in the pixel's (col, row): one pass.
+        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
+        per_col, per_row = n @ T[:2, 0], n @ T[:2, 1]
+        offset = 0.5 + n @ (T[:2, 2] - seam.start_xy)
+        weight_left = np.clip(per_col * cols + per_row * rows + offset, 0.0, 1.0).astype(np.float32)
+        return _Band(seam, rows, cols, rows * self.grid.width + cols, weight_left)
 
     # -- rendering ------------------------------------------------------------------------------------
 
@@ -460,7 +459,7 @@ class BevRenderer(Closeable):
 
         def blend(k: int) -> _Blended | None:
             b, samples = bands[k], band_samples[k]
-            return None if b is None or samples is None else _blend(b, samples, late, W)
+            return None if b is None or samples is None else _blend(b, samples, late)
 
         jobs = [partial(apply_gain, i) for i in warped] if early is None else []
         jobs += [partial(blend, k) for k in range(len(bands))]
@@ -623,32 +622,27 @@ def _sample_band(band: _Band, warped: Mapping[int, _Warped]) -> _BandSamples:
     return _BandSamples(left, right, valid_left, valid_right, overlap_px, mean_left, mean_right)
 
 
-def _blend(band: _Band, samples: _BandSamples, gains: NDArray[np.float64], width: int) -> _Blended:
+def _blend(band: _Band, samples: _BandSamples, gains: NDArray[np.float64]) -> _Blended:
     """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains.
 
-    In integers: weights in 1/WEIGHT_ONE steps, where a pixel only one camera sees takes all of
-    its weight; 8-bit colours times such weights stay within uint16.
+    A pixel only one camera sees takes that camera's colour; one neither sees stays black.
     """
     left = _apply_gain(samples.left, gains[band.seam.left_index])
     right = _apply_gain(samples.right, gains[band.seam.right_index])
     both = samples.valid_left & samples.valid_right
-    one = np.uint16(WEIGHT_ONE)
-    w_l = np.where(both, band.weight_left, samples.valid_left * one).astype(np.uint16)[:, None]
-    colour = left * w_l
-    colour += right * (one - w_l)
-    colour += np.uint16(WEIGHT_ONE // 2)
-    colour >>= WEIGHT_BITS
+    w_l = np.where(both, band.weight_left, samples.valid_left.astype(np.float32))
+    w_r = np.where(both, np.float32(1.0) - band.weight_left, samples.valid_right.astype(np.float32))
+    # As (n, 1) images: one OpenCV pass computes w_l * left + w_r * right.
+    colour = cv2.blendLinear(left[:, None, :], right[:, None, :], w_l[:, None], w_r[:, None])
     seen = samples.valid_left | samples.valid_right
-    # Pixels neither camera sees stay black, as everywhere else.
-    colour *= seen[:, None]
-    return _Blended(band.rows * width + band.cols, colour.astype(np.uint8), seen * np.uint8(255))
+    return _Blended(band.flat, colour[:, 0, :], seen.view(np.uint8) * np.uint8(255))
 
 
-def _apply_gain(colours: NDArray[np.uint8], gain_bgr: NDArray[np.float64]) -> NDArray[np.uint16]:
-    """(n, 3) uint8 colours times their per-channel gains, as uint16 for the blend's arithmetic."""
+def _apply_gain(colours: NDArray[np.uint8], gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """(n, 3) uint8 colours times their per-channel gains."""
     if np.allclose(gain_bgr, 1.0):
-        return colours.astype(np.uint16)
-    return cv2.LUT(colours[:, None, :], _gain_lut(gain_bgr))[:, 0, :].astype(np.uint16)
+        return colours
+    return cv2.LUT(colours[:, None, :], _gain_lut(gain_bgr))[:, 0, :]
 
 
 def _apply_gain_lut(warped: _Warped, gain_bgr: NDArray[np.float64]) -> None:
