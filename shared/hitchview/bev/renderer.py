@@ -443,7 +443,7 @@ class BevRenderer(Closeable):
         bands = [b if isinstance(b, _Band) else None for b in done[len(present) :]]
         for b in bands:
             if b is not None:
-                labels[b.rows, b.cols] = BAND_LABEL
+                labels.reshape(-1)[b.flat] = BAND_LABEL
         band_samples = self._run([_none if b is None else partial(_sample_band, b, warped) for b in bands])
         ones = np.ones((n_cams, 3))
         if settings.gain_compensation:
