@@ -7,6 +7,8 @@ log_time = publish_time = the message's stamp):
 - keys.camera_calibration(vehicle, cam_id): foxglove.CameraCalibration of the camera as rendered
   (scaled intrinsics when --size changed the images), at the first frame and then at 1 Hz (the
   first frame at least CALIBRATION_PERIOD_NS after the previous calibration), as camera agents do;
+- keys.tf(vehicle): foxglove.FrameTransforms body -> `<cam_id>_optical` for every camera (its
+  mounting, as camera agents publish it), with each calibration;
 - keys.can_frames(vehicle, bus): hitchview.v1.CanFrameBatch, the IMUs' J1939 frames in 10 ms batches;
 - keys.truth_tf(vehicle): foxglove.FrameTransforms world->bev, bev->tractor, tractor->trailer;
 - keys.truth_bev_image(vehicle): foxglove.CompressedImage, PNG with 4 channels (BGR + alpha =
@@ -32,6 +34,7 @@ import yaml
 from google.protobuf.message import Message
 from mcap.writer import Writer
 
+from hitchview.config.vehicle import CameraConfig
 from hitchview.msgs import codec
 from hitchview.msgs.calibration import camera_calibration, camera_frame_id
 from hitchview.sim.scenario import Scenario, SimFrame
@@ -88,6 +91,15 @@ def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
             _transform(frame.stamp_ns, "bev", "tractor", pose.T_bev_from("tractor")),
             _transform(frame.stamp_ns, "tractor", "trailer", T_tractor_from_trailer),
         ]
+    )
+    return msg
+
+
+def camera_transforms(cameras: list[CameraConfig], stamp_ns: int) -> codec.FrameTransforms:
+    """Each camera's mounting: its body's frame -> its optical frame, T_body_from_camera."""
+    msg = codec.FrameTransforms()
+    msg.transforms.extend(
+        _transform(stamp_ns, cam.body, camera_frame_id(cam), cam.T_body_from_camera) for cam in cameras
     )
     return msg
 
@@ -237,6 +249,9 @@ def write_mcap(
                     calibration = camera_calibration(camera, frame.stamp_ns)
                     channels.write(keys.camera_calibration(vehicle, cam_id), calibration, frame.stamp_ns)
                     count += 1
+                mounts = camera_transforms(list(cameras.values()), frame.stamp_ns)
+                channels.write(keys.tf(vehicle), mounts, frame.stamp_ns)
+                count += 1
                 last_calibration_ns = frame.stamp_ns
             for cam_id, image in frame.images.items():
                 frame_id = camera_frame_id(cameras[cam_id])

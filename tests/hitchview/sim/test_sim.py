@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from mcap.reader import make_reader
 
 from hitchview.bev.renderer import BevRenderer, BevSettings
@@ -146,6 +147,18 @@ def test_body_tilts_follow_the_terrain() -> None:
     )
 
 
+def _matrix_from_quaternion(q: Quaternion) -> np.ndarray:
+    """3x3 rotation of a unit quaternion (x, y, z, w), written out independently of the writer's."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
 def test_sim_render_writes_replayable_mcap(tmp_path: Path) -> None:
     out = tmp_path / "sim.mcap"
     rc = main(["sim", "render", "parking", "--manoeuvre", "straight", "--duration", "1", "--fps", "4",
@@ -160,7 +173,23 @@ def test_sim_render_writes_replayable_mcap(tmp_path: Path) -> None:
     expected = {keys.camera_image(vehicle, cam.id) for cam in SIM.cameras}
     expected |= {keys.camera_calibration(vehicle, cam.id) for cam in SIM.cameras}
     expected |= {keys.can_frames(vehicle, "can0"), keys.truth_tf(vehicle), keys.truth_bev_image(vehicle)}
+    expected |= {keys.tf(vehicle)}
     assert topics == expected
+    # Each camera's mounting on tf, body -> optical frame, with each calibration.
+    mounts = [
+        (message.log_time, codec.decode(schema.name, message.data))
+        for schema, channel, message in messages
+        if channel.topic == keys.tf(vehicle)
+    ]
+    assert [stamp - mounts[0][0] for stamp, _ in mounts] == [0, 1_000_000_000]
+    for transform in mounts[0][1].transforms:
+        cam = next(c for c in SIM.cameras if camera_frame_id(c) == transform.child_frame_id)
+        assert transform.parent_frame_id == cam.body
+        R = _matrix_from_quaternion(transform.rotation)
+        t = transform.translation
+        np.testing.assert_allclose(R, cam.T_body_from_camera[:3, :3], atol=1e-9)
+        np.testing.assert_allclose([t.x, t.y, t.z], cam.T_body_from_camera[:3, 3], atol=1e-9)
+    assert len(mounts[0][1].transforms) == len(SIM.cameras)
     # Calibration at the first frame and 1 s later (1 Hz), of the cameras as rendered (120x120).
     calibrations = _calibrations(messages)
     for cam in SIM.cameras:
