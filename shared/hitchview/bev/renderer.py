@@ -444,26 +444,39 @@ class BevRenderer(Closeable):
         for b in bands:
             if b is not None:
                 labels.reshape(-1)[b.flat] = BAND_LABEL
-        band_samples = self._run([_none if b is None else partial(_sample_band, b, warped) for b in bands])
         ones = np.ones((n_cams, 3))
+        # Unless this frame's gains are still to be solved (the first frame), the blend zones'
+        # colours need no more than their samples: each zone is sampled and blended in one job.
+        blend_now = early is not None or not settings.gain_compensation
+
+        def sample(k: int) -> tuple[_BandSamples | None, _Blended | None]:
+            b = bands[k]
+            if b is None:
+                return None, None
+            samples = _sample_band(b, warped)
+            return samples, _blend(b, samples, ones) if blend_now else None
+
+        sampled = self._run([partial(sample, k) for k in range(len(bands))])
+        band_samples = [samples for samples, _ in sampled]
         if settings.gain_compensation:
             self._update_gains(bands, band_samples, n_cams, ones if early is None else early)
-        if early is not None:
-            gains, late = early, ones
+        if blend_now:
+            gains = ones if early is None else early
+            blended = [b for _, b in sampled if b is not None]
         else:
-            gains = late = self._gains if settings.gain_compensation else ones
-            self._gains_estimated = settings.gain_compensation
+            gains = self._gains
+            self._gains_estimated = True
 
-        def apply_gain(i: int) -> None:
-            _apply_gain_lut(warped[i], late[i])
+            def apply_gain(i: int) -> None:
+                _apply_gain_lut(warped[i], gains[i])
 
-        def blend(k: int) -> _Blended | None:
-            b, samples = bands[k], band_samples[k]
-            return None if b is None or samples is None else _blend(b, samples, late)
+            def blend(k: int) -> _Blended | None:
+                b, samples = bands[k], band_samples[k]
+                return None if b is None or samples is None else _blend(b, samples, gains)
 
-        jobs = [partial(apply_gain, i) for i in warped] if early is None else []
-        jobs += [partial(blend, k) for k in range(len(bands))]
-        blended = [b for b in self._run(jobs) if isinstance(b, _Blended)]
+            late_jobs: list[Callable[[], _Blended | None]] = [partial(apply_gain, i) for i in warped]
+            late_jobs += [partial(blend, k) for k in range(len(bands))]
+            blended = [b for b in self._run(late_jobs) if isinstance(b, _Blended)]
         image_out = np.zeros((H, W, 3), np.uint8)
         valid_out = np.zeros((H, W), np.uint8)
 
@@ -592,10 +605,6 @@ def _convex_polygon_pixels(
     starts = np.repeat(c_lo - np.cumsum(lengths) + lengths, lengths)
     cols = starts + np.arange(total, dtype=np.intp)
     return rows, cols
-
-
-def _none() -> None:
-    return None
 
 
 def _sample_band(band: _Band, warped: Mapping[int, _Warped]) -> _BandSamples:
