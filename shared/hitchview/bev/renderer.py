@@ -3,7 +3,8 @@
 Per frame: body poses and ground planes (poses.py), adaptive seams (seams.py), per camera one remap
 of the raw image over only the part of the grid it contributes to (lut.py, cached while its pose
 moves less than a threshold), photometric gains from the blend zones, one-camera copies outside
-the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines.
+the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines. The
+cameras, the blend zones and the composition of the output run as jobs on worker threads.
 """
 
 from __future__ import annotations
@@ -425,10 +426,10 @@ class BevRenderer(Closeable):
             ]
             image = images[self._cameras[i].config.id]
             assert image is not None
-            warped = self._warp_camera(i, image, polys, T_cams[i], planes, poses)
-            if warped is not None and early is not None:
-                _apply_gain_lut(warped, early[i])
-            return warped
+            result = self._warp_camera(i, image, polys, T_cams[i], planes, poses)
+            if result is not None and early is not None:
+                _apply_gain_lut(result, early[i])
+            return result
 
         def band(k: int) -> _Band | None:
             poly = band_px[k]
