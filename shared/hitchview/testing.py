@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import can
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -227,3 +228,25 @@ def score_markers(
     found = find_marker_centroids(frame.image)
     distance_px, matched = match_markers(expected_px[visible], found, match_radius_m / m_per_px)
     return MarkerScore(distance_px * m_per_px * 100.0, matched, owner[visible])
+
+
+# --- command-line and CAN log helpers ----------------------------------------------------------------
+
+
+def run_command(argv: list[str]) -> int:
+    """A `hitchview` command run as `hitchview.cli.main` runs it, but with its errors raised rather
+    than printed, for tests that assert on them."""
+    # Imported here: the CLI imports modules that import this one.
+    from hitchview.cli import build_parser
+
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+def write_candump(path: Path, messages: list[can.Message], channel: str) -> None:
+    """CAN frames as a `candump -L` log: `(stamp) channel ID#DATA` per line."""
+    lines = [
+        f"({m.timestamp:.6f}) {channel} {m.arbitration_id:08X}#{bytes(m.data).hex().upper()}\n"
+        for m in messages
+    ]
+    path.write_text("".join(lines))

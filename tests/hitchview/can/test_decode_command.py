@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import random
 from pathlib import Path
@@ -19,8 +18,8 @@ from hitchview.can.j1939 import (
     encode_vds2,
     j1939_from_flu,
 )
-from hitchview.commands import can as can_command
 from hitchview.errors import HitchviewError
+from hitchview.testing import run_command
 
 TRACTOR_SA = 0x80
 TRAILER_SA = 0x81
@@ -72,13 +71,6 @@ def _write_log(path: Path) -> tuple[list[dict], dict[str, int]]:
     return expected, counts
 
 
-def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="hitchview")
-    can_command.register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
 def _angle_diff_deg(a: float, b: float) -> float:
     return (a - b + 180.0) % 360.0 - 180.0
 
@@ -87,7 +79,7 @@ def test_decode_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     log = tmp_path / "imu.log"
     expected, counts = _write_log(log)
     argv = ["can", "decode", str(log), "--imu", "tractor=0x80", "--imu", "trailer=0x81", "--json"]
-    assert _run(argv) == 0
+    assert run_command(argv) == 0
     captured = capsys.readouterr()
     records = [json.loads(line) for line in captured.out.splitlines()]
     assert len(records) == len(expected)
@@ -107,7 +99,7 @@ def test_decode_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 def test_decode_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     log = tmp_path / "imu.log"
     expected, _ = _write_log(log)
-    assert _run(["can", "decode", str(log), "--imu", "trailer=129"]) == 0
+    assert run_command(["can", "decode", str(log), "--imu", "trailer=129"]) == 0
     captured = capsys.readouterr()
     rows = captured.out.splitlines()
     assert rows[0].split() == ["t_s", "frame", "roll_deg", "pitch_deg", "yaw_deg"]
@@ -126,14 +118,14 @@ def test_bad_imu_argument(tmp_path: Path, imu_args: list[str]) -> None:
     for value in imu_args:
         argv += ["--imu", value]
     with pytest.raises(HitchviewError, match="--imu"):
-        _run(argv)
+        run_command(argv)
 
 
 def test_unreadable_file(tmp_path: Path) -> None:
     missing = tmp_path / "missing.log"
     with pytest.raises(HitchviewError, match=r"missing\.log"):
-        _run(["can", "decode", str(missing), "--imu", "tractor=0x80"])
+        run_command(["can", "decode", str(missing), "--imu", "tractor=0x80"])
     garbage = tmp_path / "garbage.log"
     garbage.write_text("this is not a candump line\n")
     with pytest.raises(HitchviewError, match=r"garbage\.log"):
-        _run(["can", "decode", str(garbage), "--imu", "tractor=0x80"])
+        run_command(["can", "decode", str(garbage), "--imu", "tractor=0x80"])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import threading
 import time
 import uuid
@@ -26,11 +25,10 @@ from hitchview.can.j1939 import (
     stamp_ns_from_timestamp,
     wrap_deg,
 )
-from hitchview.commands import can as can_command
 from hitchview.errors import ConfigError, HitchviewError
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.sim.imu import frames_for_sample
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SIM_VEHICLE, run_command, write_candump
 from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
 from hitchview.transport.testing import free_port, local_router, wait_until
 
@@ -306,27 +304,13 @@ def test_garbage_on_the_frames_key_is_counted(stack: _Stack, remote) -> None:
 
 
 # ---- (d) the CLI ----------------------------------------------------------------------------------------
-def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="hitchview")
-    can_command.register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-def _write_candump(path: Path, messages: list[can.Message]) -> None:
-    lines = [
-        f"({m.timestamp:.6f}) {BUS} {m.arbitration_id:08X}#{bytes(m.data).hex().upper()}\n" for m in messages
-    ]
-    path.write_text("".join(lines))
-
-
 def test_cli_replays_a_log(stack: _Stack, tmp_path: Path) -> None:
     samples = _samples()
     log = tmp_path / "imu.log"
-    _write_candump(log, _frames(samples))
+    write_candump(log, _frames(samples), BUS)
     argv = ["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--log", str(log), "--connect", stack.endpoint]
     started = time.monotonic()
-    assert _run([*argv, "--max-seconds", "5", "--wait-subscribers", str(WAIT_S)]) == 0
+    assert run_command([*argv, "--max-seconds", "5", "--wait-subscribers", str(WAIT_S)]) == 0
     assert time.monotonic() - started < WAIT_S + 2.0
     _assert_samples_equal(_drain_until(stack.imu, len(samples)), samples)
     assert sum(len(r.msg.frames) for r in stack.frames.drain()) == len(_frames(samples))
@@ -337,10 +321,11 @@ def test_cli_max_seconds_bounds_a_realtime_replay(stack: _Stack, tmp_path: Path)
     # 30 s of recording, replayed at its own pace: --max-seconds ends it early.
     samples = _samples(n_cycles=600)
     log = tmp_path / "long.log"
-    _write_candump(log, _frames(samples))
+    write_candump(log, _frames(samples), BUS)
     argv = ["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--log", str(log), "--realtime"]
+    argv += ["--connect", stack.endpoint, "--max-seconds", "0.8", "--wait-subscribers", "3"]
     started = time.monotonic()
-    assert _run([*argv, "--connect", stack.endpoint, "--max-seconds", "0.8", "--wait-subscribers", "3"]) == 0
+    assert run_command(argv) == 0
     assert time.monotonic() - started < 0.8 + 3.0 + 1.0
     received = [r.msg for r in stack.imu.drain()]
     assert 0 < len(received) < len(samples)
@@ -360,7 +345,7 @@ def test_cli_max_seconds_bounds_a_realtime_replay(stack: _Stack, tmp_path: Path)
 def test_cli_argument_errors(extra: list[str], match: str, tmp_path: Path) -> None:
     extra = [str(tmp_path / a) if a.endswith(".log") else a for a in extra]
     with pytest.raises(ConfigError if "missing" not in match else HitchviewError, match=match):
-        _run(
+        run_command(
             [
                 "can",
                 "gateway",
@@ -376,7 +361,9 @@ def test_cli_argument_errors(extra: list[str], match: str, tmp_path: Path) -> No
 def test_cli_without_router_is_one_line_error() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
     with pytest.raises(HitchviewError, match="router") as info:
-        _run(["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--zenoh-bus", BUS, "--connect", endpoint])
+        run_command(
+            ["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--zenoh-bus", BUS, "--connect", endpoint]
+        )
     assert "\n" not in str(info.value)
 
 
@@ -407,7 +394,7 @@ def test_cli_reads_a_python_can_interface(stack: _Stack) -> None:
         ]
         argv += ["--bus", BUS, "--connect", stack.endpoint, "--max-seconds", "1.0", "--wait-subscribers", "3"]
         started = time.monotonic()
-        assert _run(argv) == 0
+        assert run_command(argv) == 0
         assert time.monotonic() - started < 3.0
     finally:
         done.set()

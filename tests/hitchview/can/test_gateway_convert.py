@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -30,13 +29,12 @@ from hitchview.can.j1939 import (
     encode_identifier,
     imu_mounts,
 )
-from hitchview.commands import can as can_command
 from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import CanInputError, ConfigError, HitchviewError
 from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix
 from hitchview.msgs import CanFrame, CanFrameBatch, ImuOrientation, decode, encode
 from hitchview.sim.imu import frames_for_sample
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SIM_VEHICLE, run_command, write_candump
 
 BUS = "can0"
 T0_NS = 1_700_000_000_123_456_789  # deliberately not on whole microseconds
@@ -272,25 +270,12 @@ def test_imu_mounts_needs_imus(tmp_path: Path) -> None:
         imu_mounts(load_vehicle(path))
 
 
-def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="hitchview")
-    can_command.register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-def _write_candump(path: Path, messages: list[can.Message]) -> None:
-    lines = [
-        f"({m.timestamp:.6f}) {BUS} {m.arbitration_id:08X}#{bytes(m.data).hex().upper()}\n" for m in messages
-    ]
-    path.write_text("".join(lines))
-
-
 def test_decode_command_with_vehicle_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     log = tmp_path / "mounted.log"
     cases = _body_and_imu_samples()
-    _write_candump(log, [f for _, s in cases for f in frames_for_sample(s, vds2_delay_ns=2_000_000)])
-    assert _run(["can", "decode", str(log), "--vehicle", str(_mounted_vehicle(tmp_path)), "--json"]) == 0
+    write_candump(log, [f for _, s in cases for f in frames_for_sample(s, vds2_delay_ns=2_000_000)], BUS)
+    vehicle = _mounted_vehicle(tmp_path)
+    assert run_command(["can", "decode", str(log), "--vehicle", str(vehicle), "--json"]) == 0
     records = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert len(records) == len(cases)
     for (body_rpy, _), got in zip(cases, records, strict=True):
@@ -299,7 +284,7 @@ def test_decode_command_with_vehicle_file(tmp_path: Path, capsys: pytest.Capture
         assert abs(got["pitch_deg"] - body_rpy[1]) <= MOUNTED_TOLERANCE_DEG
         assert abs(_angle_diff_deg(got["yaw_deg"], body_rpy[2])) <= MOUNTED_TOLERANCE_DEG
     # The same log decoded with --imu (identity mount) reports the IMU's own, different angles.
-    assert _run(["can", "decode", str(log), "--imu", "trailer=0x81", "--json"]) == 0
+    assert run_command(["can", "decode", str(log), "--imu", "trailer=0x81", "--json"]) == 0
     unmounted = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert abs(_angle_diff_deg(unmounted[0]["yaw_deg"], cases[0][0][2])) > 45.0
 
@@ -309,4 +294,4 @@ def test_decode_needs_exactly_one_of_imu_and_vehicle(tmp_path: Path, extra: list
     log = tmp_path / "empty.log"
     log.write_text("")
     with pytest.raises(ConfigError, match=r"--imu.*--vehicle|--vehicle.*--imu"):
-        _run(["can", "decode", str(log), *extra])
+        run_command(["can", "decode", str(log), *extra])

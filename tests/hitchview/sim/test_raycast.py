@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
 import pytest
 
-from hitchview.sim import bench_render
 from hitchview.sim.raycast import (
     HIT_TOLERANCE_M,
     MAX_RANGE_M,
@@ -19,7 +17,7 @@ from hitchview.sim.raycast import (
 )
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import World
-from hitchview.testing import load_shipped
+from hitchview.testing import load_shipped, run_command
 
 SIM = load_shipped("sim")
 # The reference marches in steps this long (m) along every ray, then bisects.
@@ -138,10 +136,8 @@ def test_rendering_does_not_depend_on_threads_or_batching() -> None:
 
 
 def test_bench_sim_prints_json_figures(capsys: pytest.CaptureFixture[str]) -> None:
-    parser = argparse.ArgumentParser()
-    bench_render.register(parser.add_subparsers())
-    args = parser.parse_args(["sim", "--json", "--frames", "2", "--world", "parking", "--size", "96x96"])
-    assert args.func(args) == 0
+    argv = ["bench", "sim", "--json", "--frames", "2", "--world", "parking", "--size", "96x96"]
+    assert run_command(argv) == 0
     captured = capsys.readouterr()
     figures = json.loads(captured.out.strip().splitlines()[-1])
     assert set(figures) == {"worlds", "cameras", "size", "min_fps"}
