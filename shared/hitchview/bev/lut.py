@@ -410,21 +410,6 @@ class PlaneTable:
             maps.append((map1, map2))
         return StripMaps(roi, strips, maps, valid)
 
-    def render_into(
-        self,
-        image: NDArray[np.uint8],
-        A_plane_from_bev_px: NDArray[np.float64],
-        roi: Roi,
-        strips: list[tuple[slice, slice]],
-        out: NDArray[np.uint8],
-        valid: NDArray[np.uint8],
-        map_step_px: int = 1,
-    ) -> None:
-        """The camera's BEV pixels over `strips` into out (roi, 3), undefined where valid (roi) is 0."""
-        maps = self.strip_maps(A_plane_from_bev_px, roi, strips, map_step_px)
-        valid[:] = maps.valid
-        maps.remap(image, out)
-
 
 def compute_plane_table(
     camera: CameraModel,

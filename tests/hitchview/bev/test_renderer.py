@@ -291,9 +291,10 @@ def test_plane_table_path_equals_exact_tables() -> None:
         A = table.affine_from_bev_pixels(
             poses.T_bev_from(cam.body), planes[cam.body], renderer.T_world_from_pix
         )
+        maps = table.strip_maps(A, full, strips, renderer.settings.map_step_px)
         out = np.empty((grid.height, grid.width, 3), np.uint8)
-        valid = np.empty((grid.height, grid.width), np.uint8)
-        table.render_into(image, A, full, strips, out, valid)
+        maps.remap(image, out)
+        valid = maps.valid
         # Compare away from the edge of the view, where the plane table's mask is a pixel smaller.
         inner = cv2.erode(exact.valid(), np.ones((7, 7), np.uint8)) > 0
         assert inner.sum() > 100_000
