@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     baseline = SeedBevRenderer(vehicle)
     frames = max(args.frames, 1)
     # The baseline's frames are spread among the renderer's, so that both see the machine alike.
-    baseline_every = max(frames // max(args.baseline_frames, 1), 1)
+    baseline_frames = max(args.baseline_frames, 1)
+    baseline_every = max(frames // baseline_frames, 1)
     times, cpu_times, base_times = [], [], []
     for k in range(frames):
         poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
@@ -77,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         renderer.render(images, poses)
         times.append(time.perf_counter() - t0)
         cpu_times.append(time.process_time() - c0)
-        if k % baseline_every == 0 and len(base_times) < max(args.baseline_frames, 1):
+        if k % baseline_every == 0 and len(base_times) < baseline_frames:
             t0 = time.perf_counter()
             baseline.render(images, poses)
             base_times.append(time.perf_counter() - t0)
