@@ -49,14 +49,13 @@ from hitchview.sim.worlds import (
     Cylinder,
     World,
     WorldObject,
+    remap_layout,
     remap_points,
 )
 
 F32 = NDArray[np.float32]
 _T = TypeVar("_T")
 
-# cv2.remap wants maps with fewer than 2**15 columns: point lists are laid out in rows of this many.
-REMAP_ROW_PX = 4096
 # Texture coordinate (px) of rays that see no terrain: far outside, in the sky-coloured border.
 OUTSIDE_TEXTURE_PX = -1000.0
 # Cell states of the coarse grid (`_coarse_cells`).
@@ -320,10 +319,9 @@ class _RaySet:
 
     def _remap(self, src: F32, t: F32) -> F32:
         """cv2.remap (INTER_LINEAR, BORDER_REPLICATE) of src at the rays' points at t (N,), laid out
-        in rows of REMAP_ROW_PX (cv2.remap wants maps with fewer than 2**15 columns); padded."""
+        as `remap_points` lays points out (`remap_layout`), the maps written in place."""
         n = len(t)
-        cols = min(n, REMAP_ROW_PX)
-        rows = -(-n // cols)
+        rows, cols = remap_layout(n)
         map_col = np.zeros(rows * cols, np.float32)
         map_row = np.zeros(rows * cols, np.float32)
         np.multiply(t, self.dcol, out=map_col[:n])

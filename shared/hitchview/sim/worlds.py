@@ -167,6 +167,12 @@ class World:
 REMAP_ROW_PX = 4096
 
 
+def remap_layout(n: int) -> tuple[int, int]:
+    """(rows, cols) of the padded grid that n points are laid out in for cv2.remap (n >= 1)."""
+    cols = min(n, REMAP_ROW_PX)
+    return -(-n // cols), cols
+
+
 def remap_points(src: NDArray, col: NDArray, row: NDArray, interpolation: int, border: int) -> NDArray:
     """cv2.remap of `src` at float32 (col, row) points of any shape: (..., channels) or (...)."""
     shape = np.shape(col)
@@ -176,8 +182,7 @@ def remap_points(src: NDArray, col: NDArray, row: NDArray, interpolation: int, b
     if len(shape) == 2 and shape[0] < 2**15 and shape[1] < 2**15:
         out = cv2.remap(src, col, row, interpolation, borderMode=border)
         return out.reshape(*shape, *src.shape[2:])
-    cols = min(n, REMAP_ROW_PX)
-    rows = -(-n // cols)
+    rows, cols = remap_layout(n)
     pad = rows * cols - n
     map_x = np.concatenate([np.ravel(col), np.zeros(pad, np.float32)]).reshape(rows, cols)
     map_y = np.concatenate([np.ravel(row), np.zeros(pad, np.float32)]).reshape(rows, cols)
