@@ -69,6 +69,13 @@ class Roi:
     def empty(self) -> bool:
         return self.width <= 0 or self.height <= 0
 
+    def intersection(self, other: Roi) -> Roi:
+        """The rectangle both cover (empty when they do not meet)."""
+        col0, row0 = max(self.col0, other.col0), max(self.row0, other.row0)
+        col1 = min(self.col0 + self.width, other.col0 + other.width)
+        row1 = min(self.row0 + self.height, other.row0 + other.height)
+        return Roi(col0, row0, max(col1 - col0, 0), max(row1 - row0, 0))
+
 
 def polygon_strips(
     polygons_px: list[NDArray[np.float64]], width: int, height: int, margin_px: float = STRIP_MARGIN_PX
@@ -107,6 +114,49 @@ def polygon_strips(
     roi = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
     strips = [(slice(r0 - r_lo, r1 - r_lo), slice(a - c_lo, b - c_lo)) for r0, r1, a, b in spans]
     return roi, strips
+
+
+def split_strips(
+    roi: Roi, strips: list[tuple[slice, slice]], row_bounds: list[int]
+) -> list[tuple[Roi, list[tuple[slice, slice]]] | None]:
+    """Strips (roi-local) grouped by row blocks [row_bounds[b], row_bounds[b + 1]) of the grid.
+
+    Each block gets the bounding Roi of its strips and the strips local to that Roi, or None.
+    Strips start on multiples of STRIP_ROWS_PX, so blocks bounded there never cut one.
+    """
+    blocks: list[list[tuple[int, int, int, int]]] = [[] for _ in range(len(row_bounds) - 1)]
+    for rows, cols in strips:
+        r0 = roi.row0 + rows.start
+        b = int(np.searchsorted(row_bounds, r0, side="right")) - 1
+        blocks[b].append((r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop))
+    out: list[tuple[Roi, list[tuple[slice, slice]]] | None] = []
+    for spans in blocks:
+        if not spans:
+            out.append(None)
+            continue
+        r_lo, r_hi = spans[0][0], spans[-1][1]
+        c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
+        part = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
+        out.append((part, [(slice(a - r_lo, z - r_lo), slice(c - c_lo, d - c_lo)) for a, z, c, d in spans]))
+    return out
+
+
+def strips_cover(
+    roi: Roi, strips: list[tuple[slice, slice]], other_roi: Roi, other_strips: list[tuple[slice, slice]]
+) -> bool:
+    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local).
+
+    Strips start on fixed rows, so a seam that moved by a fraction of a pixel gives the same
+    strips or narrower ones: tables made for the first stay usable.
+    """
+    spans = {
+        (roi.row0 + r.start, roi.row0 + r.stop): (roi.col0 + c.start, roi.col0 + c.stop) for r, c in strips
+    }
+    for r, c in other_strips:
+        span = spans.get((other_roi.row0 + r.start, other_roi.row0 + r.stop))
+        if span is None or not span[0] <= other_roi.col0 + c.start or not other_roi.col0 + c.stop <= span[1]:
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -158,23 +208,6 @@ class StripMaps:
             cv2.remap(
                 image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_REPLICATE
             )
-
-    def covers(self, roi: Roi, strips: list[tuple[slice, slice]]) -> bool:
-        """Whether these tables span every strip of another frame's (roi, strips).
-
-        Strips start on fixed rows, so a seam that moved by a fraction of a pixel gives the same
-        strips or narrower ones: the tables stay usable.
-        """
-        spans = {
-            (r0 + r.start, r0 + r.stop): (c0 + c.start, c0 + c.stop)
-            for r0, c0 in [(self.roi.row0, self.roi.col0)]
-            for r, c in self.strips
-        }
-        for r, c in strips:
-            span = spans.get((roi.row0 + r.start, roi.row0 + r.stop))
-            if span is None or not span[0] <= roi.col0 + c.start or not roi.col0 + c.stop <= span[1]:
-                return False
-        return True
 
     @classmethod
     def from_lut(cls, lut: CameraLut, roi: Roi, strips: list[tuple[slice, slice]]) -> StripMaps:

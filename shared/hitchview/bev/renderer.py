@@ -3,17 +3,17 @@
 Per frame: body poses and ground planes (poses.py), adaptive seams (seams.py), per camera one remap
 of the raw image over only the part of the grid it contributes to (lut.py, cached while its pose
 moves less than a threshold), photometric gains from the blend zones, one-camera copies outside
-the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines. The
-cameras, the blend zones and the composition of the output run as jobs on worker threads.
+the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines. The grid
+is rendered in row blocks, one job each on worker threads: a block remaps, copies and blends all
+its pixels while they are in cache, and no two jobs write the same rows.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import TypeVar
 
@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from hitchview.bev.lut import (
     STRIP_MARGIN_PX,
+    STRIP_ROWS_PX,
     CameraLut,
     PlaneTable,
     Roi,
@@ -30,6 +31,8 @@ from hitchview.bev.lut import (
     compute_lut,
     compute_plane_table,
     polygon_strips,
+    split_strips,
+    strips_cover,
 )
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
@@ -57,10 +60,13 @@ OUTLINE_THICKNESS_PX = 2
 GAIN_SIGMA_INTENSITY = 10.0
 GAIN_SIGMA_GAIN = 0.1
 GAIN_LIMITS = (0.5, 2.0)
-# Band pixels with fewer common samples than this give no gain constraint.
+# Blend-zone pixels both cameras see, fewer than this per seam, give no gain constraint.
 GAIN_MIN_OVERLAP_PX = 50
-# Gains are measured on every n-th blend-zone pixel: means over thousands of pixels need no more.
-GAIN_SAMPLE_STRIDE = 4
+# Region and zone polygons are filled with vertices at 1/2^n pixel precision.
+POLYGON_SHIFT_BITS = 4
+# Feather weights stop short of 0 so that a pixel only one camera sees keeps that camera's colour
+# in full (blendLinear divides by the sum of the weights).
+FEATHER_FLOOR = 0.01
 
 
 @dataclass(frozen=True)
@@ -82,8 +88,11 @@ class BevSettings:
     # bilinearly, and a frame streams a quarter of the memory through the cache.
     plane_table_scale: int = 2
     # Per frame, a camera's remap table is warped on every n-th BEV pixel and interpolated between.
-    map_step_px: int = 2
-    # Cameras and blend zones are worked on in parallel, one job per worker thread.
+    map_step_px: int = 4
+    # The grid is rendered in blocks of this many rows (a multiple of the lookup strips' rows), one
+    # job each: more blocks than workers balance their load.
+    block_rows_px: int = 128
+    # Row blocks are worked on in parallel by this many threads.
     worker_threads: int = 2
     # OpenCV's own thread count while a frame renders with several workers (process-wide, restored
     # after the frame; None leaves it alone): nested thread pools compete for the cores (on 2 cores,
@@ -103,6 +112,8 @@ class BevSettings:
             raise ValueError("plane_table_scale: expected >= 1")
         if self.map_step_px < 1:
             raise ValueError("map_step_px: expected >= 1")
+        if self.block_rows_px < STRIP_ROWS_PX or self.block_rows_px % STRIP_ROWS_PX:
+            raise ValueError(f"block_rows_px: expected a positive multiple of {STRIP_ROWS_PX}")
         if self.worker_threads < 1:
             raise ValueError("worker_threads: expected >= 1")
         if self.opencv_threads is not None and self.opencv_threads < 1:
@@ -141,56 +152,67 @@ class _CameraState:
     # The camera pose and plane `lut` was computed for.
     lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
     recomputed: int = 0
-    # The last frame's remap tables over its strips, the pose and plane they were made for, and
-    # how many times they were made.
-    maps: StripMaps | None = None
+    # The last remap tables, one per row block of the grid (None where the camera has no strips),
+    # the strips they cover, the pose and plane they were made for, and how many times they were made.
+    maps: list[StripMaps | None] = field(default_factory=list)
+    maps_strips: tuple[Roi, list[tuple[slice, slice]]] | None = None
     maps_source: tuple[NDArray[np.float64], GroundPlane] | None = None
     maps_built: int = 0
 
 
 @dataclass(frozen=True)
-class _Band:
-    """A blend zone's n pixels (rows, cols, and flat = row * width + col, in row order) and the left
-    camera's feather weight (n,) float32 in [0, 1]."""
+class _CameraWork:
+    """A camera's part of a frame: its image, gain matrix (3x3, None for unit gains), its strips
+    per row block, and how a block's remap tables are made (None: the kept ones are reused)."""
 
-    seam: Seam
-    rows: NDArray[np.intp]
-    cols: NDArray[np.intp]
-    flat: NDArray[np.intp]
-    weight_left: NDArray[np.float32]
+    index: int
+    image: NDArray[np.uint8]
+    gain: NDArray[np.float64] | None
+    parts: list[tuple[Roi, list[tuple[slice, slice]]] | None]
+    build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
 
 
 @dataclass(frozen=True)
-class _Warped:
-    """A camera's part of the BEV: image (roi, 3) and valid (roi) over `strips` (roi-local)."""
+class _ZoneWork:
+    """A blend zone of a frame: its seam's cameras, its number in `zone_ids` (1 + seam index), its
+    bounding Roi per row block, and the left camera's feather weight a col + b row + c as (a, b, c)
+    before it is clipped to [0, 1]."""
+
+    left: int
+    right: int
+    zone_id: int
+    parts: list[Roi | None]
+    ramp_from_bev_px: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class _Remapped:
+    """A camera's remapped strips within a row block: image (roi, 3) and valid (roi)."""
 
     roi: Roi
-    strips: list[tuple[slice, slice]]
     image: NDArray[np.uint8]
     valid: NDArray[np.uint8]
 
 
 @dataclass(frozen=True)
-class _Blended:
-    """A blend zone's result: flat BEV pixel indices (n,), colours (n, 3) and validity (n,) uint8."""
+class _Overlap:
+    """Gain statistics of a blend zone within a row block: pixels both cameras see, and their means."""
 
-    flat: NDArray[np.intp]
-    colour: NDArray[np.uint8]
-    valid: NDArray[np.uint8]
-
-
-@dataclass(frozen=True)
-class _BandSamples:
-    """Both cameras' colours (n, 3) uint8 and validity (n,) bool at a band's n pixels, and their
-    overlap: its size in pixels and each camera's mean BGR (3,) over it."""
-
-    left: NDArray[np.uint8]
-    right: NDArray[np.uint8]
-    valid_left: NDArray[np.bool_]
-    valid_right: NDArray[np.bool_]
-    overlap_px: int
+    left: int
+    right: int
+    pixels: int
     mean_left: NDArray[np.float64]
     mean_right: NDArray[np.float64]
+
+
+@dataclass
+class _FrameTargets:
+    """The arrays a frame's row-block jobs fill; each job writes only its own rows."""
+
+    image: NDArray[np.uint8]
+    valid: NDArray[np.uint8]
+    labels: NDArray[np.uint8]
+    zone_ids: NDArray[np.uint8]
 
 
 class BevRenderer(Closeable):
@@ -213,6 +235,8 @@ class BevRenderer(Closeable):
         self._gains_estimated = False
         self._pool: ThreadPoolExecutor | None = None
         self._ring = self._ring_order()
+        H = self.grid.height
+        self._row_bounds = [*range(0, H, self.settings.block_rows_px), H]
         # A body's plane table must reach every BEV pixel whatever the articulation: the grid's
         # farthest corner from the tractor origin, plus the trailer origin's farthest offset.
         corners = np.array([[x, y] for x in self.grid.forward_m for y in self.grid.left_m])
@@ -294,7 +318,7 @@ class BevRenderer(Closeable):
         assert state.lut is not None
         return state.lut
 
-    def _warp_camera(
+    def _plan_camera(
         self,
         index: int,
         image: NDArray[np.uint8],
@@ -302,39 +326,58 @@ class BevRenderer(Closeable):
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
         poses: BodyPoses,
-    ) -> _Warped | None:
-        """The camera's image over the strips covering its polygons (its region and blend zones)."""
+    ) -> tuple[_CameraWork | None, Callable[[], object] | None]:
+        """The camera's work over the strips covering its polygons (its region and blend zones).
+
+        Kept tables are reused while the camera moved less than the threshold and they span the
+        strips this frame needs. Also returns a job to run before the row blocks (a table off the
+        camera's own plane is computed exactly, once for all blocks), or None.
+        """
         state = self._cameras[index]
         plane = planes[state.config.body]
-        maps = state.maps
-        if maps is not None and self._unmoved(state.maps_source, T_bev_from_camera, plane):
+        if state.maps_strips is not None and self._unmoved(state.maps_source, T_bev_from_camera, plane):
             needed = polygon_strips(polys_px, self.grid.width, self.grid.height)
             if needed is None:
-                return None
-            if not maps.covers(*needed):
-                maps = None
-        else:
-            maps = None
-        if maps is None:
-            # Tables are made a little wider than needed, so that seams moving by less than
-            # that keep them usable.
-            margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
-            tiles = polygon_strips(polys_px, self.grid.width, self.grid.height, margin_px)
-            if tiles is None:
-                return None
-            roi, strips = tiles
-            if plane.body == state.config.body:
-                # On its own body's plane a camera's view is fixed: its table only moves affinely.
-                table = self._plane_table(index)
-                A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
-                maps = table.strip_maps(A, roi, strips, self.settings.map_step_px)
-            else:
-                maps = StripMaps.from_lut(self._lut_for(index, T_bev_from_camera, plane, roi), roi, strips)
-            state.maps, state.maps_source = maps, (T_bev_from_camera.copy(), plane)
-            state.maps_built += 1
-        out = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
-        maps.remap(image, out)
-        return _Warped(maps.roi, maps.strips, out, maps.valid)
+                return None, None
+            if strips_cover(*state.maps_strips, *needed):
+                parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
+                return _CameraWork(index, image, None, parts, None), None
+        # Tables are made a little wider than needed, so that seams moving by less than that keep them.
+        tiles = polygon_strips(polys_px, self.grid.width, self.grid.height, STRIP_MARGIN_PX + REUSE_MARGIN_PX)
+        if tiles is None:
+            return None, None
+        roi, strips = tiles
+        state.maps = [None] * (len(self._row_bounds) - 1)
+        state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
+        state.maps_built += 1
+        parts = split_strips(roi, strips, self._row_bounds)
+        if plane.body == state.config.body:
+            # On its own body's plane a camera's view is fixed: its table only moves affinely.
+            table = self._plane_table(index)
+            A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
+            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
+            return _CameraWork(index, image, None, parts, build), None
+        luts: list[CameraLut] = []
+
+        def prepare() -> None:
+            luts.append(self._lut_for(index, T_bev_from_camera, plane, roi))
+
+        def from_lut(part_roi: Roi, part_strips: list[tuple[slice, slice]]) -> StripMaps:
+            return StripMaps.from_lut(luts[0], part_roi, part_strips)
+
+        return _CameraWork(index, image, None, parts, from_lut), prepare
+
+    def _plan_zone(self, k: int, seam: Seam, poly_px: NDArray[np.float64]) -> _ZoneWork | None:
+        """A blend zone's bounding Rois per row block and its feather ramp."""
+        tiles = polygon_strips([poly_px], self.grid.width, self.grid.height)
+        if tiles is None:
+            return None
+        parts = [None if p is None else p[0] for p in split_strips(*tiles, self._row_bounds)]
+        # The left camera's weight: the signed distance from the seam over the zone's width, 0.5 on
+        # the seam, affine in the pixel's (col, row).
+        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
+        ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
+        return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
     def _run(self, jobs: list[Callable[[], _T]]) -> list[_T]:
         """The jobs' results in order, run on the worker threads (or here, with a single worker)."""
@@ -348,18 +391,6 @@ class BevRenderer(Closeable):
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
-
-    def _band(self, seam: Seam, poly_px: NDArray[np.float64]) -> _Band | None:
-        """The blend zone's pixels and the left camera's feather weight on each."""
-        rows, cols = _convex_polygon_pixels(poly_px, self.grid.width, self.grid.height)
-        if rows.size == 0:
-            return None
-        # The signed distance from the seam is affine in the pixel's (col, row): one pass.
-        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
-        per_col, per_row = n @ T[:2, 0], n @ T[:2, 1]
-        offset = 0.5 + n @ (T[:2, 2] - seam.start_xy)
-        weight_left = np.clip(per_col * cols + per_row * rows + offset, 0.0, 1.0).astype(np.float32)
-        return _Band(seam, rows, cols, rows * self.grid.width + cols, weight_left)
 
     # -- rendering ------------------------------------------------------------------------------------
 
@@ -399,113 +430,71 @@ class BevRenderer(Closeable):
         for k, seam in enumerate(seams):
             before = seams[k - 1]
             cam = seam.left_index
-            poly = self._to_px(region_polygon(before, seam))
-            region_px[cam] = poly
-            cv2.fillPoly(labels, [np.round(poly).astype(np.int32)], cam + 1)
-        # Blend-zone polygons, one per seam (None without blending), shared by labels and tiles.
+            region_px[cam] = self._to_px(region_polygon(before, seam))
+            _fill_polygon(labels, region_px[cam], cam + 1)
+        # Blend-zone polygons, one per seam (None without blending), shared by labels and strips.
         band_px: list[NDArray[np.float64] | None] = [
             self._to_px(band_polygon(seam, settings.blend_width_m)) if settings.blend_width_m > 0.0 else None
             for seam in seams
         ]
+        zone_ids = np.zeros((H, W), np.uint8)
+        zones: list[_ZoneWork] = []
+        for k, (seam, poly) in enumerate(zip(seams, band_px, strict=True)):
+            if poly is None:
+                continue
+            _fill_polygon(labels, poly, BAND_LABEL)
+            _fill_polygon(zone_ids, poly, k + 1)
+            zone = self._plan_zone(k, seam, poly)
+            if zone is not None:
+                zones.append(zone)
         missing = [
             s.config.id
             for s in self._cameras
             if (image := images.get(s.config.id)) is None
             or image.shape[:2] != (s.model.height, s.model.width)
         ]
-        present = [i for i, s in enumerate(self._cameras) if s.config.id not in missing]
-        # From the second frame on, each camera's gains (estimated up to the frame before, and
-        # smoothed over time anyway) are applied right after its remap, while its pixels are in cache.
-        early = self._gains.copy() if settings.gain_compensation and self._gains_estimated else None
-
-        def warp(i: int) -> _Warped | None:
+        cameras: list[_CameraWork] = []
+        prepare: list[Callable[[], object]] = []
+        for i, state in enumerate(self._cameras):
+            if state.config.id in missing:
+                continue
             polys = [region_px[i]] + [
                 poly
                 for seam, poly in zip(seams, band_px, strict=True)
                 if poly is not None and i in (seam.left_index, seam.right_index)
             ]
-            image = images[self._cameras[i].config.id]
+            image = images[state.config.id]
             assert image is not None
-            result = self._warp_camera(i, image, polys, T_cams[i], planes, poses)
-            if result is not None and early is not None:
-                _apply_gain_lut(result, early[i])
-            return result
+            work, job = self._plan_camera(i, image, polys, T_cams[i], planes, poses)
+            if work is not None:
+                cameras.append(work)
+            if job is not None:
+                prepare.append(job)
+        self._run(prepare)
 
-        def band(k: int) -> _Band | None:
-            poly = band_px[k]
-            return None if poly is None else self._band(seams[k], poly)
-
-        # Cameras and blend zones are independent: one batch of jobs for the worker threads.
-        jobs: list[Callable[[], object]] = [partial(warp, i) for i in present]
-        jobs += [partial(band, k) for k in range(len(seams))]
-        done = self._run(jobs)
-        results = zip(present, done[: len(present)], strict=True)
-        warped = {i: result for i, result in results if isinstance(result, _Warped)}
-        bands = [b if isinstance(b, _Band) else None for b in done[len(present) :]]
-        for b in bands:
-            if b is not None:
-                labels.reshape(-1)[b.flat] = BAND_LABEL
         ones = np.ones((n_cams, 3))
-        # Unless this frame's gains are still to be solved (the first frame), the blend zones'
-        # colours need no more than their samples: each zone is sampled and blended in one job.
-        blend_now = early is not None or not settings.gain_compensation
-
-        def sample(k: int) -> tuple[_BandSamples | None, _Blended | None]:
-            b = bands[k]
-            if b is None:
-                return None, None
-            samples = _sample_band(b, warped)
-            return samples, _blend(b, samples, ones) if blend_now else None
-
-        sampled = self._run([partial(sample, k) for k in range(len(bands))])
-        band_samples = [samples for samples, _ in sampled]
-        if settings.gain_compensation:
-            self._update_gains(bands, band_samples, n_cams, ones if early is None else early)
-        if blend_now:
-            gains = ones if early is None else early
-            blended = [b for _, b in sampled if b is not None]
+        if not settings.gain_compensation:
+            gains = ones
+            targets, _ = self._compose(cameras, zones, labels, zone_ids, gains)
+        elif self._gains_estimated:
+            # Each camera's gains, estimated up to the frame before (and smoothed over time anyway),
+            # are applied right after its remap, while its pixels are in cache.
+            gains = self._gains.copy()
+            targets, overlaps = self._compose(cameras, zones, labels, zone_ids, gains)
+            self._update_gains(overlaps, gains)
         else:
-            gains = self._gains
+            # The first frame estimates its gains before it is composed with them.
+            _, overlaps = self._compose(cameras, zones, labels, zone_ids, ones)
+            self._update_gains(overlaps, ones)
             self._gains_estimated = True
-
-            def apply_gain(i: int) -> None:
-                _apply_gain_lut(warped[i], gains[i])
-
-            def blend(k: int) -> _Blended | None:
-                b, samples = bands[k], band_samples[k]
-                return None if b is None or samples is None else _blend(b, samples, gains)
-
-            late_jobs: list[Callable[[], _Blended | None]] = [partial(apply_gain, i) for i in warped]
-            late_jobs += [partial(blend, k) for k in range(len(bands))]
-            blended = [b for b in self._run(late_jobs) if isinstance(b, _Blended)]
-        image_out = np.zeros((H, W, 3), np.uint8)
-        valid_out = np.zeros((H, W), np.uint8)
-
-        def compose(r0: int, r1: int) -> None:
-            """Each region's own pixels, then the blend zones, into rows [r0, r1) of the output."""
-            for i, w in warped.items():
-                a, z = max(r0, w.roi.row0), min(r1, w.roi.row0 + w.roi.height)
-                if a >= z:
-                    continue
-                local, cols = slice(a - w.roi.row0, z - w.roi.row0), w.roi.slices[1]
-                own = cv2.bitwise_and(cv2.compare(labels[a:z, cols], i + 1, cv2.CMP_EQ), w.valid[local])
-                cv2.copyTo(w.image[local], own, image_out[a:z, cols])
-                cv2.bitwise_or(valid_out[a:z, cols], own, valid_out[a:z, cols])
-            for b in blended:
-                # A band's pixels run row by row: its part in these rows is one slice.
-                a, z = np.searchsorted(b.flat, (r0 * W, r1 * W))
-                image_out.reshape(-1, 3)[b.flat[a:z]] = b.colour[a:z]
-                valid_out.reshape(-1)[b.flat[a:z]] = b.valid[a:z]
-
-        # Each job owns whole rows of the output, so no two write the same memory.
-        bounds = np.linspace(0, H, settings.worker_threads + 1).astype(int)
-        self._run([partial(compose, int(a), int(z)) for a, z in itertools.pairwise(bounds)])
+            gains = self._gains.copy()
+            targets, _ = self._compose(cameras, zones, labels, zone_ids, gains)
 
         if settings.draw_vehicle:
-            self._draw_vehicle(image_out, poses)
+            self._draw_vehicle(targets.image, poses)
         return BevFrame(
-            image=image_out,
-            valid=valid_out,
+            image=targets.image,
+            valid=targets.valid,
             labels=labels,
             camera_ids=self.camera_ids,
             missing=tuple(missing),
@@ -515,17 +504,71 @@ class BevRenderer(Closeable):
             seams=seams,
         )
 
-    def _update_gains(
+    def _compose(
         self,
-        bands: list[_Band | None],
-        band_samples: list[_BandSamples | None],
-        n_cams: int,
-        applied: NDArray[np.float64],
-    ) -> None:
+        cameras: list[_CameraWork],
+        zones: list[_ZoneWork],
+        labels: NDArray[np.uint8],
+        zone_ids: NDArray[np.uint8],
+        gains: NDArray[np.float64],
+    ) -> tuple[_FrameTargets, list[_Overlap]]:
+        """The frame's image and validity, and the blend zones' gain statistics, by row blocks."""
+        H, W = self.grid.height, self.grid.width
+        targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
+        work = [
+            replace(cam, gain=None if np.allclose(gains[cam.index], 1.0) else np.diag(gains[cam.index]))
+            for cam in cameras
+        ]
+        blocks = range(len(self._row_bounds) - 1)
+        jobs = [partial(self._compose_block, b, work, zones, targets) for b in blocks]
+        return targets, [overlap for block in self._run(jobs) for overlap in block]
+
+    def _compose_block(
+        self, b: int, cameras: list[_CameraWork], zones: list[_ZoneWork], targets: _FrameTargets
+    ) -> list[_Overlap]:
+        """Row block b: each camera's strips remapped, its own region copied, then the blend zones."""
+        remapped: dict[int, _Remapped] = {}
+        for cam in cameras:
+            part = cam.parts[b]
+            if part is None:
+                continue
+            state = self._cameras[cam.index]
+            maps = state.maps[b]
+            if cam.build is not None:
+                maps = state.maps[b] = cam.build(*part)
+            assert maps is not None
+            image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
+            maps.remap(cam.image, image)
+            if cam.gain is not None:
+                cv2.transform(image, cam.gain, dst=image)
+            remapped[cam.index] = _Remapped(maps.roi, image, maps.valid)
+            rows, cols = maps.roi.slices
+            own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
+            cv2.bitwise_and(own, maps.valid, dst=own)
+            cv2.copyTo(image, own, targets.image[rows, cols])
+            cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
+        overlaps = []
+        for zone in zones:
+            roi = zone.parts[b]
+            if roi is not None:
+                overlap = _blend_zone(zone, roi, remapped, targets)
+                if overlap is not None:
+                    overlaps.append(overlap)
+        return overlaps
+
+    def _update_gains(self, overlaps: list[_Overlap], applied: NDArray[np.float64]) -> None:
         """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time.
 
-        applied: (n_cams, 3) the gains the samples already carry, divided out of their means.
+        applied: (n_cams, 3) the gains the overlaps' means already carry, divided out of them.
         """
+        n_cams = len(self._cameras)
+        # One overlap per seam: its pieces from the row blocks pooled.
+        pooled: dict[tuple[int, int], list[NDArray[np.float64]]] = {}
+        for o in overlaps:
+            sums = pooled.setdefault((o.left, o.right), [np.zeros(1), np.zeros(3), np.zeros(3)])
+            sums[0] += o.pixels
+            sums[1] += o.pixels * o.mean_left
+            sums[2] += o.pixels * o.mean_right
         A = np.zeros((3, n_cams, n_cams))
         b = np.zeros((3, n_cams))
         prior = 1.0 / GAIN_SIGMA_GAIN**2
@@ -533,12 +576,11 @@ class BevRenderer(Closeable):
             A[:, k, k] += prior
             b[:, k] += prior
         inv_noise = 1.0 / GAIN_SIGMA_INTENSITY**2
-        for band, samples in zip(bands, band_samples, strict=True):
-            if samples is None or band is None or samples.overlap_px < GAIN_MIN_OVERLAP_PX:
+        for (i, j), (count, sum_left, sum_right) in pooled.items():
+            n = float(count[0])
+            if n < GAIN_MIN_OVERLAP_PX:
                 continue
-            i, j = band.seam.left_index, band.seam.right_index
-            n = samples.overlap_px
-            m_l, m_r = samples.mean_left / applied[i], samples.mean_right / applied[j]
+            m_l, m_r = sum_left / n / applied[i], sum_right / n / applied[j]
             # Brown & Lowe weight both terms by the overlap's size: n (g_i m_i - g_j m_j)^2 / sigma_n^2
             # + n (1 - g)^2 / sigma_g^2 for each camera; these are their normal equations.
             A[:, i, i] += n * (m_l * m_l * inv_noise + prior)
@@ -577,94 +619,54 @@ def _ground_layout(
     return positions, axes
 
 
-def _convex_polygon_pixels(
-    poly_px: NDArray[np.float64], width: int, height: int
-) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Rows and columns of the grid pixels whose centres lie inside a convex polygon (N, 2).
+def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
+    """Fill a convex polygon (N, 2) of BEV pixel coordinates, at sub-pixel vertex precision."""
+    scale = 1 << POLYGON_SHIFT_BITS
+    vertices = np.round(poly_px * scale).astype(np.int32)
+    cv2.fillConvexPoly(image, vertices, value, cv2.LINE_8, POLYGON_SHIFT_BITS)
 
-    Per pixel row, the polygon's span is where the row's line crosses its edges; the pixels are
-    generated from the spans without rasterising the polygon's bounding box.
+
+def _blend_zone(
+    zone: _ZoneWork, roi: Roi, remapped: Mapping[int, _Remapped], targets: _FrameTargets
+) -> _Overlap | None:
+    """Feather blending (eq. 3.47) of the zone's two cameras over its pixels in `roi` (one row block).
+
+    A pixel only one camera sees takes that camera's colour; one neither sees stays black. Returns
+    the pixels both see and their means, for the gains, or None where there are none.
     """
-    y_lo = max(int(np.ceil(poly_px[:, 1].min())), 0)
-    y_hi = min(int(np.floor(poly_px[:, 1].max())), height - 1)
-    if y_hi < y_lo:
-        return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    ys = np.arange(y_lo, y_hi + 1, dtype=np.float64)[:, None]
-    p, q = poly_px, np.roll(poly_px, -1, axis=0)
-    dy = q[:, 1] - p[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (ys - p[:, 1]) / dy
-        xs = p[:, 0] + t * (q[:, 0] - p[:, 0])
-    crosses = (t >= 0.0) & (t <= 1.0) & (dy != 0.0)
-    x_lo = np.where(crosses, xs, np.inf).min(axis=1)
-    x_hi = np.where(crosses, xs, -np.inf).max(axis=1)
-    c_lo = np.clip(np.ceil(x_lo), 0, width).astype(np.intp)
-    c_hi = np.clip(np.floor(x_hi) + 1, 0, width).astype(np.intp)
-    lengths = np.maximum(c_hi - c_lo, 0)
-    total = int(lengths.sum())
-    rows = np.repeat(ys[:, 0].astype(np.intp), lengths)
-    starts = np.repeat(c_lo - np.cumsum(lengths) + lengths, lengths)
-    cols = starts + np.arange(total, dtype=np.intp)
-    return rows, cols
-
-
-def _sample_band(band: _Band, warped: Mapping[int, _Warped]) -> _BandSamples:
-    """Both cameras' samples at the band's pixels (a missing camera gives zeros, invalid)."""
-
-    def side(index: int) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
-        if index not in warped:
-            n = band.rows.shape[0]
-            return np.zeros((n, 3), np.uint8), np.zeros(n, np.bool_)
-        w = warped[index]
-        # One flat index per pixel: a single gather instead of a two-axis fancy index.
-        flat = (band.rows - w.roi.row0) * w.roi.width + (band.cols - w.roi.col0)
-        return w.image.reshape(-1, 3).take(flat, axis=0), w.valid.reshape(-1).take(flat) > 0
-
-    left, valid_left = side(band.seam.left_index)
-    right, valid_right = side(band.seam.right_index)
-    stride = slice(None, None, GAIN_SAMPLE_STRIDE)
-    both = valid_left[stride] & valid_right[stride]
-    mask = both.view(np.uint8)[:, None]
-    mean_left = np.array(cv2.mean(left[stride][:, None, :], mask)[:3])
-    mean_right = np.array(cv2.mean(right[stride][:, None, :], mask)[:3])
-    # The overlap's size in pixels, of which every GAIN_SAMPLE_STRIDE-th was measured.
-    overlap_px = int(np.count_nonzero(both)) * GAIN_SAMPLE_STRIDE
-    return _BandSamples(left, right, valid_left, valid_right, overlap_px, mean_left, mean_right)
-
-
-def _blend(band: _Band, samples: _BandSamples, gains: NDArray[np.float64]) -> _Blended:
-    """Feather blending (eq. 3.47) of the two cameras over the band's pixels, after their gains.
-
-    A pixel only one camera sees takes that camera's colour; one neither sees stays black.
-    """
-    left = _apply_gain(samples.left, gains[band.seam.left_index])
-    right = _apply_gain(samples.right, gains[band.seam.right_index])
-    both = samples.valid_left & samples.valid_right
-    w_l = np.where(both, band.weight_left, samples.valid_left.astype(np.float32))
-    w_r = np.where(both, np.float32(1.0) - band.weight_left, samples.valid_right.astype(np.float32))
-    # As (n, 1) images: one OpenCV pass computes w_l * left + w_r * right.
-    colour = cv2.blendLinear(left[:, None, :], right[:, None, :], w_l[:, None], w_r[:, None])
-    seen = samples.valid_left | samples.valid_right
-    return _Blended(band.flat, colour[:, 0, :], seen.view(np.uint8) * np.uint8(255))
-
-
-def _apply_gain(colours: NDArray[np.uint8], gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:
-    """(n, 3) uint8 colours times their per-channel gains."""
-    if np.allclose(gain_bgr, 1.0):
-        return colours
-    return cv2.LUT(colours[:, None, :], _gain_lut(gain_bgr))[:, 0, :]
-
-
-def _apply_gain_lut(warped: _Warped, gain_bgr: NDArray[np.float64]) -> None:
-    """A camera's warped strips times its per-channel gains, in place."""
-    if np.allclose(gain_bgr, 1.0):
-        return
-    table = _gain_lut(gain_bgr)
-    for rows, cols in warped.strips:
-        cv2.LUT(warped.image[rows, cols], table, dst=warped.image[rows, cols])
-
-
-def _gain_lut(gain_bgr: NDArray[np.float64]) -> NDArray[np.uint8]:
-    """(256, 1, 3) lookup table multiplying each channel by its gain."""
-    levels = np.arange(256, dtype=np.float64)[:, None] * gain_bgr[None, :]
-    return np.clip(levels + 0.5, 0, 255).astype(np.uint8).reshape(256, 1, 3)
+    sides = [remapped.get(zone.left), remapped.get(zone.right)]
+    for side in sides:
+        if side is not None:
+            roi = roi.intersection(side.roi)
+    if roi.empty or (sides[0] is None and sides[1] is None):
+        return None
+    rows, cols = roi.slices
+    images, valids = [], []
+    for side in sides:
+        if side is None:
+            images.append(np.zeros((roi.height, roi.width, 3), np.uint8))
+            valids.append(np.zeros((roi.height, roi.width), np.uint8))
+        else:
+            local = side.roi.sub(roi)
+            images.append(side.image[local])
+            valids.append(side.valid[local])
+    # The left camera's weight is affine in (col, row): one broadcast sum over the roi.
+    a, b, c = zone.ramp_from_bev_px
+    along_cols = (a * np.arange(roi.col0, roi.col0 + roi.width) + c).astype(np.float32)
+    along_rows = (b * np.arange(roi.row0, roi.row0 + roi.height)).astype(np.float32)
+    w_left = np.clip(along_rows[:, None] + along_cols[None, :], FEATHER_FLOOR, 1.0 - FEATHER_FLOOR)
+    # Each camera's feather weight only where it sees: blendLinear divides by the weights' sum.
+    weights = [
+        cv2.multiply(w, valid, scale=1.0 / 255.0, dtype=cv2.CV_32F)
+        for w, valid in zip((w_left, np.float32(1.0) - w_left), valids, strict=True)
+    ]
+    colour = cv2.blendLinear(images[0], images[1], weights[0], weights[1])
+    inside = cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ)
+    cv2.copyTo(colour, inside, targets.image[rows, cols])
+    cv2.copyTo(cv2.bitwise_or(valids[0], valids[1]), inside, targets.valid[rows, cols])
+    both = cv2.bitwise_and(valids[0], valids[1], mask=inside)
+    pixels = cv2.countNonZero(both)
+    if pixels == 0:
+        return None
+    means = [np.array(cv2.mean(image, both)[:3]) for image in images]
+    return _Overlap(zone.left, zone.right, pixels, means[0], means[1])

@@ -295,8 +295,10 @@ def test_plane_table_path_equals_exact_tables() -> None:
         out = np.empty((grid.height, grid.width, 3), np.uint8)
         maps.remap(image, out)
         valid = maps.valid
-        # Compare away from the edge of the view, where the plane table's mask is a pixel smaller.
-        inner = cv2.erode(exact.valid(), np.ones((7, 7), np.uint8)) > 0
+        # Compare away from the edge of the view: there unseen table cells reach up to a map step
+        # (plus a pixel of the plane table's own mask) into it.
+        rim_px = renderer.settings.map_step_px + 1
+        inner = cv2.erode(exact.valid(), np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)) > 0
         assert inner.sum() > 100_000
         assert (valid[inner] > 0).mean() > 0.999
         difference = np.abs(out[inner].astype(int) - expected[inner].astype(int))
