@@ -11,6 +11,7 @@ validity is decided per fine pixel.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import cv2
@@ -78,20 +79,25 @@ class Roi:
 
 
 def polygon_strips(
-    polygons_px: list[NDArray[np.float64]], width: int, height: int, margin_px: float = STRIP_MARGIN_PX
+    polygons_px: list[NDArray[np.float64]],
+    width: int,
+    height: int,
+    margin_px: float = STRIP_MARGIN_PX,
+    rows_px: int = STRIP_ROWS_PX,
 ) -> tuple[Roi, list[tuple[slice, slice]]] | None:
     """Strips covering polygons (each (N, 2), convex) on a width x height grid: their Roi and the strips.
 
-    One strip per STRIP_ROWS_PX rows, spanning the columns where any polygon comes within
-    `margin_px` of those rows (by default STRIP_MARGIN_PX, for interpolation), computed from the
-    polygons' edges, so work covers the polygons, not their bounding box. Strips are Roi-local.
+    One strip per `rows_px` rows (from row 0), spanning the columns where any polygon comes
+    within `margin_px` of those rows (by default STRIP_MARGIN_PX, for interpolation), computed
+    from the polygons' edges, so work covers the polygons, not their bounding box. Strips are
+    Roi-local.
     """
-    tops = np.arange(0, height, STRIP_ROWS_PX, dtype=np.float64)
+    tops = np.arange(0, height, rows_px, dtype=np.float64)
     y_lo = tops - margin_px
-    y_hi = np.minimum(tops + STRIP_ROWS_PX, height) + margin_px
+    y_hi = np.minimum(tops + rows_px, height) + margin_px
     # All edges of all polygons at once: (E, 2) starts p and ends q.
     p = np.concatenate(polygons_px)
-    q = np.concatenate([np.roll(poly, -1, axis=0) for poly in polygons_px])
+    q = np.concatenate([poly[np.r_[1 : len(poly), 0]] for poly in polygons_px])
     # Each edge's part inside each row band (bands x edges): clip its y-range, then x at its ends.
     e_lo = np.maximum(np.minimum(p[:, 1], q[:, 1])[None, :], y_lo[:, None])
     e_hi = np.minimum(np.maximum(p[:, 1], q[:, 1])[None, :], y_hi[:, None])
@@ -108,12 +114,12 @@ def polygon_strips(
     used = np.nonzero(c1 > c0)[0]
     if used.size == 0:
         return None
-    spans = [(int(tops[k]), int(min(tops[k] + STRIP_ROWS_PX, height)), int(c0[k]), int(c1[k])) for k in used]
-    r_lo, r_hi = spans[0][0], spans[-1][1]
-    c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
-    roi = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
-    strips = [(slice(r0 - r_lo, r1 - r_lo), slice(a - c_lo, b - c_lo)) for r0, r1, a, b in spans]
-    return roi, strips
+    r0s = tops[used].astype(int)
+    r1s = np.minimum(r0s + rows_px, height)
+    c0s, c1s = c0[used].astype(int), c1[used].astype(int)
+    r_lo, r_hi, c_lo, c_hi = int(r0s[0]), int(r1s[-1]), int(c0s.min()), int(c1s.max())
+    spans = np.stack([r0s - r_lo, r1s - r_lo, c0s - c_lo, c1s - c_lo], axis=1).tolist()
+    return Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo), [(slice(a, z), slice(c, d)) for a, z, c, d in spans]
 
 
 def split_strips(
@@ -127,8 +133,9 @@ def split_strips(
     blocks: list[list[tuple[int, int, int, int]]] = [[] for _ in range(len(row_bounds) - 1)]
     for rows, cols in strips:
         r0 = roi.row0 + rows.start
-        b = int(np.searchsorted(row_bounds, r0, side="right")) - 1
-        blocks[b].append((r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop))
+        blocks[bisect.bisect_right(row_bounds, r0) - 1].append(
+            (r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop)
+        )
     out: list[tuple[Roi, list[tuple[slice, slice]]] | None] = []
     for spans in blocks:
         if not spans:

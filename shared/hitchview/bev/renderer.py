@@ -369,10 +369,18 @@ class BevRenderer(Closeable):
 
     def _plan_zone(self, k: int, seam: Seam, poly_px: NDArray[np.float64]) -> _ZoneWork | None:
         """A blend zone's bounding Rois per row block and its feather ramp."""
-        tiles = polygon_strips([poly_px], self.grid.width, self.grid.height)
+        # One strip per row block: the zone's bounding box within the block.
+        block_rows = self.settings.block_rows_px
+        tiles = polygon_strips([poly_px], self.grid.width, self.grid.height, rows_px=block_rows)
         if tiles is None:
             return None
-        parts = [None if p is None else p[0] for p in split_strips(*tiles, self._row_bounds)]
+        roi, strips = tiles
+        parts: list[Roi | None] = [None] * (len(self._row_bounds) - 1)
+        for rows, cols in strips:
+            row0 = roi.row0 + rows.start
+            parts[row0 // block_rows] = Roi(
+                roi.col0 + cols.start, row0, cols.stop - cols.start, rows.stop - rows.start
+            )
         # The left camera's weight: the signed distance from the seam over the zone's width, 0.5 on
         # the seam, affine in the pixel's (col, row).
         n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
@@ -631,8 +639,10 @@ def _blend_zone(
 ) -> _Overlap | None:
     """Feather blending (eq. 3.47) of the zone's two cameras over its pixels in `roi` (one row block).
 
-    A pixel only one camera sees takes that camera's colour; one neither sees stays black. Returns
-    the pixels both see and their means, for the gains, or None where there are none.
+    The zone's pixels are gathered into one row, blended there and put back, so that the work
+    is on them alone, not on the zone's slanted bounding box. A pixel only one camera sees takes
+    that camera's colour; one neither sees stays black. Returns the pixels both see and their
+    means, for the gains, or None where there are none.
     """
     sides = [remapped.get(zone.left), remapped.get(zone.right)]
     for side in sides:
@@ -641,32 +651,47 @@ def _blend_zone(
     if roi.empty or (sides[0] is None and sides[1] is None):
         return None
     rows, cols = roi.slices
-    images, valids = [], []
+    points = cv2.findNonZero(cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ))
+    if points is None:
+        return None
+    # (1, n, 2) roi-local (col, row) of the zone's pixels, in row order.
+    points = points.reshape(1, -1, 2)
+    n = points.shape[1]
+    points_int16 = points.astype(np.int16)
+    colours, valids = [], []
     for side in sides:
         if side is None:
-            images.append(np.zeros((roi.height, roi.width, 3), np.uint8))
-            valids.append(np.zeros((roi.height, roi.width), np.uint8))
-        else:
-            local = side.roi.sub(roi)
-            images.append(side.image[local])
-            valids.append(side.valid[local])
-    # The left camera's weight is affine in (col, row): one broadcast sum over the roi.
+            colours.append(np.zeros((1, n, 3), np.uint8))
+            valids.append(np.zeros((1, n), np.uint8))
+            continue
+        # Nearest-neighbour remap at integer points: a gather in OpenCV.
+        at = cv2.add(points_int16, (roi.col0 - side.roi.col0, roi.row0 - side.roi.row0, 0, 0))
+        colours.append(cv2.remap(side.image, at, None, cv2.INTER_NEAREST))
+        valids.append(cv2.remap(side.valid, at, None, cv2.INTER_NEAREST))
+    # Both cameras' feather weights, clipped, each only where its camera sees: blendLinear
+    # divides by the weights' sum.
     a, b, c = zone.ramp_from_bev_px
-    along_cols = (a * np.arange(roi.col0, roi.col0 + roi.width) + c).astype(np.float32)
-    along_rows = (b * np.arange(roi.row0, roi.row0 + roi.height)).astype(np.float32)
-    w_left = np.clip(along_rows[:, None] + along_cols[None, :], FEATHER_FLOOR, 1.0 - FEATHER_FLOOR)
-    # Each camera's feather weight only where it sees: blendLinear divides by the weights' sum.
-    weights = [
-        cv2.multiply(w, valid, scale=1.0 / 255.0, dtype=cv2.CV_32F)
-        for w, valid in zip((w_left, np.float32(1.0) - w_left), valids, strict=True)
-    ]
-    colour = cv2.blendLinear(images[0], images[1], weights[0], weights[1])
-    inside = cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ)
-    cv2.copyTo(colour, inside, targets.image[rows, cols])
-    cv2.copyTo(cv2.bitwise_or(valids[0], valids[1]), inside, targets.valid[rows, cols])
-    both = cv2.bitwise_and(valids[0], valids[1], mask=inside)
+    c += a * roi.col0 + b * roi.row0
+    points_f32 = points.astype(np.float32)
+    weights = []
+    for ramp, valid in zip(([a, b, c], [-a, -b, 1.0 - c]), valids, strict=True):
+        w = cv2.transform(points_f32, np.array([ramp]))
+        cv2.max(w, FEATHER_FLOOR, dst=w)
+        cv2.min(w, 1.0 - FEATHER_FLOOR, dst=w)
+        weights.append(cv2.multiply(w, valid, scale=1.0 / 255.0, dtype=cv2.CV_32F))
+    colour = cv2.blendLinear(colours[0], colours[1], weights[0], weights[1])
+    flat = (points[0, :, 1] + roi.row0) * targets.image.shape[1] + (points[0, :, 0] + roi.col0)
+    # Pixels as 3-byte items: one element per pixel for numpy's scatter.
+    _as_pixels(targets.image)[flat] = _as_pixels(colour)
+    targets.valid.reshape(-1)[flat] = cv2.bitwise_or(valids[0], valids[1])[0]
+    both = cv2.bitwise_and(valids[0], valids[1])
     pixels = cv2.countNonZero(both)
     if pixels == 0:
         return None
-    means = [np.array(cv2.mean(image, both)[:3]) for image in images]
+    means = [np.array(cv2.mean(colour, both)[:3]) for colour in colours]
     return _Overlap(zone.left, zone.right, pixels, means[0], means[1])
+
+
+def _as_pixels(image: NDArray[np.uint8]) -> NDArray[np.void]:
+    """A contiguous (..., 3) uint8 image viewed as a flat array of 3-byte pixels."""
+    return image.reshape(-1, 3).view(np.dtype((np.void, 3)))[:, 0]
