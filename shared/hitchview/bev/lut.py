@@ -92,12 +92,29 @@ def polygon_strips(
     from the polygons' edges, so work covers the polygons, not their bounding box. Strips are
     Roi-local.
     """
+    c0, c1 = polygon_spans([polygons_px], width, height, margin_px, rows_px)
+    return strips_from_spans(c0[0], c1[0], height, rows_px)
+
+
+def polygon_spans(
+    groups: list[list[NDArray[np.float64]]], width: int, height: int, margin_px: float, rows_px: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Per group of convex polygons (each (N, 2); at least one per group) and band of `rows_px`
+    rows: the columns [c0, c1) where any of its polygons comes within `margin_px` of the band, as
+    (groups, bands) arrays (c1 <= c0: none). All groups in one pass over their edges."""
     tops = np.arange(0, height, rows_px, dtype=np.float64)
     y_lo = tops - margin_px
     y_hi = np.minimum(tops + rows_px, height) + margin_px
-    # All edges of all polygons at once: (E, 2) starts p and ends q.
-    p = np.concatenate(polygons_px)
-    q = np.concatenate([poly[np.r_[1 : len(poly), 0]] for poly in polygons_px])
+    if not groups:
+        return np.zeros((0, tops.size), np.int64), np.zeros((0, tops.size), np.int64)
+    # All edges at once, group by group: (E, 2) starts p and ends q.
+    polygons = [poly for group in groups for poly in group]
+    p = np.concatenate(polygons)
+    # Each vertex's successor, wrapping at each polygon's end.
+    ends = np.cumsum([len(poly) for poly in polygons])
+    successor = np.arange(1, len(p) + 1)
+    successor[ends - 1] = np.concatenate([[0], ends[:-1]])
+    q = p[successor]
     # Each edge's part inside each row band (bands x edges): clip its y-range, then x at its ends.
     e_lo = np.maximum(np.minimum(p[:, 1], q[:, 1])[None, :], y_lo[:, None])
     e_hi = np.minimum(np.maximum(p[:, 1], q[:, 1])[None, :], y_hi[:, None])
@@ -107,16 +124,24 @@ def polygon_strips(
     slope = (q[:, 0] - p[:, 0]) / np.where(flat, 1.0, dy)
     x_at_lo = np.where(flat, np.minimum(p[:, 0], q[:, 0]), p[:, 0] + (e_lo - p[:, 1]) * slope)
     x_at_hi = np.where(flat, np.maximum(p[:, 0], q[:, 0]), p[:, 0] + (e_hi - p[:, 1]) * slope)
-    x_lo = np.where(meets, np.minimum(x_at_lo, x_at_hi), np.inf).min(axis=1)
-    x_hi = np.where(meets, np.maximum(x_at_lo, x_at_hi), -np.inf).max(axis=1)
+    starts = np.cumsum([0] + [sum(len(poly) for poly in group) for group in groups[:-1]])
+    x_lo = np.minimum.reduceat(np.where(meets, np.minimum(x_at_lo, x_at_hi), np.inf), starts, axis=1)
+    x_hi = np.maximum.reduceat(np.where(meets, np.maximum(x_at_lo, x_at_hi), -np.inf), starts, axis=1)
     c0 = np.clip(np.floor(x_lo - margin_px), 0, width)
     c1 = np.clip(np.ceil(x_hi + margin_px) + 1, 0, width)
+    return c0.T.astype(np.int64), c1.T.astype(np.int64)
+
+
+def strips_from_spans(
+    c0: NDArray[np.int64], c1: NDArray[np.int64], height: int, rows_px: int
+) -> tuple[Roi, list[tuple[slice, slice]]] | None:
+    """The Roi and Roi-local strips of per-band column spans [c0, c1) (bands of `rows_px` rows)."""
     used = np.nonzero(c1 > c0)[0]
     if used.size == 0:
         return None
-    r0s = tops[used].astype(int)
+    r0s = used * rows_px
     r1s = np.minimum(r0s + rows_px, height)
-    c0s, c1s = c0[used].astype(int), c1[used].astype(int)
+    c0s, c1s = c0[used], c1[used]
     r_lo, r_hi, c_lo, c_hi = int(r0s[0]), int(r1s[-1]), int(c0s.min()), int(c1s.max())
     spans = np.stack([r0s - r_lo, r1s - r_lo, c0s - c_lo, c1s - c_lo], axis=1).tolist()
     return Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo), [(slice(a, z), slice(c, d)) for a, z, c, d in spans]

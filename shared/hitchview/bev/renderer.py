@@ -30,9 +30,10 @@ from hitchview.bev.lut import (
     StripMaps,
     compute_lut,
     compute_plane_table,
-    polygon_strips,
+    polygon_spans,
     split_strips,
     strips_cover,
+    strips_from_spans,
 )
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
@@ -43,6 +44,8 @@ from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import transform_points
 
 _T = TypeVar("_T")
+# A Roi and strips local to it.
+_Strips = tuple[Roi, list[tuple[slice, slice]]]
 
 # Label of blend-zone pixels in the region label image (cameras are 1..N).
 BAND_LABEL = 255
@@ -322,30 +325,30 @@ class BevRenderer(Closeable):
         self,
         index: int,
         image: NDArray[np.uint8],
-        polys_px: list[NDArray[np.float64]],
+        spans: tuple[NDArray[np.int64], NDArray[np.int64]],
+        widened: _Strips | None,
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
         poses: BodyPoses,
     ) -> tuple[_CameraWork | None, Callable[[], object] | None]:
         """The camera's work over the strips covering its polygons (its region and blend zones).
 
-        Kept tables are reused while the camera moved less than the threshold and they span the
-        strips this frame needs. Also returns a job to run before the row blocks (a table off the
-        camera's own plane is computed exactly, once for all blocks), or None.
+        spans: the column spans (c0, c1) per strip of those strips; widened: the strips a little
+        wider (REUSE_MARGIN_PX), as tables are made, so that seams moving by less keep them. Kept
+        tables are reused while the camera moved less than the threshold and they span the
+        needed strips. Also returns a job to run before the row blocks (a table off the camera's
+        own plane is computed exactly, once for all blocks), or None.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
+        if widened is None:
+            return None, None
         if state.maps_strips is not None and self._unmoved(state.maps_source, T_bev_from_camera, plane):
-            needed = polygon_strips(polys_px, self.grid.width, self.grid.height)
-            if needed is None:
-                return None, None
-            if strips_cover(*state.maps_strips, *needed):
+            needed = strips_from_spans(*spans, self.grid.height, STRIP_ROWS_PX)
+            if needed is not None and strips_cover(*state.maps_strips, *needed):
                 parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
                 return _CameraWork(index, image, None, parts, None), None
-        # Tables are made a little wider than needed, so that seams moving by less than that keep them.
-        tiles = polygon_strips(polys_px, self.grid.width, self.grid.height, STRIP_MARGIN_PX + REUSE_MARGIN_PX)
-        if tiles is None:
-            return None, None
+        tiles = widened
         roi, strips = tiles
         state.maps = [None] * (len(self._row_bounds) - 1)
         state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
@@ -367,20 +370,23 @@ class BevRenderer(Closeable):
 
         return _CameraWork(index, image, None, parts, from_lut), prepare
 
-    def _plan_zone(self, k: int, seam: Seam, poly_px: NDArray[np.float64]) -> _ZoneWork | None:
-        """A blend zone's bounding Rois per row block and its feather ramp."""
-        # One strip per row block: the zone's bounding box within the block.
-        block_rows = self.settings.block_rows_px
-        tiles = polygon_strips([poly_px], self.grid.width, self.grid.height, rows_px=block_rows)
-        if tiles is None:
+    def _plan_zone(
+        self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
+    ) -> _ZoneWork | None:
+        """A blend zone's bounding Rois per row block, from its column spans [c0, c1) per strip, and
+        its feather ramp."""
+        used = c1 > c0
+        if not used.any():
             return None
-        roi, strips = tiles
-        parts: list[Roi | None] = [None] * (len(self._row_bounds) - 1)
-        for rows, cols in strips:
-            row0 = roi.row0 + rows.start
-            parts[row0 // block_rows] = Roi(
-                roi.col0 + cols.start, row0, cols.stop - cols.start, rows.stop - rows.start
-            )
+        # Row blocks start every block_rows_px // STRIP_ROWS_PX strips.
+        starts = np.arange(0, len(c0), self.settings.block_rows_px // STRIP_ROWS_PX)
+        col0 = np.minimum.reduceat(np.where(used, c0, self.grid.width), starts)
+        col1 = np.maximum.reduceat(np.where(used, c1, 0), starts)
+        bounds = self._row_bounds
+        parts = [
+            Roi(a, bounds[b], z - a, bounds[b + 1] - bounds[b]) if z > a else None
+            for b, (a, z) in enumerate(zip(col0.tolist(), col1.tolist(), strict=True))
+        ]
         # The left camera's weight: the signed distance from the seam over the zone's width, 0.5 on
         # the seam, affine in the pixel's (col, row).
         n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
@@ -446,34 +452,48 @@ class BevRenderer(Closeable):
             for seam in seams
         ]
         zone_ids = np.zeros((H, W), np.uint8)
-        zones: list[_ZoneWork] = []
-        for k, (seam, poly) in enumerate(zip(seams, band_px, strict=True)):
-            if poly is None:
-                continue
-            _fill_polygon(labels, poly, BAND_LABEL)
-            _fill_polygon(zone_ids, poly, k + 1)
-            zone = self._plan_zone(k, seam, poly)
-            if zone is not None:
-                zones.append(zone)
+        zone_polys: dict[int, NDArray[np.float64]] = {}
+        for k, poly in enumerate(band_px):
+            if poly is not None:
+                _fill_polygon(labels, poly, BAND_LABEL)
+                _fill_polygon(zone_ids, poly, k + 1)
+                zone_polys[k] = poly
         missing = [
             s.config.id
             for s in self._cameras
             if (image := images.get(s.config.id)) is None
             or image.shape[:2] != (s.model.height, s.model.width)
         ]
+        present = [i for i, s in enumerate(self._cameras) if s.config.id not in missing]
+        # Each camera works on its region and the blend zones beside it.
+        camera_polys = [
+            [region_px[i]]
+            + [
+                zone_polys[k]
+                for k, seam in enumerate(seams)
+                if i in (seam.left_index, seam.right_index) and k in zone_polys
+            ]
+            for i in present
+        ]
+        # Every camera's and zone's strips in two passes: the cameras' strips as tables are made
+        # (wider), and as this frame needs them, with the zones'.
+        wide_c0, wide_c1 = polygon_spans(camera_polys, W, H, STRIP_MARGIN_PX + REUSE_MARGIN_PX, STRIP_ROWS_PX)
+        zone_keys = list(zone_polys)
+        c0, c1 = polygon_spans(
+            camera_polys + [[zone_polys[k]] for k in zone_keys], W, H, STRIP_MARGIN_PX, STRIP_ROWS_PX
+        )
+        zones = [
+            zone
+            for n, k in enumerate(zone_keys)
+            if (zone := self._plan_zone(k, seams[k], c0[len(present) + n], c1[len(present) + n])) is not None
+        ]
         cameras: list[_CameraWork] = []
         prepare: list[Callable[[], object]] = []
-        for i, state in enumerate(self._cameras):
-            if state.config.id in missing:
-                continue
-            polys = [region_px[i]] + [
-                poly
-                for seam, poly in zip(seams, band_px, strict=True)
-                if poly is not None and i in (seam.left_index, seam.right_index)
-            ]
-            image = images[state.config.id]
+        for n, i in enumerate(present):
+            image = images[self._cameras[i].config.id]
             assert image is not None
-            work, job = self._plan_camera(i, image, polys, T_cams[i], planes, poses)
+            widened = strips_from_spans(wide_c0[n], wide_c1[n], H, STRIP_ROWS_PX)
+            work, job = self._plan_camera(i, image, (c0[n], c1[n]), widened, T_cams[i], planes, poses)
             if work is not None:
                 cameras.append(work)
             if job is not None:
