@@ -25,8 +25,9 @@ from hitchview.geometry.transforms import invert, transform_points
 
 # Clamped rays stay this far inside the field of view so that projection never fails on them.
 CLAMP_MARGIN_RAD = 1e-4
-# Pixels whose sample point lies outside the image by up to half a pixel still interpolate.
-IMAGE_EDGE_MARGIN_PX = 0.5
+# Sample points must lie this far inside the image's outermost pixel centres (none: on them is
+# fine), so that bilinear interpolation never mixes in the black beyond the image.
+IMAGE_EDGE_MARGIN_PX = 0.0
 # Work is split into strips of this many rows around what is needed, widened by a margin for
 # bilinear interpolation's neighbours.
 STRIP_ROWS_PX = 32
@@ -234,11 +235,10 @@ class StripMaps:
     valid: NDArray[np.uint8]
 
     def remap(self, image: NDArray[np.uint8], out: NDArray[np.uint8]) -> None:
-        """The image sampled over the strips into out (roi, 3); undefined where `valid` is 0."""
+        """The image sampled over the strips into out (roi, 3): black where `valid` is 0."""
         for (rows, cols), (map1, map2) in zip(self.strips, self.maps, strict=True):
-            # Replicated edges: samples up to the validity margin outside the image see no black.
             cv2.remap(
-                image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_REPLICATE
+                image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_CONSTANT
             )
 
     @classmethod
@@ -263,8 +263,8 @@ def table_validity(
 ) -> None:
     """dst (h, w) = 255 where a table's entries (h, w, 2) land in the image within the field of view."""
     w, h = image_size
-    low = (-IMAGE_EDGE_MARGIN_PX, -IMAGE_EDGE_MARGIN_PX)
-    high = (w - 1 + IMAGE_EDGE_MARGIN_PX, h - 1 + IMAGE_EDGE_MARGIN_PX)
+    low = (IMAGE_EDGE_MARGIN_PX, IMAGE_EDGE_MARGIN_PX)
+    high = (w - 1 - IMAGE_EDGE_MARGIN_PX, h - 1 - IMAGE_EDGE_MARGIN_PX)
     cv2.inRange(map_px, low, high, dst=dst)
     cv2.bitwise_and(dst, cv2.compare(angle_rad, max_angle_rad, cv2.CMP_LE), dst=dst)
 
@@ -470,8 +470,9 @@ class PlaneTable:
         for rows, cols in strips:
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
             map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)
-            # map1 holds each sample point's pixel cell: the image's cells are [0, w) x [0, h).
-            cv2.inRange(map1, (0, 0), (w - 1, h - 1), dst=valid[rows, cols])
+            # map1 holds each sample point's pixel cell; bilinear interpolation reads the cell's
+            # corner pixels, all inside the image for cells [0, w - 1) x [0, h - 1).
+            cv2.inRange(map1, (0, 0), (w - 2, h - 2), dst=valid[rows, cols])
             maps.append((map1, map2))
         return StripMaps(roi, strips, maps, valid)
 

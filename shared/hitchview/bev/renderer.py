@@ -55,6 +55,9 @@ RECOMPUTE_LEVER_M = 10.0
 # Remap tables span this much more than their frame needs (BEV px), so that they stay usable while
 # the seams move by less (IMU noise on a standing vehicle moves them by hundredths of a pixel).
 REUSE_MARGIN_PX = 3
+# A camera on its own plane that moved more than this many recompute thresholds since its tables
+# were made is moving: its tables are made no wider than its frame needs.
+MOVING_FACTOR = 10.0
 # Outline colours (BGR): tractor red, trailer blue (seed 3.5.7).
 TRACTOR_BGR = (0, 0, 255)
 TRAILER_BGR = (255, 0, 0)
@@ -281,12 +284,14 @@ class BevRenderer(Closeable):
         source: tuple[NDArray[np.float64], GroundPlane] | None,
         T_bev_from_camera: NDArray[np.float64],
         plane: GroundPlane,
+        factor: float = 1.0,
     ) -> bool:
-        """Whether the camera and its plane moved less than the recompute threshold since `source`."""
+        """Whether the camera and its plane moved less than factor x the recompute threshold since
+        `source`."""
         if source is None:
             return False
         T_then, plane_then = source
-        threshold = math.radians(self.settings.recompute_threshold_deg)
+        threshold = math.radians(self.settings.recompute_threshold_deg) * factor
         # Translations move with the rotations about the hitch: bound them by threshold x lever.
         shift_limit_m = threshold * RECOMPUTE_LEVER_M
         return (
@@ -334,7 +339,8 @@ class BevRenderer(Closeable):
         """The camera's work over the strips covering its polygons (its region and blend zones).
 
         spans: the column spans (c0, c1) per strip of those strips; widened: the strips a little
-        wider (REUSE_MARGIN_PX), as tables are made, so that seams moving by less keep them. Kept
+        wider (REUSE_MARGIN_PX), as tables of a standing camera are made, so that seams moving
+        by less keep them. Kept
         tables are reused while the camera moved less than the threshold and they span the
         needed strips. Also returns a job to run before the row blocks (a table off the camera's
         own plane is computed exactly, once for all blocks), or None.
@@ -349,12 +355,21 @@ class BevRenderer(Closeable):
                 parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
                 return _CameraWork(index, image, None, parts, None), None
         tiles = widened
+        own_plane = plane.body == state.config.body
+        if (
+            own_plane
+            and state.maps_source is not None
+            and not self._unmoved(state.maps_source, T_bev_from_camera, plane, MOVING_FACTOR)
+        ):
+            # A moving camera's next frame will not reuse its tables, made quickly from its plane
+            # table: they need be no wider than this frame needs.
+            tiles = strips_from_spans(*spans, self.grid.height, STRIP_ROWS_PX) or widened
         roi, strips = tiles
         state.maps = [None] * (len(self._row_bounds) - 1)
         state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
         state.maps_built += 1
         parts = split_strips(roi, strips, self._row_bounds)
-        if plane.body == state.config.body:
+        if own_plane:
             # On its own body's plane a camera's view is fixed: its table only moves affinely.
             table = self._plane_table(index)
             A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
@@ -571,10 +586,10 @@ class BevRenderer(Closeable):
                 cv2.transform(image, cam.gain, dst=image)
             remapped[cam.index] = _Remapped(maps.roi, image, maps.valid)
             rows, cols = maps.roi.slices
+            # The camera's own region, black where it does not see.
             own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
-            cv2.bitwise_and(own, maps.valid, dst=own)
             cv2.copyTo(image, own, targets.image[rows, cols])
-            cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
+            cv2.copyTo(maps.valid, own, targets.valid[rows, cols])
         overlaps = []
         for zone in zones:
             roi = zone.parts[b]
