@@ -97,7 +97,7 @@ class BevSettings:
     map_step_px: int = 4
     # The grid is rendered in blocks of this many rows (a multiple of the lookup strips' rows), one
     # job each: more blocks than workers balance their load.
-    block_rows_px: int = 128
+    block_rows_px: int = 256
     # Row blocks are worked on in parallel by this many threads.
     worker_threads: int = 2
     # OpenCV's own thread count while a frame renders with several workers (process-wide, restored
