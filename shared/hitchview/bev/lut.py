@@ -79,24 +79,6 @@ class Roi:
         return Roi(col0, row0, max(col1 - col0, 0), max(row1 - row0, 0))
 
 
-def polygon_strips(
-    polygons_px: list[NDArray[np.float64]],
-    width: int,
-    height: int,
-    margin_px: float = STRIP_MARGIN_PX,
-    rows_px: int = STRIP_ROWS_PX,
-) -> tuple[Roi, list[tuple[slice, slice]]] | None:
-    """Strips covering polygons (each (N, 2), convex) on a width x height grid: their Roi and the strips.
-
-    One strip per `rows_px` rows (from row 0), spanning the columns where any polygon comes
-    within `margin_px` of those rows (by default STRIP_MARGIN_PX, for interpolation), computed
-    from the polygons' edges, so work covers the polygons, not their bounding box. Strips are
-    Roi-local.
-    """
-    c0, c1 = polygon_spans([polygons_px], width, height, margin_px, rows_px)
-    return strips_from_spans(c0[0], c1[0], height, rows_px)
-
-
 def polygon_spans(
     groups: list[list[NDArray[np.float64]]], width: int, height: int, margin_px: float, rows_px: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

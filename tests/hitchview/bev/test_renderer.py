@@ -18,6 +18,7 @@ from hitchview.bev.baseline import SeedBevRenderer, homography_bev_from_image
 from hitchview.bev.lut import Roi, compute_lut
 from hitchview.bev.poses import BodyPoses, planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
+from hitchview.bev.seams import band_polygon
 from hitchview.geometry.camera import make_camera
 
 # A marker counts as visible when its owning camera shows it on at least this many pixels.
@@ -342,6 +343,32 @@ def test_feather_blending_only_inside_blend_zones() -> None:
     assert np.isin(frame.image[outside][:, 0], list(levels)).mean() > 0.99
     inside = (frame.labels == BAND_LABEL) & (frame.valid > 0)
     assert len(set(np.unique(frame.image[inside][:, 0])) - levels) > 10  # mixtures
+
+
+def test_blend_zones_beside_a_missing_camera_show_the_other_camera_in_full() -> None:
+    vehicle = testing.load_shipped("sim")
+    settings = BevSettings(gain_compensation=False, draw_vehicle=False)
+    renderer = BevRenderer(vehicle, settings)
+    images = {
+        cam.id: np.full((cam.height, cam.width, 3), 40 * (k + 1), np.uint8)
+        for k, cam in enumerate(vehicle.cameras)
+    }
+    del images[vehicle.cameras[0].id]
+    frame = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 0)))
+    checked = 0
+    for seam in frame.seams:
+        if 0 not in (seam.left_index, seam.right_index):
+            continue
+        other = seam.right_index if seam.left_index == 0 else seam.left_index
+        poly = band_polygon(seam, settings.blend_width_m)
+        poly_px = poly @ frame.T_pix_from_world[:2, :2].T + frame.T_pix_from_world[:2, 2]
+        zone = np.zeros(frame.valid.shape, np.uint8)
+        cv2.fillConvexPoly(zone, np.round(poly_px).astype(np.int32), 255)
+        inside = (cv2.erode(zone, np.ones((5, 5), np.uint8)) > 0) & (frame.valid > 0)
+        assert inside.sum() > 500
+        assert np.abs(frame.image[inside].astype(int) - 40 * (other + 1)).max() <= 1
+        checked += 1
+    assert checked == 2
 
 
 def test_settings_are_validated() -> None:
