@@ -393,8 +393,8 @@ class BevRenderer(Closeable):
         used = c1 > c0
         if not used.any():
             return None
-        # Row blocks start every block_rows_px // STRIP_ROWS_PX strips.
-        starts = np.arange(0, len(c0), self.settings.block_rows_px // STRIP_ROWS_PX)
+        # The strips each row block starts with (blocks start on strip boundaries).
+        starts = np.array(self._row_bounds[:-1]) // STRIP_ROWS_PX
         col0 = np.minimum.reduceat(np.where(used, c0, self.grid.width), starts)
         col1 = np.maximum.reduceat(np.where(used, c1, 0), starts)
         bounds = self._row_bounds
