@@ -161,7 +161,7 @@ class _CameraState:
     # The last remap tables, one per row block of the grid (None where the camera has no strips),
     # the strips they cover, the pose and plane they were made for, and how many times they were made.
     maps: list[StripMaps | None] = field(default_factory=list)
-    maps_strips: tuple[Roi, list[tuple[slice, slice]]] | None = None
+    maps_strips: _Strips | None = None
     maps_source: tuple[NDArray[np.float64], GroundPlane] | None = None
     maps_built: int = 0
 
@@ -174,7 +174,7 @@ class _CameraWork:
     index: int
     image: NDArray[np.uint8]
     gain: NDArray[np.float64] | None
-    parts: list[tuple[Roi, list[tuple[slice, slice]]] | None]
+    parts: list[_Strips | None]
     build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
 
 
@@ -213,7 +213,8 @@ class _Overlap:
 
 @dataclass
 class _FrameTargets:
-    """The arrays a frame's row-block jobs fill; each job writes only its own rows."""
+    """A frame's outputs that its row-block jobs fill (image, valid: each job only its own rows)
+    and the label images they read (regions, and each blend zone's number)."""
 
     image: NDArray[np.uint8]
     valid: NDArray[np.uint8]
@@ -340,10 +341,9 @@ class BevRenderer(Closeable):
 
         spans: the column spans (c0, c1) per strip of those strips; widened: the strips a little
         wider (REUSE_MARGIN_PX), as tables of a standing camera are made, so that seams moving
-        by less keep them. Kept
-        tables are reused while the camera moved less than the threshold and they span the
-        needed strips. Also returns a job to run before the row blocks (a table off the camera's
-        own plane is computed exactly, once for all blocks), or None.
+        by less keep them. Kept tables are reused while the camera moved less than the threshold
+        and they span the needed strips. Also returns a job to run before the row blocks (a table
+        off the camera's own plane is computed exactly, once for all blocks), or None.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
@@ -388,19 +388,24 @@ class BevRenderer(Closeable):
     def _plan_zone(
         self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
     ) -> _ZoneWork | None:
-        """A blend zone's bounding Rois per row block, from its column spans [c0, c1) per strip, and
-        its feather ramp."""
+        """A blend zone's bounding Rois per row block, from its column spans [c0, c1) per strip (of
+        STRIP_ROWS_PX rows), and its feather ramp."""
         used = c1 > c0
         if not used.any():
             return None
         # The strips each row block starts with (blocks start on strip boundaries).
         starts = np.array(self._row_bounds[:-1]) // STRIP_ROWS_PX
-        col0 = np.minimum.reduceat(np.where(used, c0, self.grid.width), starts)
-        col1 = np.maximum.reduceat(np.where(used, c1, 0), starts)
-        bounds = self._row_bounds
+        col0 = np.minimum.reduceat(np.where(used, c0, self.grid.width), starts).tolist()
+        col1 = np.maximum.reduceat(np.where(used, c1, 0), starts).tolist()
+        strip = np.arange(len(c0))
+        first = np.minimum.reduceat(np.where(used, strip, len(c0)), starts).tolist()
+        last = np.maximum.reduceat(np.where(used, strip, -1), starts).tolist()
+        H = self.grid.height
         parts = [
-            Roi(a, bounds[b], z - a, bounds[b + 1] - bounds[b]) if z > a else None
-            for b, (a, z) in enumerate(zip(col0.tolist(), col1.tolist(), strict=True))
+            Roi(a, f * STRIP_ROWS_PX, z - a, min((g + 1) * STRIP_ROWS_PX, H) - f * STRIP_ROWS_PX)
+            if z > a
+            else None
+            for a, z, f, g in zip(col0, col1, first, last, strict=True)
         ]
         # The left camera's weight: the signed distance from the seam over the zone's width, 0.5 on
         # the seam, affine in the pixel's (col, row).
