@@ -280,37 +280,39 @@ class BevRenderer(Closeable):
             )
         return state.plane_table
 
-    def _unmoved(
+    def _motion_rad(
         self,
         source: tuple[NDArray[np.float64], GroundPlane] | None,
         T_bev_from_camera: NDArray[np.float64],
         plane: GroundPlane,
-        factor: float = 1.0,
-    ) -> bool:
-        """Whether the camera and its plane moved less than factor x the recompute threshold since
-        `source`."""
+    ) -> float:
+        """How far the camera and its plane moved since `source`, as an angle (inf without one).
+
+        Translations move with the rotations about the hitch: a shift counts as the rotation that
+        moves a point RECOMPUTE_LEVER_M away by as much.
+        """
         if source is None:
-            return False
+            return math.inf
         T_then, plane_then = source
-        threshold = math.radians(self.settings.recompute_threshold_deg) * factor
-        # Translations move with the rotations about the hitch: bound them by threshold x lever.
-        shift_limit_m = threshold * RECOMPUTE_LEVER_M
-        return (
-            angle_between(T_then[:3, :3], T_bev_from_camera[:3, :3]) < threshold
-            and plane_then.tilt_to(plane) < threshold
-            and float(np.linalg.norm(T_then[:3, 3] - T_bev_from_camera[:3, 3])) < shift_limit_m
-            and abs(float(plane_then.normal_in_bev @ (plane.origin_in_bev - plane_then.origin_in_bev)))
-            < shift_limit_m
+        shift_m = max(
+            float(np.linalg.norm(T_then[:3, 3] - T_bev_from_camera[:3, 3])),
+            abs(float(plane_then.normal_in_bev @ (plane.origin_in_bev - plane_then.origin_in_bev))),
+        )
+        return max(
+            angle_between(T_then[:3, :3], T_bev_from_camera[:3, :3]),
+            plane_then.tilt_to(plane),
+            shift_m / RECOMPUTE_LEVER_M,
         )
 
     def _lut_for(
         self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
     ) -> CameraLut:
         state = self._cameras[index]
+        threshold = math.radians(self.settings.recompute_threshold_deg)
         reusable = (
             state.lut is not None
             and state.lut.roi.contains(roi)
-            and self._unmoved(state.lut_source, T_bev_from_camera, plane)
+            and self._motion_rad(state.lut_source, T_bev_from_camera, plane) < threshold
         )
         if not reusable:
             state.lut = compute_lut(
@@ -349,18 +351,16 @@ class BevRenderer(Closeable):
         plane = planes[state.config.body]
         if widened is None:
             return None, None
-        if state.maps_strips is not None and self._unmoved(state.maps_source, T_bev_from_camera, plane):
+        motion_rad = self._motion_rad(state.maps_source, T_bev_from_camera, plane)
+        threshold = math.radians(self.settings.recompute_threshold_deg)
+        if state.maps_strips is not None and motion_rad < threshold:
             needed = strips_from_spans(*spans, self.grid.height, STRIP_ROWS_PX)
             if needed is not None and strips_cover(*state.maps_strips, *needed):
                 parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
                 return _CameraWork(index, image, None, parts, None), None
         tiles = widened
         own_plane = plane.body == state.config.body
-        if (
-            own_plane
-            and state.maps_source is not None
-            and not self._unmoved(state.maps_source, T_bev_from_camera, plane, MOVING_FACTOR)
-        ):
+        if own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold:
             # A moving camera's next frame will not reuse its tables, made quickly from its plane
             # table: they need be no wider than this frame needs.
             tiles = strips_from_spans(*spans, self.grid.height, STRIP_ROWS_PX) or widened
