@@ -2,7 +2,8 @@
 
 Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, a new orientation every
 frame (articulation sweeping +-35 degrees, both bodies' roll and pitch changing), seams, blending
-and gain compensation on.
+and gain compensation on. The renderer's frames and the baseline's alternate in a few rounds over
+the run.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ DEFAULT_BASELINE_FRAMES = 20
 ARTICULATION_AMPLITUDE_DEG = 35.0
 ROLL_AMPLITUDE_DEG = 4.0
 PITCH_AMPLITUDE_DEG = 3.0
+# The renderer's and the baseline's frames alternate in this many rounds.
+BENCH_ROUNDS = 4
 # Per-camera brightness differences so that gain compensation has work to do.
 CAMERA_BRIGHTNESS = (1.0, 0.9, 1.12, 0.95, 1.05, 0.88)
 
@@ -54,6 +57,21 @@ def orientation(k: int, frames: int) -> tuple[tuple[float, float, float], tuple[
     return tractor, trailer
 
 
+def baseline_schedule(frames: int, baseline_frames: int, rounds: int) -> list[int]:
+    """How many baseline frames follow each of the renderer's frames (frames entries).
+
+    The two alternate in `rounds` rounds over the run, so that both see the machine alike, each
+    in its steady state as on a vehicle: only a round's first frame starts with the caches full
+    of the other's data.
+    """
+    rounds = max(min(rounds, frames, baseline_frames), 1)
+    schedule = [0] * frames
+    for r in range(rounds):
+        last = (r + 1) * frames // rounds - 1
+        schedule[last] = (r + 1) * baseline_frames // rounds - r * baseline_frames // rounds
+    return schedule
+
+
 def run(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(args.vehicle)
     log = sys.stderr if args.json else sys.stdout
@@ -68,9 +86,8 @@ def run(args: argparse.Namespace) -> int:
     renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))
     baseline = SeedBevRenderer(vehicle)
     frames = max(args.frames, 1)
-    # The baseline's frames are spread among the renderer's, so that both see the machine alike.
     baseline_frames = max(args.baseline_frames, 1)
-    baseline_every = max(frames // baseline_frames, 1)
+    schedule = baseline_schedule(frames, baseline_frames, BENCH_ROUNDS)
     times, cpu_times, base_times = [], [], []
     for k in range(frames):
         poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
@@ -78,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         renderer.render(images, poses)
         times.append(time.perf_counter() - t0)
         cpu_times.append(time.process_time() - c0)
-        if k % baseline_every == 0 and len(base_times) < baseline_frames:
+        for _ in range(schedule[k]):
             t0 = time.perf_counter()
             baseline.render(images, poses)
             base_times.append(time.perf_counter() - t0)
