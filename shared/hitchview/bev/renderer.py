@@ -333,37 +333,39 @@ class BevRenderer(Closeable):
         self,
         index: int,
         image: NDArray[np.uint8],
-        spans: tuple[NDArray[np.int64], NDArray[np.int64]],
-        widened: _Strips | None,
+        needed: _Strips | None,
+        widened: Callable[[], _Strips | None],
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
         poses: BodyPoses,
     ) -> tuple[_CameraWork | None, Callable[[], object] | None]:
         """The camera's work over the strips covering its polygons (its region and blend zones).
 
-        spans: the column spans (c0, c1) per strip of those strips; widened: the strips a little
-        wider (REUSE_MARGIN_PX), as tables of a standing camera are made, so that seams moving
-        by less keep them. Kept tables are reused while the camera moved less than the threshold
-        and they span the needed strips. Also returns a job to run before the row blocks (a table
-        off the camera's own plane is computed exactly, once for all blocks), or None.
+        needed: those strips; widened: makes them a little wider (REUSE_MARGIN_PX), as tables of
+        a standing camera are made, so that seams moving by less keep them. Kept tables are
+        reused while the camera moved less than the threshold and they span the needed strips.
+        Also returns a job to run before the row blocks (a table off the camera's own plane is
+        computed exactly, once for all blocks), or None.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
-        if widened is None:
+        if needed is None:
             return None, None
         motion_rad = self._motion_rad(state.maps_source, T_bev_from_camera, plane)
         threshold = math.radians(self.settings.recompute_threshold_deg)
-        if state.maps_strips is not None and motion_rad < threshold:
-            needed = strips_from_spans(*spans, self.grid.height, STRIP_ROWS_PX)
-            if needed is not None and strips_cover(*state.maps_strips, *needed):
-                parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
-                return _CameraWork(index, image, None, parts, None), None
-        tiles = widened
+        if (
+            state.maps_strips is not None
+            and motion_rad < threshold
+            and strips_cover(*state.maps_strips, *needed)
+        ):
+            parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
+            return _CameraWork(index, image, None, parts, None), None
         own_plane = plane.body == state.config.body
-        if own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold:
-            # A moving camera's next frame will not reuse its tables, made quickly from its plane
-            # table: they need be no wider than this frame needs.
-            tiles = strips_from_spans(*spans, self.grid.height, STRIP_ROWS_PX) or widened
+        tiles = needed
+        if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
+            # Unlike a moving one (whose tables, made quickly from its plane table, the next frame
+            # will not reuse), a standing camera's tables are made to last.
+            tiles = widened() or needed
         roi, strips = tiles
         state.maps = [None] * (len(self._row_bounds) - 1)
         state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
@@ -384,6 +386,12 @@ class BevRenderer(Closeable):
             return StripMaps.from_lut(luts[0], part_roi, part_strips)
 
         return _CameraWork(index, image, None, parts, from_lut), prepare
+
+    def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
+        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
+        margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
+        c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
+        return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
 
     def _plan_zone(
         self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
@@ -495,9 +503,7 @@ class BevRenderer(Closeable):
             ]
             for i in present
         ]
-        # Every camera's and zone's strips in two passes: the cameras' strips as tables are made
-        # (wider), and as this frame needs them, with the zones'.
-        wide_c0, wide_c1 = polygon_spans(camera_polys, W, H, STRIP_MARGIN_PX + REUSE_MARGIN_PX, STRIP_ROWS_PX)
+        # Every camera's and zone's strips in one pass over all their polygons' edges.
         zone_keys = list(zone_polys)
         c0, c1 = polygon_spans(
             camera_polys + [[zone_polys[k]] for k in zone_keys], W, H, STRIP_MARGIN_PX, STRIP_ROWS_PX
@@ -512,8 +518,9 @@ class BevRenderer(Closeable):
         for n, i in enumerate(present):
             image = images[self._cameras[i].config.id]
             assert image is not None
-            widened = strips_from_spans(wide_c0[n], wide_c1[n], H, STRIP_ROWS_PX)
-            work, job = self._plan_camera(i, image, (c0[n], c1[n]), widened, T_cams[i], planes, poses)
+            needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
+            widened = partial(self._widened_strips, camera_polys[n])
+            work, job = self._plan_camera(i, image, needed, widened, T_cams[i], planes, poses)
             if work is not None:
                 cameras.append(work)
             if job is not None:
@@ -564,7 +571,7 @@ class BevRenderer(Closeable):
         H, W = self.grid.height, self.grid.width
         targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
         work = [
-            replace(cam, gain=None if np.allclose(gains[cam.index], 1.0) else np.diag(gains[cam.index]))
+            replace(cam, gain=None if (gains[cam.index] == 1.0).all() else np.diag(gains[cam.index]))
             for cam in cameras
         ]
         blocks = range(len(self._row_bounds) - 1)
@@ -637,7 +644,7 @@ class BevRenderer(Closeable):
             A[:, j, i] -= n * m_l * m_r * inv_noise
             b[:, i] += n * prior
             b[:, j] += n * prior
-        new = np.stack([np.linalg.solve(A[ch], b[ch]) for ch in range(3)], axis=1)
+        new = np.linalg.solve(A, b[..., None])[..., 0].T
         new = np.clip(new, *GAIN_LIMITS)
         alpha = self.settings.gain_smoothing
         self._gains = (1.0 - alpha) * self._gains + alpha * new
