@@ -716,16 +716,16 @@ def _blend_zone(
         colours.append(cv2.remap(side.image, at, None, cv2.INTER_NEAREST))
         valids.append(cv2.remap(side.valid, at, None, cv2.INTER_NEAREST))
     # Both cameras' feather weights, clipped, each only where its camera sees: blendLinear
-    # divides by the weights' sum.
+    # divides by the weights' sum. Both ramps come from one pass (OpenCV's 2 -> 2 channel
+    # transform is its fast one).
     a, b, c = zone.ramp_from_bev_px
     c += a * roi.col0 + b * roi.row0
-    points_f32 = points.astype(np.float32)
-    weights = []
-    for ramp, valid in zip(([a, b, c], [-a, -b, 1.0 - c]), valids, strict=True):
-        w = cv2.transform(points_f32, np.array([ramp]))
-        cv2.max(w, FEATHER_FLOOR, dst=w)
-        cv2.min(w, 1.0 - FEATHER_FLOOR, dst=w)
-        weights.append(cv2.multiply(w, valid, scale=1.0 / 255.0, dtype=cv2.CV_32F))
+    ramps = cv2.transform(points.astype(np.float32), np.array([[a, b, c], [-a, -b, 1.0 - c]]))
+    np.clip(ramps, FEATHER_FLOOR, 1.0 - FEATHER_FLOOR, out=ramps)
+    weights = [
+        cv2.multiply(np.ascontiguousarray(ramps[..., k]), valid, scale=1.0 / 255.0, dtype=cv2.CV_32F)
+        for k, valid in enumerate(valids)
+    ]
     colour = cv2.blendLinear(colours[0], colours[1], weights[0], weights[1])
     flat = (points[0, :, 1] + roi.row0) * targets.image.shape[1] + (points[0, :, 0] + roi.col0)
     # Pixels as 3-byte items: one element per pixel for numpy's scatter.
