@@ -217,7 +217,10 @@ class StripMaps:
     valid: NDArray[np.uint8]
 
     def remap(self, image: NDArray[np.uint8], out: NDArray[np.uint8]) -> None:
-        """The image sampled over the strips into out (roi, 3): black where `valid` is 0."""
+        """The image sampled over the strips into out (roi, 3); where `valid` is 0, anything.
+
+        Points beyond the image sample black: no interpolation there reaches past the border.
+        """
         for (rows, cols), (map1, map2) in zip(self.strips, self.maps, strict=True):
             cv2.remap(
                 image, map1, map2, cv2.INTER_LINEAR, dst=out[rows, cols], borderMode=cv2.BORDER_CONSTANT

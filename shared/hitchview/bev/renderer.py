@@ -598,10 +598,11 @@ class BevRenderer(Closeable):
                 cv2.transform(image, cam.gain, dst=image)
             remapped[cam.index] = _Remapped(maps.roi, image, maps.valid)
             rows, cols = maps.roi.slices
-            # The camera's own region, black where it does not see.
+            # The camera's own region, where it sees.
             own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
+            cv2.bitwise_and(own, maps.valid, dst=own)
             cv2.copyTo(image, own, targets.image[rows, cols])
-            cv2.copyTo(maps.valid, own, targets.valid[rows, cols])
+            cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
         overlaps = []
         for zone in zones:
             roi = zone.parts[b]

@@ -149,6 +149,22 @@ def test_no_inverted_projection_behind_the_camera() -> None:
     assert 0 <= u < cam.width and 0 <= v < cam.height  # mirrored into the image
 
 
+@pytest.mark.parametrize("mode", ["flat", "tilted"])
+@pytest.mark.parametrize("vehicle_name", ["sim", "wheel-loader"])
+def test_pixels_no_camera_sees_stay_black(vehicle_name: str, mode: str) -> None:
+    """Beyond a lens's field of view, behind a camera or off its image, the BEV stays empty."""
+    vehicle = testing.load_shipped(vehicle_name)
+    renderer = BevRenderer(vehicle, BevSettings(draw_vehicle=False, gain_compensation=False))
+    images = {cam.id: np.full((cam.height, cam.width, 3), 200, np.uint8) for cam in vehicle.cameras}
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_3_hill"])
+    frame = renderer.render(images, poses, mode)
+    unseen = frame.valid == 0
+    assert unseen.any() and (~unseen).mean() > 0.5
+    assert not frame.image[unseen].any()
+    # Seen pixels show the cameras' grey, up to interpolation with the black beyond an image.
+    assert np.median(frame.image[~unseen]) == 200
+
+
 def test_missing_and_wrong_size_cameras_render_empty_and_are_reported() -> None:
     casts, info = scene_images("sim", "table_4_1_flat")
     vehicle = info["vehicle"]
