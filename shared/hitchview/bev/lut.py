@@ -123,11 +123,16 @@ def strips_from_spans(
     if used.size == 0:
         return None
     r0s = used * rows_px
-    r1s = np.minimum(r0s + rows_px, height)
-    c0s, c1s = c0[used], c1[used]
-    r_lo, r_hi, c_lo, c_hi = int(r0s[0]), int(r1s[-1]), int(c0s.min()), int(c1s.max())
-    spans = np.stack([r0s - r_lo, r1s - r_lo, c0s - c_lo, c1s - c_lo], axis=1).tolist()
-    return Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo), [(slice(a, z), slice(c, d)) for a, z, c, d in spans]
+    return _bounded(np.stack([r0s, np.minimum(r0s + rows_px, height), c0[used], c1[used]], axis=1).tolist())
+
+
+def _bounded(spans: list[list[int]]) -> tuple[Roi, list[tuple[slice, slice]]]:
+    """The bounding Roi of grid spans [row0, row1, col0, col1] (in row order), and the spans as
+    slices local to it."""
+    r_lo, r_hi = spans[0][0], spans[-1][1]
+    c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
+    local = [(slice(a - r_lo, z - r_lo), slice(c - c_lo, d - c_lo)) for a, z, c, d in spans]
+    return Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo), local
 
 
 def split_strips(
@@ -138,22 +143,13 @@ def split_strips(
     Each block gets the bounding Roi of its strips and the strips local to that Roi, or None.
     Strips start on multiples of STRIP_ROWS_PX, so blocks bounded there never cut one.
     """
-    blocks: list[list[tuple[int, int, int, int]]] = [[] for _ in range(len(row_bounds) - 1)]
+    blocks: list[list[list[int]]] = [[] for _ in range(len(row_bounds) - 1)]
     for rows, cols in strips:
         r0 = roi.row0 + rows.start
         blocks[bisect.bisect_right(row_bounds, r0) - 1].append(
-            (r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop)
+            [r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop]
         )
-    out: list[tuple[Roi, list[tuple[slice, slice]]] | None] = []
-    for spans in blocks:
-        if not spans:
-            out.append(None)
-            continue
-        r_lo, r_hi = spans[0][0], spans[-1][1]
-        c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
-        part = Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo)
-        out.append((part, [(slice(a - r_lo, z - r_lo), slice(c - c_lo, d - c_lo)) for a, z, c, d in spans]))
-    return out
+    return [_bounded(spans) if spans else None for spans in blocks]
 
 
 def strips_cover(
