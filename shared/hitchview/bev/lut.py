@@ -12,6 +12,7 @@ validity is decided per fine pixel.
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -409,6 +410,18 @@ class PlaneTable:
         origin = table_px[0]
         return np.column_stack([table_px[1] - origin, table_px[2] - origin, origin])
 
+    def _warp(self, A: NDArray[np.float64], size: tuple[int, int]) -> NDArray[np.float32]:
+        """The table warped through A (2, 3: output pixel -> table pixel) to `size` (w, h), the
+        sentinel beyond it."""
+        return cv2.warpAffine(
+            self.map_px,
+            A,
+            size,
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(SENTINEL_PX, SENTINEL_PX),
+        )
+
     def strip_maps(
         self,
         A_plane_from_bev_px: NDArray[np.float64],
@@ -419,33 +432,35 @@ class PlaneTable:
         """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map.
 
         The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
-        samples every map_step_px-th pixel (one node beyond each edge, as compute_lut places
-        them) and cv2.resize interpolates the rest: the table is smooth, and a resize costs a
-        fraction of a warp.
+        samples every map_step_px-th pixel and cv2.resize interpolates the rest: the table is
+        smooth, and a resize costs a fraction of a warp.
         """
         w, h = self.image_size
         step = map_step_px
-        # Node k sits at roi pixel (k - 1 + 0.5) * step - 0.5, where cv2.resize by `step` puts
-        # sample k; fine pixel p of the resized table is roi pixel p - step (step 1: nodes = pixels).
-        k0 = 0.5 * step - 0.5 - step if step > 1 else 0.0
         A = A_plane_from_bev_px.copy()
-        A[:, 2] += A[:, :2] @ (roi.col0 + k0, roi.row0 + k0)
-        A[:, :2] *= step
-        # One warp and one resize over the whole roi: per-strip calls would cost more in overhead
-        # than the pixels between the strips.
-        nodes = 2 if step > 1 else 0
-        size = (-(-roi.width // step) + nodes, -(-roi.height // step) + nodes)
-        map_px = cv2.warpAffine(
-            self.map_px,
-            A,
-            size,
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=(SENTINEL_PX, SENTINEL_PX),
-        )
-        if step > 1:
-            fine = cv2.resize(map_px, (size[0] * step, size[1] * step), interpolation=cv2.INTER_LINEAR)
-            map_px = fine[step : step + roi.height, step : step + roi.width]
+        if step == 1:
+            A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)
+            map_px = self._warp(A, (roi.width, roi.height))
+        else:
+            # Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
+            # cv2.resize by `step` puts its samples: any roi gets the same table values, so that
+            # how the grid is cut into rois never changes the picture. The roi's first and last
+            # pixels lie between nodes (cv2.resize clamps beyond its outermost ones).
+            j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
+            i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
+            j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
+            i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
+            A[:, 2] += A[:, :2] @ ((j0 + 0.5) * step - 0.5, (i0 + 0.5) * step - 0.5)
+            A[:, :2] *= step
+            # One warp and one resize over the whole roi: per-strip calls would cost more in
+            # overhead than the pixels between the strips.
+            nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
+            fine = cv2.resize(
+                nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR
+            )
+            # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
+            c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
+            map_px = fine[r : r + roi.height, c : c + roi.width]
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
         for rows, cols in strips:

@@ -270,6 +270,26 @@ def test_worker_threads_do_not_change_the_picture() -> None:
     assert frames[1].valid.mean() > 0.5
 
 
+def test_row_blocks_do_not_change_the_picture() -> None:
+    """Blocks of any height give the same frames, up to the fixed-point rounding of each block's
+    own table warp: tables sit on the grid's lattice whatever the block."""
+    casts, info = scene_images("sim", "table_4_3_hill")
+    vehicle = info["vehicle"]
+    images = {k: v.image for k, v in casts.items()}
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, (1, 2, 0), (0, 0, 20.0))
+    frames = {}
+    for block_rows_px in (32, 256, 1024):
+        settings = BevSettings(block_rows_px=block_rows_px, gain_compensation=False)
+        with BevRenderer(vehicle, settings) as renderer:
+            frames[block_rows_px] = renderer.render(images, poses)
+    for block_rows_px in (32, 1024):
+        assert np.array_equal(frames[block_rows_px].valid, frames[256].valid)
+        assert np.array_equal(frames[block_rows_px].labels, frames[256].labels)
+        difference = np.abs(frames[block_rows_px].image.astype(int) - frames[256].image).max(axis=2)
+        assert (difference > 0).mean() < 1e-3 and np.percentile(difference[difference > 0], 50) <= 4
+    assert (frames[256].labels == BAND_LABEL).sum() > 10_000
+
+
 def test_own_plane_tables_are_computed_once() -> None:
     """tilted: every camera on its own body's plane keeps one fixed table, whatever the motion."""
     casts, info = scene_images("sim", "table_4_1_flat")
