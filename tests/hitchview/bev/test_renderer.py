@@ -412,6 +412,9 @@ def test_settings_are_validated() -> None:
         BevSettings(plane_mode="curved")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="lut_step_px"):
         BevSettings(lut_step_px=0)
+    for rows_px in (0, 100):
+        with pytest.raises(ValueError, match="block_rows_px: expected a positive multiple of 32"):
+            BevSettings(block_rows_px=rows_px)
 
 
 def test_seed_baseline_renders_the_same_scene() -> None:
