@@ -398,17 +398,15 @@ class PlaneTable:
         own_plane: GroundPlane,
         T_world_from_pix: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), with the body at T_bev_from_body.
+        """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), with the body at T_bev_from_body."""
+        return self.affine_from_body(body_from_bev_pixels(T_bev_from_body, own_plane, T_world_from_pix))
 
-        BEV pixel -> bev (x, y) -> the body's plane below it (z affine in x, y) -> body (x, y)
-        -> plane-grid pixel: every step is affine, so three points give the composition exactly.
-        """
-        cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-        points_in_bev = points_on_plane(T_world_from_pix, cols, rows, own_plane)
-        points_in_body = transform_points(invert(T_bev_from_body), points_in_bev)
-        table_px = points_in_body[:, :2] @ self.T_pix_from_body[:2, :2].T + self.T_pix_from_body[:2, 2]
-        origin = table_px[0]
-        return np.column_stack([table_px[1] - origin, table_px[2] - origin, origin])
+    def affine_from_body(self, A_body_from_bev_px: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), from body_from_bev_pixels."""
+        M = self.T_pix_from_body[:2, :2]
+        A = M @ A_body_from_bev_px
+        A[:, 2] += self.T_pix_from_body[:2, 2]
+        return A
 
     def _warp(self, A: NDArray[np.float64], size: tuple[int, int]) -> NDArray[np.float32]:
         """The table warped through A (2, 3: output pixel -> table pixel) to `size` (w, h), the
@@ -471,6 +469,21 @@ class PlaneTable:
             cv2.inRange(map1, (0, 0), (w - 2, h - 2), dst=valid[rows, cols])
             maps.append((map1, map2))
         return StripMaps(roi, strips, maps, valid)
+
+
+def body_from_bev_pixels(
+    T_bev_from_body: NDArray[np.float64], own_plane: GroundPlane, T_world_from_pix: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(2, 3): body (x, y) metres of the point on the body's own plane below BEV pixel (c, r, 1).
+
+    BEV pixel -> bev (x, y) -> the body's plane below it (z affine in x, y) -> body (x, y): every
+    step is affine, so three points give the composition exactly. One per body serves all its
+    cameras' plane tables (PlaneTable.affine_from_body).
+    """
+    cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    points_in_bev = points_on_plane(T_world_from_pix, cols, rows, own_plane)
+    xy = transform_points(invert(T_bev_from_body), points_in_bev)[:, :2]
+    return np.column_stack([xy[1] - xy[0], xy[2] - xy[0], xy[0]])
 
 
 def compute_plane_table(

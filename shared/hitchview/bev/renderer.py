@@ -28,6 +28,7 @@ from hitchview.bev.lut import (
     PlaneTable,
     Roi,
     StripMaps,
+    body_from_bev_pixels,
     compute_lut,
     compute_plane_table,
     polygon_spans,
@@ -337,7 +338,7 @@ class BevRenderer(Closeable):
         widened: Callable[[], _Strips | None],
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
-        poses: BodyPoses,
+        body_plane_px: Mapping[str, NDArray[np.float64]],
     ) -> tuple[_CameraWork | None, Callable[[], object] | None]:
         """The camera's work over the strips covering its polygons (its region and blend zones).
 
@@ -345,7 +346,8 @@ class BevRenderer(Closeable):
         a standing camera are made, so that seams moving by less keep them. Kept tables are
         reused while the camera moved less than the threshold and they span the needed strips.
         Also returns a job to run before the row blocks (a table off the camera's own plane is
-        computed exactly, once for all blocks), or None.
+        computed exactly, once for all blocks), or None. body_plane_px: per body on its own
+        plane, body_from_bev_pixels.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
@@ -374,7 +376,7 @@ class BevRenderer(Closeable):
         if own_plane:
             # On its own body's plane a camera's view is fixed: its table only moves affinely.
             table = self._plane_table(index)
-            A = table.affine_from_bev_pixels(poses.T_bev_from(plane.body), plane, self.T_world_from_pix)
+            A = table.affine_from_body(body_plane_px[plane.body])
             build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
             return _CameraWork(index, image, None, parts, build), None
         luts: list[CameraLut] = []
@@ -513,6 +515,12 @@ class BevRenderer(Closeable):
             for n, k in enumerate(zone_keys)
             if (zone := self._plan_zone(k, seams[k], c0[len(present) + n], c1[len(present) + n])) is not None
         ]
+        # Each body on its own plane: BEV pixels to body (x, y), shared by its cameras' tables.
+        body_plane_px = {
+            body: body_from_bev_pixels(poses.T_bev_from(body), plane, self.T_world_from_pix)
+            for body, plane in planes.items()
+            if plane.body == body
+        }
         cameras: list[_CameraWork] = []
         prepare: list[Callable[[], object]] = []
         for n, i in enumerate(present):
@@ -520,7 +528,7 @@ class BevRenderer(Closeable):
             assert image is not None
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
             widened = partial(self._widened_strips, camera_polys[n])
-            work, job = self._plan_camera(i, image, needed, widened, T_cams[i], planes, poses)
+            work, job = self._plan_camera(i, image, needed, widened, T_cams[i], planes, body_plane_px)
             if work is not None:
                 cameras.append(work)
             if job is not None:
