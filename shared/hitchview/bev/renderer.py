@@ -546,12 +546,14 @@ class BevRenderer(Closeable):
             targets, overlaps = self._compose(cameras, zones, labels, zone_ids, gains)
             self._update_gains(overlaps, gains)
         else:
-            # The first frame estimates its gains before it is composed with them.
+            # The first frame estimates its gains before it is composed with them; the second pass
+            # reuses the remap tables the first one made.
             _, overlaps = self._compose(cameras, zones, labels, zone_ids, ones)
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
-            targets, _ = self._compose(cameras, zones, labels, zone_ids, gains)
+            kept = [replace(cam, build=None) for cam in cameras]
+            targets, _ = self._compose(kept, zones, labels, zone_ids, gains)
 
         if settings.draw_vehicle:
             self._draw_vehicle(targets.image, poses)
