@@ -77,17 +77,22 @@ def test_rendering_is_deterministic() -> None:
     assert render() == render()
 
 
-def test_ground_truth_bev_matches_renderer_on_flat_world() -> None:
+def _flat_parking_truth_and_render(vehicle: VehicleConfig) -> tuple:
+    """The vehicle level at the parking world's start: world, pose, ground-truth BEV and mask, and
+    the renderer's tilted BEV and validity from the ray-cast cameras."""
     world = make_world("parking", 0)
-    pose = pose_on_terrain(world, SIM, start_state(SIM, world.sites["start"]))
-    assert (
-        np.allclose(pose.T_world_from_tractor[:3, :3], np.eye(3))
-        and abs(pose.T_world_from_tractor[2, 3]) < 1e-9
-    )
-    images = VehicleRaycaster(world, SIM, threads=1).render(pose)
-    truth, mask = ground_truth_bev(world, SIM, pose)
-    renderer = BevRenderer(SIM, BevSettings(gain_compensation=False, draw_vehicle=False))
+    pose = pose_on_terrain(world, vehicle, start_state(vehicle, world.sites["start"]))
+    assert np.allclose(pose.T_world_from_tractor[:3, :3], np.eye(3))
+    images = VehicleRaycaster(world, vehicle, threads=1).render(pose)
+    truth, mask = ground_truth_bev(world, vehicle, pose)
+    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
     image, valid = bench_quality.render_bev(renderer, images, pose, "tilted")
+    return world, pose, truth, mask, image, valid
+
+
+def test_ground_truth_bev_matches_renderer_on_flat_world() -> None:
+    world, pose, truth, mask, image, valid = _flat_parking_truth_and_render(SIM)
+    assert abs(pose.T_world_from_tractor[2, 3]) < 1e-9
     # Near the vehicle the cameras resolve the ground well: compare there, on ground both cover.
     grid = SIM.bev
     rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
@@ -283,13 +288,7 @@ def test_wheel_loader_scenario_is_deterministic_and_its_cameras_see_ground_below
 
 def test_wheel_loader_ground_truth_bev_matches_renderer_on_flat_world() -> None:
     vehicle = _small_wheel_loader()
-    world = make_world("parking", 0)
-    pose = pose_on_terrain(world, vehicle, start_state(vehicle, world.sites["start"]))
-    assert np.allclose(pose.T_world_from_tractor[:3, :3], np.eye(3))
-    images = VehicleRaycaster(world, vehicle, threads=1).render(pose)
-    truth, mask = ground_truth_bev(world, vehicle, pose)
-    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
-    image, valid = bench_quality.render_bev(renderer, images, pose, "tilted")
+    _, pose, truth, mask, image, valid = _flat_parking_truth_and_render(vehicle)
     # Within a few metres of a camera the small fisheyes still resolve the ground's colour patches;
     # compare there, blurred to the cameras' resolution, on ground both cover.
     grid = vehicle.bev
