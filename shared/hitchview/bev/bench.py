@@ -15,6 +15,7 @@ import resource
 import sys
 import time
 
+import cv2
 import numpy as np
 
 from hitchview.bev.baseline import SeedBevRenderer
@@ -32,6 +33,11 @@ PITCH_AMPLITUDE_DEG = 3.0
 BENCH_ROUNDS = 4
 # Per-camera brightness differences so that gain compensation has work to do.
 CAMERA_BRIGHTNESS = (1.0, 0.9, 1.12, 0.95, 1.05, 0.88)
+# The host's speed at the renderer's core operation, printed beside the figures: the same code's fps
+# has differed twofold between hosts of one 2-core machine kind, and within minutes on one host.
+HOST_REFERENCE_SOURCE_PX = (480, 640)
+HOST_REFERENCE_GRID_PX = 1000
+HOST_REFERENCE_REPEATS = 15
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -72,6 +78,31 @@ def baseline_schedule(frames: int, baseline_frames: int, rounds: int) -> list[in
     return schedule
 
 
+def host_remap_ns_per_px(repeats: int = HOST_REFERENCE_REPEATS) -> float:
+    """Median time per output pixel of a single-threaded bilinear 3-channel remap from an in-cache image.
+
+    A fixed-point remap of a HOST_REFERENCE_GRID_PX square grid, shrinking a 640x480 image by about
+    1.5 as the BEV's near field does; OpenCV's thread count is restored afterwards.
+    """
+    rng = np.random.default_rng(0)
+    source = rng.integers(0, 256, (*HOST_REFERENCE_SOURCE_PX, 3), dtype=np.uint8)
+    n = HOST_REFERENCE_GRID_PX
+    rows, cols = np.mgrid[0:n, 0:n].astype(np.float32)
+    scale = (np.array(HOST_REFERENCE_SOURCE_PX, np.float32) - 2.0) / n
+    map1, map2 = cv2.convertMaps(cols * scale[1], rows * scale[0], cv2.CV_16SC2)
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        seconds = []
+        for _ in range(max(repeats, 1)):
+            t0 = time.perf_counter()
+            cv2.remap(source, map1, map2, cv2.INTER_LINEAR)
+            seconds.append(time.perf_counter() - t0)
+    finally:
+        cv2.setNumThreads(previous)
+    return float(np.median(seconds)) * 1e9 / (n * n)
+
+
 def run(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(args.vehicle)
     log = sys.stderr if args.json else sys.stdout
@@ -83,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         gain = CAMERA_BRIGHTNESS[k % len(CAMERA_BRIGHTNESS)]
         image = raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample=1).image
         images[cam.id] = np.clip(image.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    host_before_ns = host_remap_ns_per_px()
     renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))
     baseline = SeedBevRenderer(vehicle)
     frames = max(args.frames, 1)
@@ -100,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
             baseline.render(images, poses)
             base_times.append(time.perf_counter() - t0)
     renderer.close()
+    host_after_ns = host_remap_ns_per_px()
     fps = 1.0 / float(np.median(times))
     baseline_fps = 1.0 / float(np.median(base_times))
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -118,7 +151,9 @@ def run(args: argparse.Namespace) -> int:
         f"{1000 * np.percentile(times, 90):.1f} ms, CPU {1000 * np.median(cpu_times):.1f} ms on "
         f"{renderer.settings.worker_threads} worker threads) over {frames} frames\n"
         f"seed's method: median {1000 * np.median(base_times):.1f} ms/frame ({baseline_fps:.2f} fps) "
-        f"over {len(base_times)} frames\nratio {fps / baseline_fps:.1f}x, peak RSS {peak_rss_mb:.0f} MB",
+        f"over {len(base_times)} frames\nratio {fps / baseline_fps:.1f}x, peak RSS {peak_rss_mb:.0f} MB\n"
+        f"host: bilinear remap {host_before_ns:.2f} ns/px before, {host_after_ns:.2f} ns/px after "
+        f"(one thread, in cache; compare figures only between runs on hosts alike in this)",
         file=log,
     )
     if args.json:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 
+import cv2
 import pytest
 
-from hitchview.bev.bench import baseline_schedule
+from hitchview.bev.bench import baseline_schedule, host_remap_ns_per_px
 from hitchview.testing import run_command
 
 
@@ -34,3 +36,11 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
     assert figures["fps"] > 0 and figures["baseline_fps"] > 0
     assert figures["ratio"] == pytest.approx(figures["fps"] / figures["baseline_fps"], abs=0.11)
     assert "over 2 frames" in captured.err
+    assert "host: bilinear remap" in captured.err
+
+
+def test_host_reference_is_a_time_per_pixel_and_leaves_opencv_threads_alone() -> None:
+    previous = cv2.getNumThreads()
+    ns_per_px = host_remap_ns_per_px(repeats=3)
+    assert math.isfinite(ns_per_px) and 0.1 < ns_per_px < 1000.0
+    assert cv2.getNumThreads() == previous
