@@ -81,8 +81,8 @@ def baseline_schedule(frames: int, baseline_frames: int, rounds: int) -> list[in
 def host_remap_ns_per_px(repeats: int = HOST_REFERENCE_REPEATS) -> float:
     """Median time per output pixel of a single-threaded bilinear 3-channel remap from an in-cache image.
 
-    A fixed-point remap of a HOST_REFERENCE_GRID_PX square grid, shrinking a 640x480 image by about
-    1.5 as the BEV's near field does; OpenCV's thread count is restored afterwards.
+    A fixed-point remap of a HOST_REFERENCE_GRID_PX square grid that enlarges a 640x480 image 1.6-2.1x,
+    small enough to stay in cache; OpenCV's thread count is restored afterwards.
     """
     rng = np.random.default_rng(0)
     source = rng.integers(0, 256, (*HOST_REFERENCE_SOURCE_PX, 3), dtype=np.uint8)
