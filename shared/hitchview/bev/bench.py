@@ -20,7 +20,7 @@ import numpy as np
 
 from hitchview.bev.baseline import SeedBevRenderer
 from hitchview.bev.poses import BodyPoses
-from hitchview.bev.renderer import BevRenderer, BevSettings
+from hitchview.bev.renderer import BevRenderer, BevSettings, opencv_thread_limit
 from hitchview.config.vehicle import load_vehicle
 from hitchview.testing import WHEEL_LOADER, marker_grid, raycast_plane_image, true_body_transforms
 
@@ -90,16 +90,12 @@ def host_remap_ns_per_px(repeats: int = HOST_REFERENCE_REPEATS) -> float:
     rows, cols = np.mgrid[0:n, 0:n].astype(np.float32)
     scale = (np.array(HOST_REFERENCE_SOURCE_PX, np.float32) - 2.0) / n
     map1, map2 = cv2.convertMaps(cols * scale[1], rows * scale[0], cv2.CV_16SC2)
-    previous = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        seconds = []
+    seconds = []
+    with opencv_thread_limit(1):
         for _ in range(max(repeats, 1)):
             t0 = time.perf_counter()
             cv2.remap(source, map1, map2, cv2.INTER_LINEAR)
             seconds.append(time.perf_counter() - t0)
-    finally:
-        cv2.setNumThreads(previous)
     return float(np.median(seconds)) * 1e9 / (n * n)
 
 

@@ -11,8 +11,9 @@ its pixels while they are in cache, and no two jobs write the same rows.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import TypeVar
@@ -448,12 +449,8 @@ class BevRenderer(Closeable):
         limit = self.settings.opencv_threads if self.settings.worker_threads > 1 else None
         if limit is None:
             return self._render(images, poses, plane_mode)
-        previous = cv2.getNumThreads()
-        cv2.setNumThreads(limit)
-        try:
+        with opencv_thread_limit(limit):
             return self._render(images, poses, plane_mode)
-        finally:
-            cv2.setNumThreads(previous)
 
     def _render(
         self,
@@ -674,6 +671,17 @@ class BevRenderer(Closeable):
             xy = transform_points(poses.T_bev_from(body), corners)[:, :2]
             px = np.round(self._to_px(xy)).astype(np.int32)
             cv2.polylines(image, [px], isClosed=True, color=colour, thickness=OUTLINE_THICKNESS_PX)
+
+
+@contextmanager
+def opencv_thread_limit(threads: int) -> Iterator[None]:
+    """OpenCV's thread count set to `threads` inside the block (process-wide), restored after it."""
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
 
 
 def _ground_layout(

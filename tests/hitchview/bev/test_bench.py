@@ -41,6 +41,10 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
 
 def test_host_reference_is_a_time_per_pixel_and_leaves_opencv_threads_alone() -> None:
     previous = cv2.getNumThreads()
-    ns_per_px = host_remap_ns_per_px(repeats=3)
+    cv2.setNumThreads(3)  # not the reference's own 1, so that a missing restore shows
+    try:
+        ns_per_px = host_remap_ns_per_px(repeats=3)
+        assert cv2.getNumThreads() == 3
+    finally:
+        cv2.setNumThreads(previous)
     assert math.isfinite(ns_per_px) and 0.1 < ns_per_px < 1000.0
-    assert cv2.getNumThreads() == previous
