@@ -1,0 +1,1 @@
+"""Message adapters: every conversion between a library object and a schema message, one each."""
