@@ -3,6 +3,8 @@
 All keys live under `hitchview/<vehicle>/`; `<vehicle>` names one articulated vehicle, so several can
 share a router and one recording. One schema per key expression: `schema_for_key` maps any
 concrete key (or a key with `*` in place of a parameter) to the class its payloads decode as.
+Liveliness tokens (`alive/<service>`) are not data keys: zenoh keeps them apart from samples, they
+carry no payload and so no schema (`LIVELINESS_SPECS`; `schema_for_key` refuses them).
 The table in schemas/README.md is `markdown_table()` (a test keeps them equal).
 """
 
@@ -18,8 +20,11 @@ from hitchview.msgs import codec
 __all__ = [
     "BODIES",
     "KEY_SPECS",
+    "LIVELINESS_SPECS",
     "ROOT",
     "KeySpec",
+    "LivelinessSpec",
+    "alive",
     "all_keys",
     "articulation_visual",
     "bev_image",
@@ -31,6 +36,7 @@ __all__ = [
     "health",
     "imu_orientation",
     "is_concrete",
+    "is_liveliness",
     "log",
     "markdown_table",
     "orientation_fused",
@@ -51,17 +57,10 @@ WILDCARD = "*"
 
 
 @dataclass(frozen=True)
-class KeySpec:
-    """One key expression of the layout.
-
-    pattern: chunks joined by '/', parameters in braces, e.g. "hitchview/{vehicle}/imu/{body}/orientation".
-    schema: protobuf full name of the payload. rate: nominal publication rate. publisher: who puts it.
-    """
+class _Pattern:
+    """A key expression of the layout: chunks joined by '/', parameters in braces."""
 
     pattern: str
-    schema: str
-    rate: str
-    publisher: str
 
     @property
     def chunks(self) -> tuple[str, ...]:
@@ -101,6 +100,27 @@ class KeySpec:
             elif pattern_chunk != chunk:
                 return False
         return True
+
+
+@dataclass(frozen=True)
+class KeySpec(_Pattern):
+    """One data key of the layout.
+
+    pattern: e.g. "hitchview/{vehicle}/imu/{body}/orientation". schema: protobuf full name of the
+    payload. rate: nominal publication rate. publisher: who puts it.
+    """
+
+    schema: str
+    rate: str
+    publisher: str
+
+
+@dataclass(frozen=True)
+class LivelinessSpec(_Pattern):
+    """One liveliness token of the layout: present while its holder runs, no payload, no schema."""
+
+    meaning: str
+    publisher: str
 
 
 def _param_ok(name: str, value: str, *, allow_wildcard: bool) -> bool:
@@ -157,6 +177,10 @@ TRUTH_BEV_IMAGE = KeySpec(
     "simulator (ground-truth BEV, PNG, alpha = ground mask)",
 )
 
+ALIVE = LivelinessSpec(
+    f"{_V}/alive/{{service}}", "liveliness token: present while the service runs", _EVERY_SERVICE
+)
+
 KEY_SPECS: tuple[KeySpec, ...] = (
     CAMERA_IMAGE,
     CAMERA_CALIBRATION,
@@ -172,6 +196,7 @@ KEY_SPECS: tuple[KeySpec, ...] = (
     TRUTH_TF,
     TRUTH_BEV_IMAGE,
 )
+LIVELINESS_SPECS: tuple[LivelinessSpec, ...] = (ALIVE,)
 
 
 def camera_image(vehicle: str, cam_id: str) -> str:
@@ -229,6 +254,11 @@ def log(vehicle: str, service: str) -> str:
     return LOG.key(vehicle=vehicle, service=service)
 
 
+def alive(vehicle: str, service: str) -> str:
+    """`hitchview/<vehicle>/alive/<service>`: the service's liveliness token (no payload, no schema)."""
+    return ALIVE.key(vehicle=vehicle, service=service)
+
+
 def truth_tf(vehicle: str) -> str:
     """`hitchview/<vehicle>/truth/tf`: foxglove.FrameTransforms, the simulator's true poses."""
     return TRUTH_TF.key(vehicle=vehicle)
@@ -251,11 +281,18 @@ def is_concrete(key: str) -> bool:
     return all(chunk not in (WILDCARD, "**") for chunk in key.split("/"))
 
 
+def is_liveliness(key: str) -> bool:
+    """Whether `key` is a liveliness token of the layout (e.g. `alive/<service>`)."""
+    return any(spec.matches(key) for spec in LIVELINESS_SPECS)
+
+
 def find_spec(key: str) -> KeySpec:
-    """The layout entry `key` belongs to; KeyError naming the key when it is not in the layout."""
+    """The data key `key` belongs to; KeyError naming the key when it is not one (or a liveliness token)."""
     for spec in KEY_SPECS:
         if spec.matches(key):
             return spec
+    if is_liveliness(key):
+        raise KeyError(f"key {key!r} is a liveliness token: it carries no samples and no schema")
     raise KeyError(f"key {key!r} is not in the hitchview key layout (see schemas/README.md)")
 
 
@@ -276,4 +313,7 @@ def markdown_table() -> str:
         pattern = spec.pattern.replace("{", "<").replace("}", ">")
         rows.append(f"| `{pattern}` | `{spec.schema}` | {spec.rate} | {spec.publisher} |")
     rows.append(f"| `{ROOT}/<vehicle>/**` | (all of the above) | | recorder subscribes to all |")
+    for liveliness in LIVELINESS_SPECS:
+        pattern = liveliness.pattern.replace("{", "<").replace("}", ">")
+        rows.append(f"| `{pattern}` | (no payload) | {liveliness.meaning} | {liveliness.publisher} |")
     return "\n".join(rows) + "\n"

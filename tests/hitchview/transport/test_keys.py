@@ -97,3 +97,18 @@ def test_readme_table_matches_layout() -> None:
     begin = text.index(TABLE_BEGIN) + len(TABLE_BEGIN)
     end = text.index(TABLE_END)
     assert text[begin:end] == keys.markdown_table(), "update schemas/README.md from keys.markdown_table()"
+
+
+def test_alive_is_a_liveliness_token_without_schema() -> None:
+    key = keys.alive(VEHICLE, "can-gateway")
+    assert key == "hitchview/truck1/alive/can-gateway"
+    assert keys.is_liveliness(key) and keys.is_liveliness(keys.alive(VEHICLE, "*"))
+    assert not keys.is_liveliness(keys.health(VEHICLE, "can-gateway"))
+    # Not a data key: no schema to publish or decode with, and it says why.
+    with pytest.raises(KeyError, match="liveliness token"):
+        keys.schema_for_key(key)
+    with pytest.raises(ValueError, match="invalid"):
+        keys.alive(VEHICLE, "a/b")
+    all_patterns = [spec.pattern for spec in (*keys.KEY_SPECS, *keys.LIVELINESS_SPECS)]
+    assert len(set(all_patterns)) == len(all_patterns)
+    assert "`hitchview/<vehicle>/alive/<service>` | (no payload)" in keys.markdown_table()
