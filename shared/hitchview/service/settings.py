@@ -1,0 +1,128 @@
+"""Typed service settings: a YAML file, then one environment variable per field on top of it.
+
+    settings = load_settings(CanGatewaySettings, Path("settings.yaml"), os.environ)
+
+Precedence, lowest first: the field's default, the settings file, `HITCHVIEW_<FIELD>` (the field
+name upper-cased, e.g. `HITCHVIEW_ROUTER`). A variable of a text field is taken as it is; any other
+is read as one YAML value (`5`, `true`, `null`, `{kind: zenoh, bus: can0}`). Unknown keys in the
+file are errors; variables that name no field are left alone (they may be another service's). A bad
+setting is one `ConfigError` line naming the file or the variable, the field and what was expected.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic.fields import FieldInfo
+
+from hitchview.config.validation import describe_validation_error
+from hitchview.errors import ConfigError
+from hitchview.transport import DEFAULT_ROUTER_ENDPOINT, client_config
+
+__all__ = ["ENV_PREFIX", "ServiceSettings", "env_variable", "load_settings"]
+
+ENV_PREFIX = "HITCHVIEW_"
+
+S = TypeVar("S", bound="ServiceSettings")
+
+
+class ServiceSettings(BaseModel):
+    """The fields every service has; a service's settings class adds its own.
+
+    vehicle: the vehicle file (a path; shipped names come with the vehicle search path).
+    router: the Zenoh router this service is a client of.
+    connect_timeout_s: how long to keep trying to reach the router at start; None keeps trying
+    until the service is stopped (a router that starts after the service is normal under compose),
+    0 tries once.
+    service_name: the name in `health/<service>` and `alive/<service>`; None = the service's own
+    (several instances of one service, e.g. camera agents, set it).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    vehicle: str = Field(min_length=1)
+    router: str = DEFAULT_ROUTER_ENDPOINT
+    connect_timeout_s: float | None = Field(default=None, ge=0.0)
+    service_name: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_.\-]+$")
+
+    @field_validator("router")
+    @classmethod
+    def _router_is_an_endpoint(cls, router: str) -> str:
+        try:
+            client_config(router)
+        except ValidationError as exc:
+            raise ValueError(exc.errors(include_url=False)[0]["msg"].removeprefix("Value error, ")) from None
+        return router
+
+
+def env_variable(field: str) -> str:
+    """`HITCHVIEW_<FIELD>`: the environment variable that overrides `field`."""
+    return ENV_PREFIX + field.upper()
+
+
+def load_settings(
+    cls: type[S], path: Path | str | None = None, environ: Mapping[str, str] | None = None
+) -> S:
+    """`cls` from the YAML file at `path` (None: defaults only) with `environ`'s overrides on top.
+
+    ConfigError (one line) names the file or the variable, the field and what was expected.
+    """
+    source = "settings" if path is None else str(path)
+    data = {} if path is None else _read_file(Path(path))
+    from_env: dict[str, str] = {}
+    for name, info in cls.model_fields.items():
+        variable = env_variable(name)
+        if environ is not None and variable in environ:
+            data[name] = _env_value(info, environ[variable], variable)
+            from_env[name] = variable
+    try:
+        return cls.model_validate(data)
+    except ValidationError as exc:
+        loc = exc.errors(include_url=False)[0]["loc"]
+        field = str(loc[0]) if loc else ""
+        where = from_env.get(field, source)
+        raise ConfigError(f"{where}: {describe_validation_error(exc, data)}") from None
+
+
+def _read_file(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the settings file ({exc.strerror or exc})") from None
+    try:
+        loaded = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: expected a mapping of settings") from None
+    if loaded is None:
+        return {}
+    if not isinstance(loaded, dict):
+        raise ConfigError(f"{path}: expected a mapping of settings, got {type(loaded).__name__}")
+    return {str(key): value for key, value in loaded.items()}
+
+
+def _is_text(info: FieldInfo) -> bool:
+    """Whether a field takes text (str, or str | None): its variable is used verbatim."""
+    annotation = info.annotation
+    if annotation is str:
+        return True
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        members = set(typing.get_args(annotation)) - {type(None)}
+        return members == {str}
+    return False
+
+
+def _env_value(info: FieldInfo, raw: str, variable: str) -> Any:
+    if _is_text(info):
+        return raw
+    try:
+        return yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f"{variable}: {raw!r} is not one YAML value (e.g. 5, true, {{kind: x}})") from None
