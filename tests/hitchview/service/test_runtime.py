@@ -1,0 +1,174 @@
+"""The runtime end to end, in-process over 127.0.0.1: token, health, typed I/O, errors, stop."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+import pytest
+import zenoh
+
+from hitchview.msgs import ImuOrientation, ServiceHealth
+from hitchview.service import (
+    RouterUnreachableError,
+    RunningService,
+    Service,
+    ServiceContext,
+    ServiceSettings,
+    running_service,
+)
+from hitchview.testing import SIM_VEHICLE
+from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
+from hitchview.transport.config import router_config
+from hitchview.transport.router import open_router
+from hitchview.transport.testing import loopback_endpoint, wait_until
+
+VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
+SERVICE = "relay"
+T0_NS = 1_700_000_000_000_000_000
+WAIT_S = 5.0
+STOP_BOUND_S = 2.0  # the runtime's requirement
+POLL_S = 0.02
+
+
+class RelaySettings(ServiceSettings):
+    fail_after: int | None = None  # raise after this many messages (to test a failing service)
+
+
+class Relay(Service[RelaySettings]):
+    """Tractor orientations in, the same as trailer orientations out."""
+
+    name = SERVICE
+    settings_class = RelaySettings
+
+    def setup(self, ctx: ServiceContext) -> None:
+        self.inbox = ctx.queue(keys.imu_orientation(ctx.vehicle_name, "tractor"), ImuOrientation)
+        self.out = ctx.publisher(keys.imu_orientation(ctx.vehicle_name, "trailer"), ImuOrientation)
+        self.relayed = 0
+
+    def run(self, ctx: ServiceContext, stop: threading.Event) -> None:
+        while not stop.is_set():
+            received = self.inbox.get(timeout_s=POLL_S)
+            if received is None:
+                continue
+            msg = received.msg
+            msg.frame_id = "trailer"
+            self.out.put(msg)
+            ctx.record_latency(msg.stamp_ns)
+            self.relayed += 1
+            if self.settings.fail_after is not None and self.relayed >= self.settings.fail_after:
+                raise RuntimeError("relay gave up")
+
+    def counters(self) -> dict[str, int]:
+        return {"relayed": getattr(self, "relayed", 0)}
+
+
+def _settings(endpoint: str, **extra: object) -> RelaySettings:
+    return RelaySettings(vehicle=str(SIM_VEHICLE), router=endpoint, **extra)
+
+
+def _alive(session: zenoh.Session, service: str = SERVICE) -> bool:
+    replies = session.liveliness().get(keys.alive(VEHICLE, "*"), timeout=1.0)
+    return any(r.ok is not None and str(r.ok.key_expr) == keys.alive(VEHICLE, service) for r in replies)
+
+
+def _health_until(
+    sub: QueueSubscriber[ServiceHealth], done: Callable[[ServiceHealth], bool]
+) -> ServiceHealth:
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        received = sub.get(timeout_s=POLL_S)
+        if received is not None and done(received.msg):
+            return received.msg
+    raise AssertionError("no such health report")
+
+
+def test_a_service_end_to_end(router_endpoint: str, connect: Callable[[], zenoh.Session]) -> None:
+    observer = connect()
+    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    out = QueueSubscriber(observer, keys.imu_orientation(VEHICLE, "trailer"), ImuOrientation, depth=100)
+    with (
+        running_service(Relay, _settings(router_endpoint)) as service,
+        Publisher(observer, keys.imu_orientation(VEHICLE, "tractor"), ImuOrientation) as source,
+    ):
+        assert wait_until(lambda: _alive(observer), WAIT_S)
+        first = _health_until(health, lambda h: True)
+        assert first.frame_id == SERVICE and first.status == ServiceHealth.STATUS_STARTING
+        assert source.wait_for_subscribers(WAIT_S)
+        for i in range(3):
+            source.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor"))
+        observer.put(
+            keys.imu_orientation(VEHICLE, "tractor"), b"\xff\xfe", encoding=encoding_for(ImuOrientation)
+        )
+        got = [out.get(timeout_s=WAIT_S) for _ in range(3)]
+        assert [r.msg.stamp_ns for r in got if r is not None] == [T0_NS, T0_NS + 1, T0_NS + 2]
+        report = _health_until(health, lambda h: h.counters["dropped_malformed"] == 1)
+        assert report.counters["received"] == 3 and report.counters["published"] == 3
+        assert report.counters["relayed"] == 3
+        assert service.ctx.health.counters()["dropped_malformed"] == 1
+        stopped_at = time.monotonic()
+    assert time.monotonic() - stopped_at < STOP_BOUND_S
+    last = _health_until(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
+    assert last.counters["published"] == 3 and last.message == ""
+    assert "latency_p50_ms" in report.metrics or "latency_p50_ms" in last.metrics
+    assert not _alive(observer)
+
+
+def test_a_failing_service_says_why_and_raises(
+    router_endpoint: str, connect: Callable[[], zenoh.Session]
+) -> None:
+    observer = connect()
+    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    service = running_service(Relay, _settings(router_endpoint, fail_after=1)).start()
+    with Publisher(observer, keys.imu_orientation(VEHICLE, "tractor"), ImuOrientation) as source:
+        assert source.wait_for_subscribers(WAIT_S)
+        source.put(ImuOrientation(stamp_ns=T0_NS, frame_id="tractor"))
+        assert service.join(WAIT_S)
+    with pytest.raises(RuntimeError, match="relay gave up"):
+        service.stop()
+    last = _health_until(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
+    assert last.message == "stopped by an error: relay gave up"
+
+
+def test_a_router_that_starts_later_is_waited_for(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.WARNING, logger="hitchview.service.runtime")
+    endpoint = loopback_endpoint()
+    service = RunningService(Relay, _settings(endpoint))  # connect_timeout_s None: keep trying
+    ready = threading.Thread(target=service.start, kwargs={"timeout_s": 3 * WAIT_S}, daemon=True)
+    ready.start()
+    # The router comes up only after the service has tried and failed to reach it.
+    assert wait_until(lambda: "not reachable yet" in caplog.text, WAIT_S)
+    with open_router(router_config(endpoint)), open_session(client_config(endpoint)) as observer:
+        ready.join(3 * WAIT_S)
+        assert not ready.is_alive() and service.running
+        assert wait_until(lambda: _alive(observer), WAIT_S)
+        service.stop(STOP_BOUND_S)
+
+
+def test_stop_while_waiting_for_the_router() -> None:
+    service = RunningService(Relay, _settings(loopback_endpoint()))
+    starter = threading.Thread(target=service.start, daemon=True)
+    starter.start()
+    assert wait_until(lambda: service.running, WAIT_S)
+    stopped_at = time.monotonic()
+    service.stop(STOP_BOUND_S)
+    assert time.monotonic() - stopped_at < STOP_BOUND_S
+
+
+def test_no_router_within_the_timeout_is_one_line() -> None:
+    endpoint = loopback_endpoint()  # nothing listens there
+    with pytest.raises(RouterUnreachableError, match=f"router {endpoint}: cannot reach") as info:
+        running_service(Relay, _settings(endpoint, connect_timeout_s=0)).start()
+    assert "\n" not in str(info.value)
+
+
+def test_service_name_setting_names_health_and_token(
+    router_endpoint: str, connect: Callable[[], zenoh.Session]
+) -> None:
+    observer = connect()
+    with running_service(Relay, _settings(router_endpoint, service_name="relay2")) as service:
+        assert service.ctx.service == "relay2"
+        assert wait_until(lambda: _alive(observer, "relay2"), WAIT_S)
+        assert not _alive(observer, SERVICE)
