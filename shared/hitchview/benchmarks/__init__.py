@@ -1,1 +1,1 @@
-"""Benchmarks that print figures: each a function of typed options returning its figures (argparse lives in `hitchview.commands`)."""
+"""Benchmarks that print figures: typed options in, figures out (argparse is in `hitchview.commands`)."""

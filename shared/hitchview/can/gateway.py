@@ -32,44 +32,35 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import can
-import numpy as np
 import zenoh
 
 import hitchview
-from hitchview.can.j1939 import (
-    NS_PER_S,
-    AngularRates,
-    ImuDecoder,
-    ImuMount,
-    ImuSample,
-    StampedMessage,
-    frame_stamp_ns,
-    imu_mounts,
-)
+from hitchview.adapters.can import BatchCounts, batch_from_messages, messages_from_batch
+from hitchview.adapters.imu import orientation_from_sample
+from hitchview.can.j1939 import ImuDecoder, ImuMount, StampedMessage, frame_stamp_ns
 from hitchview.closing import Closeable
-from hitchview.msgs import CanFrame, CanFrameBatch, ImuOrientation, ServiceHealth, now_ns
-from hitchview.msgs.codec import CAN_EXTENDED_ID_MAX, CAN_FD_MAX_DATA_LEN, CAN_STANDARD_ID_MAX
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import (
+    DEFAULT_CAN_BUS,
+    NS_PER_S,
+    now_ns,
+)
+from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.transport import Publisher, QueueSubscriber, keys
 
 __all__ = [
     "BATCH_MAX_AGE_S",
     "BATCH_MAX_FRAMES",
     "BATCH_PERIOD_NS",
-    "DEFAULT_BUS",
     "HEALTH_PERIOD_S",
     "SERVICE_NAME",
-    "BatchCounts",
     "CanGateway",
     "ZenohBus",
-    "batch_from_messages",
-    "imu_mounts",
-    "messages_from_batch",
 ]
 
 _log = logging.getLogger(__name__)
 
 SERVICE_NAME = "can-gateway"
-DEFAULT_BUS = "can0"
 # The key table's "100 Hz (10 ms batches)": a batch spans at most this much frame time, ns.
 BATCH_PERIOD_NS = 10_000_000
 # A batch is also closed this long (wall clock, s) after its first frame: a quiet live bus still
@@ -91,168 +82,10 @@ READER_JOIN_TIMEOUT_S = 2.0
 # ARI rates go into an orientation only when at most this much older than it: the CPAC sends every
 # group once per 50 ms cycle, so one cycle late is still the current motion.
 RATES_MAX_AGE_NS = 100_000_000
-# Classic CAN payload, bytes.
-CAN_CLASSIC_MAX_DATA_LEN = 8
 # Remote queue depth for a ZenohBus: 1 s of 10 ms batches.
 REMOTE_QUEUE_DEPTH = 100
 # Log the first publish error and then one in this many (a broken route at 100 Hz must not flood).
 LOG_EVERY_N = 100
-
-_ROLL_PITCH_YAW_VALID = ImuOrientation.VALID_ROLL | ImuOrientation.VALID_PITCH | ImuOrientation.VALID_YAW
-_RATE_VALID_BITS = (ImuOrientation.VALID_RATE_X, ImuOrientation.VALID_RATE_Y, ImuOrientation.VALID_RATE_Z)
-# SAE J670 (x fwd, y right, z down) to FLU (x fwd, y left, z up): y and z change sign.
-_FLU_FROM_J670_SIGNS = np.array([1.0, -1.0, -1.0])
-
-
-# ==== Conversions =======================================================================================
-@dataclass(slots=True)
-class BatchCounts:
-    """Frames that could not be converted (dropped and counted, never raised)."""
-
-    frames_unencodable: int = 0  # python-can frames the schema cannot carry (batch_from_messages)
-    frames_malformed: int = 0  # CanFrames that are no valid CAN frame (messages_from_batch)
-
-
-def _message_problem(message: can.Message) -> str | None:
-    """Why a python-can frame cannot go into a (valid) CanFrameBatch, or None."""
-    if not message.timestamp > 0.0:
-        return "no receive time"
-    id_max = CAN_EXTENDED_ID_MAX if message.is_extended_id else CAN_STANDARD_ID_MAX
-    if not 0 <= message.arbitration_id <= id_max:
-        return f"identifier {message.arbitration_id:#x} exceeds {id_max:#x}"
-    if len(message.data) > CAN_FD_MAX_DATA_LEN:
-        return f"{len(message.data)} data bytes"
-    return None
-
-
-def batch_from_messages(
-    messages: Iterable[can.Message],
-    bus: str,
-    stamp_ns: int | None = None,
-    counts: BatchCounts | None = None,
-) -> CanFrameBatch:
-    """The `CanFrameBatch` of `bus` holding `messages` in order.
-
-    stamp_ns: the batch's stamp (ns since the epoch); None = the oldest frame's, or now when empty.
-    A frame's `channel` is kept only when it differs from `bus` (the schema's "empty = the batch's").
-    Frames without a receive time or with an identifier / payload the schema rejects are left out
-    and counted in `counts.frames_unencodable`, so the batch always encodes.
-    """
-    batch = CanFrameBatch(frame_id=bus)
-    oldest_ns: int | None = None
-    for message in messages:
-        problem = _message_problem(message)
-        if problem is not None:
-            if counts is not None:
-                counts.frames_unencodable += 1
-            _log.debug("%s: frame left out of the batch: %s", bus, problem)
-            continue
-        frame_ns = frame_stamp_ns(message)
-        oldest_ns = frame_ns if oldest_ns is None else min(oldest_ns, frame_ns)
-        channel = "" if message.channel is None or str(message.channel) == bus else str(message.channel)
-        batch.frames.append(
-            CanFrame(
-                stamp_ns=frame_ns,
-                arbitration_id=message.arbitration_id,
-                is_extended_id=message.is_extended_id,
-                data=bytes(message.data),
-                dlc=message.dlc,
-                is_error_frame=message.is_error_frame,
-                is_remote_frame=message.is_remote_frame,
-                is_fd=message.is_fd,
-                channel=channel,
-            )
-        )
-    if stamp_ns is not None:
-        batch.stamp_ns = stamp_ns
-    else:
-        batch.stamp_ns = oldest_ns if oldest_ns is not None else now_ns()
-    return batch
-
-
-def _frame_problem(frame: CanFrame) -> str | None:
-    """Why a CanFrame is no valid CAN frame, or None (the checks of python-can's Message(check=True))."""
-    if frame.stamp_ns <= 0:
-        return "stamp_ns must be > 0"
-    id_max = CAN_EXTENDED_ID_MAX if frame.is_extended_id else CAN_STANDARD_ID_MAX
-    if frame.arbitration_id > id_max:
-        return f"arbitration_id {frame.arbitration_id:#x} exceeds {id_max:#x}"
-    max_len = CAN_FD_MAX_DATA_LEN if frame.is_fd else CAN_CLASSIC_MAX_DATA_LEN
-    if len(frame.data) > max_len:
-        return f"{len(frame.data)} data bytes, max {max_len}"
-    if frame.is_remote_frame:
-        if frame.is_error_frame or frame.is_fd:
-            return "a remote frame cannot be an error or CAN FD frame"
-        if frame.data:
-            return "a remote frame carries no data"
-        if frame.dlc > CAN_CLASSIC_MAX_DATA_LEN:
-            return f"remote frame dlc {frame.dlc} exceeds {CAN_CLASSIC_MAX_DATA_LEN}"
-    return None
-
-
-def messages_from_batch(batch: CanFrameBatch, counts: BatchCounts | None = None) -> list[StampedMessage]:
-    """The frames of a batch as python-can messages (`StampedMessage`: `stamp_ns` exact, `timestamp` s).
-
-    A frame's channel is its own or, when empty, the batch's `frame_id`. For data and error frames the
-    length is len(data) (python-can's dlc is a byte count); a remote frame keeps its requested dlc.
-    Invalid frames are left out and counted in `counts.frames_malformed`.
-    """
-    out: list[StampedMessage] = []
-    for frame in batch.frames:
-        problem = _frame_problem(frame)
-        if problem is not None:
-            if counts is not None:
-                counts.frames_malformed += 1
-            _log.debug("%s: malformed frame dropped: %s", batch.frame_id, problem)
-            continue
-        out.append(
-            StampedMessage(
-                stamp_ns=frame.stamp_ns,
-                timestamp=frame.stamp_ns / NS_PER_S,
-                arbitration_id=frame.arbitration_id,
-                is_extended_id=frame.is_extended_id,
-                is_remote_frame=frame.is_remote_frame,
-                is_error_frame=frame.is_error_frame,
-                is_fd=frame.is_fd,
-                channel=frame.channel or batch.frame_id,
-                dlc=frame.dlc if frame.is_remote_frame else len(frame.data),
-                data=frame.data,
-            )
-        )
-    return out
-
-
-def orientation_from_sample(
-    sample: ImuSample, mount: ImuMount, rates: AngularRates | None = None
-) -> ImuOrientation:
-    """The `ImuOrientation` of a decoded sample; `rates` (ARI, J1939 axes) fill the rate fields.
-
-    Rates are turned into body FLU axes (J670 y, z negated, then R_body_from_imu). With an identity
-    mount each available axis is valid on its own; otherwise all three are needed (the rotation
-    mixes them) or none is valid.
-    """
-    msg = ImuOrientation(
-        stamp_ns=sample.stamp_ns,
-        frame_id=sample.frame_id,
-        source_address=sample.source_address,
-        roll_deg=sample.roll_deg,
-        pitch_deg=sample.pitch_deg,
-        yaw_deg=sample.yaw_deg,
-        valid_mask=_ROLL_PITCH_YAW_VALID,
-    )
-    if rates is None:
-        return msg
-    j670 = (rates.roll_rate_deg_s, rates.pitch_rate_deg_s, rates.yaw_rate_deg_s)
-    available = [value is not None for value in j670]
-    if not mount.is_identity and not all(available):
-        return msg
-    rates_in_imu_deg_s = np.array([0.0 if v is None else v for v in j670]) * _FLU_FROM_J670_SIGNS
-    rates_in_body_deg_s = mount.R_body_from_imu @ rates_in_imu_deg_s
-    msg.rate_x_deg_s, msg.rate_y_deg_s, msg.rate_z_deg_s = (float(v) for v in rates_in_body_deg_s)
-    for bit, ok in zip(_RATE_VALID_BITS, available, strict=True):
-        if ok:
-            msg.valid_mask |= bit
-    return msg
 
 
 # ==== A remote bus ======================================================================================
@@ -334,7 +167,7 @@ class CanGateway(Closeable):
         vehicle: str,
         mounts: Mapping[int, ImuMount],
         *,
-        bus: str = DEFAULT_BUS,
+        bus: str = DEFAULT_CAN_BUS,
         publish_frames: bool = True,
         block_when_congested: bool = False,
         service: str = SERVICE_NAME,

@@ -17,17 +17,31 @@ Conventions (../shared/conventions.md, "J1939"):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import (
+    BODIES,
+    J1939_GLOBAL_ADDRESS,
+    J1939_NULL_ADDRESS,
+    NS_PER_US,
+    US_PER_S,
+    BodyName,
+)
 from hitchview.errors import ConfigError, DecodeError
-from hitchview.geometry.rotations import is_rotation, matrix_from_rpy_deg, rpy_deg_from_matrix
+from hitchview.geometry.rotations import (
+    FULL_TURN_DEG,
+    is_rotation,
+    matrix_from_rpy_deg,
+    rpy_deg_from_matrix,
+    wrap_deg,
+)
 
 if TYPE_CHECKING:  # only for the annotation: the decoder does not need the config package at run time
     from hitchview.config.vehicle import VehicleConfig
@@ -43,8 +57,6 @@ MAX_IDENTIFIER = (1 << 29) - 1
 PDU2_MIN_PF = 240  # PF >= 240: PDU2 (broadcast), PS is the group extension and part of the PGN
 MAX_PRIORITY = 7
 DEFAULT_PRIORITY = 6  # VDS / VDS2 default priority (SAE J1939-71)
-GLOBAL_ADDRESS = 0xFF  # destination "all" for PDU1 groups
-NULL_ADDRESS = 0xFE
 MAX_PGN = (1 << 18) - 1
 
 # --- Scalings (SAE J1939-71 / J1939DA) ---------------------------------------------------------------
@@ -67,16 +79,6 @@ J1939_DLC = 8
 # most this far apart: the CPAC IMU sends both per 20 Hz cycle (50 ms), a few ms apart.
 PAIRING_WINDOW_NS = 25_000_000
 
-NS_PER_S = 1_000_000_000
-# python-can time stamps are float seconds: near 1.7e9 s a double resolves ~0.24 us, so frame stamps
-# are rounded to whole microseconds (what candump / asc logs hold) rather than to noise-level ns.
-US_PER_S = 1_000_000
-NS_PER_US = 1_000
-FULL_TURN_DEG = 360.0
-HALF_TURN_DEG = 180.0
-
-BodyName = Literal["tractor", "trailer"]
-BODIES: tuple[str, ...] = ("tractor", "trailer")
 
 FrameTuple = tuple[float, int, bytes]
 """A CAN frame as (timestamp in seconds, 29-bit arbitration id, data bytes)."""
@@ -154,7 +156,7 @@ def encode_identifier(
     pgn: int,
     source_address: int,
     priority: int = DEFAULT_PRIORITY,
-    destination_address: int = GLOBAL_ADDRESS,
+    destination_address: int = J1939_GLOBAL_ADDRESS,
 ) -> int:
     """The 29-bit identifier of `pgn` sent by `source_address`.
 
@@ -257,16 +259,6 @@ def encode_vds2(roll_j1939_deg: float) -> bytes:
 
 
 # ==== Sign conventions ======================================================================
-def wrap_deg(angle_deg: float) -> float:
-    """Angle wrapped into (-180, 180] degrees."""
-    wrapped = math.fmod(angle_deg, FULL_TURN_DEG)
-    if wrapped > HALF_TURN_DEG:
-        wrapped -= FULL_TURN_DEG
-    elif wrapped <= -HALF_TURN_DEG:
-        wrapped += FULL_TURN_DEG
-    return wrapped
-
-
 def flu_from_j1939(
     bearing_deg: float, pitch_j1939_deg: float, roll_j1939_deg: float
 ) -> tuple[float, float, float]:
@@ -321,26 +313,6 @@ def imu_mounts(vehicle: VehicleConfig) -> dict[int, ImuMount]:
 
 
 @dataclass(frozen=True, slots=True)
-class ImuSample:
-    """One IMU orientation, of its body in that IMU's world (FLU, ZYX Euler, degrees).
-
-    stamp_ns: capture time (ns since the epoch; the stamp of the frame that completed the pair).
-    frame_id: the body ("tractor" | "trailer"). The yaw reference is the IMU's own (no magnetometer).
-    """
-
-    stamp_ns: int
-    frame_id: str
-    source_address: int
-    roll_deg: float
-    pitch_deg: float
-    yaw_deg: float
-
-    @property
-    def R_world_from_body(self) -> NDArray[np.float64]:
-        return matrix_from_rpy_deg(self.roll_deg, self.pitch_deg, self.yaw_deg)
-
-
-@dataclass(frozen=True, slots=True)
 class AngularRates:
     """ARI rates in J1939 axes (deg/s, about J670 x fwd, y right, z down); None where not available."""
 
@@ -389,6 +361,8 @@ class _PendingPair:
 
 
 def stamp_ns_from_timestamp(timestamp_s: float) -> int:
+    # python-can time stamps are float seconds: near 1.7e9 s a double resolves ~0.24 us, so frame stamps
+    # are rounded to whole microseconds (what candump / asc logs hold) rather than to noise-level ns.
     """Frame time stamp (float seconds, as python-can gives it) to integer ns, on whole microseconds."""
     return round(timestamp_s * US_PER_S) * NS_PER_US
 
@@ -424,7 +398,7 @@ class ImuDecoder:
 
     def __init__(self, imus: Mapping[int, ImuMount], pairing_window_ns: int = PAIRING_WINDOW_NS) -> None:
         for source_address in imus:
-            if not 0 <= source_address < NULL_ADDRESS:
+            if not 0 <= source_address < J1939_NULL_ADDRESS:
                 raise ConfigError(f"IMU source address {source_address}: expected 0..253")
         self._imus = dict(imus)
         self._pairing_window_ns = pairing_window_ns

@@ -28,15 +28,16 @@ from typing import TYPE_CHECKING, TextIO
 from pydantic import ValidationError
 
 from hitchview.can.inputs import log_messages
-from hitchview.can.j1939 import BODIES, NS_PER_S, ImuDecoder, ImuMount, ImuSample, imu_mounts
+from hitchview.can.j1939 import ImuDecoder, ImuMount, imu_mounts
 from hitchview.config.validation import describe_validation_error
 from hitchview.config.vehicle import VehicleConfig, load_vehicle
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import BODIES, DEFAULT_CAN_BUS, J1939_MAX_SOURCE_ADDRESS, NS_PER_S
 from hitchview.errors import CanInputError, ConfigError, HitchviewError
 
 if TYPE_CHECKING:
     import zenoh
 
-MAX_SOURCE_ADDRESS = 253  # 254 is the null address, 255 global
 TABLE_HEADER = f"{'t_s':>18}  {'frame':<8} {'roll_deg':>10} {'pitch_deg':>10} {'yaw_deg':>10}"
 
 
@@ -127,8 +128,8 @@ def parse_imu_arguments(values: Sequence[str]) -> dict[int, ImuMount]:
             address = int(address_text.strip(), 0)
         except ValueError:
             raise ConfigError(f"--imu {value!r}: address {address_text!r} is not an integer") from None
-        if not 0 <= address <= MAX_SOURCE_ADDRESS:
-            raise ConfigError(f"--imu {value!r}: address must be 0..{MAX_SOURCE_ADDRESS}")
+        if not 0 <= address <= J1939_MAX_SOURCE_ADDRESS:
+            raise ConfigError(f"--imu {value!r}: address must be 0..{J1939_MAX_SOURCE_ADDRESS}")
         if address in imus:
             raise ConfigError(f"--imu {value!r}: source address {address:#x} given twice")
         if any(mount.body == body for mount in imus.values()):
@@ -205,7 +206,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 # --- gateway ------------------------------------------------------------------------------------------
-DEFAULT_LOG_BUS = "can0"  # = hitchview.can.gateway.DEFAULT_BUS (not imported: keeps zenoh lazy)
 # Pause between the gateway's last put and closing the session, s.
 CLOSE_LINGER_S = 0.1
 
@@ -258,7 +258,7 @@ def _check_gateway_arguments(args: argparse.Namespace) -> str:
         raise ConfigError(f"--max-seconds {args.max_seconds}: expected > 0")
     if args.wait_subscribers < 0.0:
         raise ConfigError(f"--wait-subscribers {args.wait_subscribers}: expected >= 0")
-    bus = args.zenoh_bus or args.bus or (args.channel if args.interface is not None else DEFAULT_LOG_BUS)
+    bus = args.zenoh_bus or args.bus or (args.channel if args.interface is not None else DEFAULT_CAN_BUS)
     return str(bus)
 
 

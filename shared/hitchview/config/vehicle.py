@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hitchview.config.validation import describe_validation_error
+from hitchview.core.vocabulary import J1939_MAX_SOURCE_ADDRESS, BodyName
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import (
     R_body_from_optical,
@@ -32,13 +33,10 @@ SCHEMA_VERSION = 1
 MAX_BEV_SIDE_PX = 4096
 # Tolerance on R.T @ R == I for a configured rotation: hand-typed matrices carry ~7 digits.
 CONFIG_ROTATION_TOLERANCE = 1e-5
-# J1939 source addresses 254 (null) and 255 (global) are not device addresses.
-MAX_J1939_SOURCE_ADDRESS = 253
 # OpenCV distortion vector lengths: rad-tan (k1 k2 p1 p2 [k3 [k4 k5 k6]]), equidistant fisheye (k1..k4).
 PINHOLE_D_LENGTHS = (0, 4, 5, 8)
 FISHEYE_D_LENGTHS = (4,)
 
-Body = Literal["tractor", "trailer"]
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 CameraId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$", min_length=1, max_length=32)]
@@ -83,7 +81,7 @@ class CameraConfig(_Model):
     """One camera. Orientation: yaw_deg + pitch_down_deg (+ roll_deg), or a full `rotation`."""
 
     id: CameraId
-    body: Body
+    body: BodyName
     position_m: Vec3
     yaw_deg: float | None = None
     pitch_down_deg: float | None = None
@@ -148,8 +146,8 @@ class CameraConfig(_Model):
 class ImuConfig(_Model):
     """An IMU on a body, identified on the CAN bus by its J1939 source address."""
 
-    body: Body
-    source_address: int = Field(ge=0, le=MAX_J1939_SOURCE_ADDRESS)
+    body: BodyName
+    source_address: int = Field(ge=0, le=J1939_MAX_SOURCE_ADDRESS)
     mounting_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
 
     @cached_property
@@ -253,7 +251,7 @@ class VehicleConfig(_Model):
         """At zero articulation; the articulation rotates the trailer about the hitch."""
         return translation(self.hitch.trailer_origin_in_hitch_m)
 
-    def imu_for(self, body: Body) -> ImuConfig | None:
+    def imu_for(self, body: BodyName) -> ImuConfig | None:
         return next((imu for imu in self.imus if imu.body == body), None)
 
 

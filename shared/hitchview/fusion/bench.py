@@ -25,13 +25,14 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.can.j1939 import ImuDecoder, ImuMount, ImuSample, wrap_deg
+from hitchview.can.j1939 import ImuDecoder, ImuMount
+from hitchview.core.samples import ImuSample, VisualMeasurement
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError
-from hitchview.fusion.filter import ArticulationFilter, FusionConfig, FusionOutput, VisualMeasurement
-from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix
+from hitchview.fusion.filter import ArticulationFilter, FusionConfig, FusionOutput
+from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix, wrap_deg
 from hitchview.sim.imu import SimImuConfig, SimulatedImu, sample_stamps_ns
 
-NS_PER_S = 1_000_000_000
 US_PER_NS = 1e-3
 S_PER_MIN = 60.0
 START_STAMP_NS = 1_700_000_000 * NS_PER_S

@@ -43,7 +43,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
-from hitchview.can.j1939 import ImuSample, wrap_deg
+from hitchview.core.samples import ImuSample, VisualMeasurement
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import (
     is_rotation,
@@ -53,6 +54,7 @@ from hitchview.geometry.rotations import (
     rot_z,
     rpy_deg_from_matrix,
     rpy_from_matrix,
+    wrap_deg,
 )
 
 Vector = NDArray[np.float64]
@@ -63,7 +65,6 @@ DIM_X = 7
 DIM_Z = 3
 # State indices (eq. 3.16).
 ROLL, PITCH, YAW, ROLL_RATE, PITCH_RATE, YAW_RATE, YAW_BIAS = range(DIM_X)
-NS_PER_S = 1_000_000_000
 
 # Observation models, eqs. 3.20 and 3.21.
 H_IMU: Matrix = np.array(
@@ -160,15 +161,6 @@ class FusionConfig:
             )
         if not 0.0 < self.visual_min_confidence <= 1.0:
             raise ConfigError("FusionConfig.visual_min_confidence: expected in (0, 1]")
-
-
-@dataclass(frozen=True)
-class VisualMeasurement:
-    """A visual estimate of the articulation (seed 3.4.2): R_tractor_from_trailer (3, 3) at stamp_ns."""
-
-    stamp_ns: int
-    R_tractor_from_trailer: Matrix
-    confidence: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)

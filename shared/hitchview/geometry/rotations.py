@@ -21,6 +21,8 @@ Matrix3 = NDArray[np.float64]
 _SMALL_ANGLE_RAD = 1e-8
 # Tolerance of is_rotation: orthonormality and determinant within this of the identity.
 ROTATION_TOLERANCE = 1e-6
+FULL_TURN_DEG = 360.0
+HALF_TURN_DEG = 180.0
 
 # Optical frame (x right, y down, z forward) expressed in a FLU body frame looking forward:
 # columns are the optical axes in FLU.
@@ -149,3 +151,13 @@ def R_body_from_optical(yaw_deg: float, pitch_down_deg: float, roll_deg: float =
 def relative_rotation(R_world_from_tractor: ArrayLike, R_world_from_trailer: ArrayLike) -> Matrix3:
     """Articulation on SO(3): R_tractor_from_trailer = R_world_from_tractor.T @ R_world_from_trailer."""
     return np.asarray(R_world_from_tractor).T @ np.asarray(R_world_from_trailer)
+
+
+def wrap_deg(angle_deg: float) -> float:
+    """Angle wrapped into (-180, 180] degrees."""
+    wrapped = math.fmod(angle_deg, FULL_TURN_DEG)
+    if wrapped > HALF_TURN_DEG:
+        wrapped -= FULL_TURN_DEG
+    elif wrapped <= -HALF_TURN_DEG:
+        wrapped += FULL_TURN_DEG
+    return wrapped

@@ -18,7 +18,6 @@ names its schema, and `hitchview.transport` subscribers drop samples declaring a
 from __future__ import annotations
 
 import functools
-import time
 from dataclasses import dataclass
 from typing import TypeVar, overload
 
@@ -33,6 +32,18 @@ from google.protobuf.descriptor import FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.timestamp_pb2 import Timestamp
 
+from hitchview.core.vocabulary import (
+    BODIES,
+    CAN_EXTENDED_ID_MAX,
+    CAN_FD_MAX_DATA_LEN,
+    CAN_STANDARD_ID_MAX,
+    FRAME_BEV,
+    FRAME_TRACTOR,
+    FRAME_TRAILER,
+    J1939_GLOBAL_ADDRESS,
+    NS_PER_S,
+    now_ns,
+)
 from hitchview.errors import DecodeError
 from hitchview.msgs.v1.articulation_pb2 import ArticulationEstimate, PairEstimate
 from hitchview.msgs.v1.bev_pb2 import BevFrameMetadata
@@ -82,25 +93,14 @@ SchemaRef = str | type[pb_message.Message]
 MCAP_SCHEMA_ENCODING = "protobuf"
 MCAP_MESSAGE_ENCODING = "protobuf"
 
-NS_PER_S = 1_000_000_000
-
-# Frame names fixed by the conventions (shared/conventions.md).
-FRAME_TRACTOR = "tractor"
-FRAME_TRAILER = "trailer"
-FRAME_BEV = "bev"
-BODY_FRAMES = (FRAME_TRACTOR, FRAME_TRAILER)
 
 # List lengths: 3x3 and 7x7 row-major matrices.
 COVARIANCE_3X3_LEN = 9
 COVARIANCE_7X7_LEN = 49
 HOMOGRAPHY_3X3_LEN = 9
 
-# CAN limits: 11-bit / 29-bit identifiers, CAN FD payload.
-CAN_STANDARD_ID_MAX = 0x7FF
-CAN_EXTENDED_ID_MAX = 0x1FFF_FFFF
-CAN_FD_MAX_DATA_LEN = 64
-# A J1939 source address is one byte.
-J1939_ADDRESS_MAX = 0xFF
+# A J1939 source address is one byte (254 null and 255 global included).
+J1939_ADDRESS_MAX = J1939_GLOBAL_ADDRESS
 
 _IMU_VALID_ALL = (
     ImuOrientation.VALID_ROLL
@@ -154,11 +154,6 @@ def schema_name(schema: SchemaRef | pb_message.Message) -> str:
 # --- time -------------------------------------------------------------------------------------------
 
 
-def now_ns() -> int:
-    """Wall-clock time, integer ns since the Unix epoch (the clock every stamp_ns uses)."""
-    return time.time_ns()
-
-
 def timestamp_from_ns(stamp_ns: int) -> Timestamp:
     """A google.protobuf.Timestamp (foxglove messages' `timestamp`) for ns since the Unix epoch."""
     seconds, nanos = divmod(stamp_ns, NS_PER_S)
@@ -200,8 +195,8 @@ def _length(values: object, field: str, allowed: tuple[int, ...], out: list[str]
 
 def _check_imu(msg: ImuOrientation, out: list[str]) -> None:
     _stamped(msg, out)
-    if msg.frame_id and msg.frame_id not in BODY_FRAMES:
-        out.append(f"frame_id must be one of {BODY_FRAMES}, got {msg.frame_id!r}")
+    if msg.frame_id and msg.frame_id not in BODIES:
+        out.append(f"frame_id must be one of {BODIES}, got {msg.frame_id!r}")
     if msg.source_address > J1939_ADDRESS_MAX:
         out.append(f"source_address {msg.source_address} exceeds {J1939_ADDRESS_MAX}")
     if msg.valid_mask & ~_IMU_VALID_ALL:

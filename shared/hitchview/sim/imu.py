@@ -24,18 +24,17 @@ from numpy.typing import NDArray
 
 from hitchview.can.j1939 import (
     DEFAULT_PRIORITY,
-    NS_PER_S,
     PGN_VDS,
     PGN_VDS2,
-    ImuSample,
     encode_identifier,
     encode_vds,
     encode_vds2,
     j1939_from_flu,
-    wrap_deg,
 )
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError
-from hitchview.geometry.rotations import is_rotation, rot_z, rpy_deg_from_matrix
+from hitchview.geometry.rotations import is_rotation, rot_z, rpy_deg_from_matrix, wrap_deg
 
 # Table 3.1: mean of the roll and pitch std of the two CPAC IMUs at rest (deg).
 TABLE_3_1_ROLL_PITCH_SIGMA_DEG = 0.0057845

@@ -34,13 +34,15 @@ import yaml
 from google.protobuf.message import Message
 from mcap.writer import Writer
 
+from hitchview.adapters.can import batch_from_messages
+from hitchview.can.j1939 import frame_stamp_ns
 from hitchview.config.vehicle import CameraConfig
+from hitchview.core.vocabulary import DEFAULT_CAN_BUS
 from hitchview.msgs import codec
 from hitchview.msgs.calibration import camera_calibration, camera_frame_id
 from hitchview.sim.scenario import Scenario, SimFrame
 from hitchview.transport import keys
 
-DEFAULT_BUS = "can0"
 CAN_BATCH_NS = 10_000_000  # the can-gateway's 10 ms batches
 JPEG_QUALITY = 90
 # Fast PNG compression: the truth BEV is large and written every frame.
@@ -124,27 +126,17 @@ def encode_truth_png(image: np.ndarray, mask: np.ndarray) -> bytes:
 
 def can_batches(frames: list[can.Message], bus: str, start_ns: int) -> Iterator[codec.CanFrameBatch]:
     """Frames grouped into the gateway's 10 ms batches (stamp = the oldest frame's), empty ones skipped."""
-    batch: codec.CanFrameBatch | None = None
-    window = None
+    window: list[can.Message] = []
+    window_index = None
     for frame in frames:
-        stamp_ns = round(frame.timestamp * 1e6) * 1000
-        w = (stamp_ns - start_ns) // CAN_BATCH_NS
-        if batch is None or w != window:
-            if batch is not None:
-                yield batch
-            batch = codec.CanFrameBatch(stamp_ns=stamp_ns, frame_id=bus)
-            window = w
-        batch.frames.append(
-            codec.CanFrame(
-                stamp_ns=stamp_ns,
-                arbitration_id=frame.arbitration_id,
-                is_extended_id=frame.is_extended_id,
-                data=bytes(frame.data),
-                dlc=frame.dlc,
-            )
-        )
-    if batch is not None:
-        yield batch
+        index = (frame_stamp_ns(frame) - start_ns) // CAN_BATCH_NS
+        if window and index != window_index:
+            yield batch_from_messages(window, bus)
+            window = []
+        window.append(frame)
+        window_index = index
+    if window:
+        yield batch_from_messages(window, bus)
 
 
 def vehicle_yaml(scenario: Scenario) -> str:
@@ -198,7 +190,7 @@ def write_mcap(
     scenario: Scenario,
     path: str | Path,
     *,
-    bus: str = DEFAULT_BUS,
+    bus: str = DEFAULT_CAN_BUS,
     progress: bool | None = None,
     on_frame: Callable[[SimFrame], None] | None = None,
 ) -> WriteStats:

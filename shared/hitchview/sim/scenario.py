@@ -16,14 +16,14 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.can.j1939 import ImuSample
 from hitchview.config.vehicle import VehicleConfig
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.sim.imu import CPAC_RATE_HZ, SimImuConfig, SimulatedImu, sample_stamps_ns
 from hitchview.sim.motion import VehiclePose, pose_on_terrain, start_state, trajectory
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
 from hitchview.sim.worlds import World, make_world
 
-NS_PER_S = 1_000_000_000
 # 2023-11-14T22:13:20Z: a fixed start, so recordings are reproducible.
 DEFAULT_START_STAMP_NS = 1_700_000_000 * NS_PER_S
 # Each IMU's first sample lies somewhere in its first period (seeded), as free-running sensors do.

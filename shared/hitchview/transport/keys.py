@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from google.protobuf.message import Message
 
+from hitchview.core.vocabulary import BODIES
 from hitchview.msgs import codec
 
 __all__ = [
@@ -42,7 +43,6 @@ __all__ = [
 ]
 
 ROOT = "hitchview"
-BODIES = ("tractor", "trailer")
 # One key chunk: no '/', and none of zenoh's reserved '*', '$', '?', '#'.
 _CHUNK_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 _PARAM_RE = re.compile(r"^\{(\w+)\}$")

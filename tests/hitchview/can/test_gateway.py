@@ -13,19 +13,20 @@ import can
 import pytest
 import zenoh
 
-from hitchview.can.gateway import SERVICE_NAME, CanGateway, ZenohBus, batch_from_messages
+from hitchview.adapters.can import batch_from_messages
+from hitchview.can.gateway import SERVICE_NAME, CanGateway, ZenohBus
 from hitchview.can.inputs import bus_messages, open_bus
 from hitchview.can.j1939 import (
     ANGLE_DEG_PER_BIT,
-    NS_PER_S,
     PGN_ARI,
     ImuMount,
-    ImuSample,
     encode_identifier,
     stamp_ns_from_timestamp,
-    wrap_deg,
 )
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError, HitchviewError
+from hitchview.geometry.rotations import wrap_deg
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE, run_command, write_candump

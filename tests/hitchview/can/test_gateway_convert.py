@@ -10,26 +10,22 @@ import numpy as np
 import pytest
 import yaml
 
+from hitchview.adapters.can import BatchCounts, batch_from_messages, messages_from_batch
+from hitchview.adapters.imu import orientation_from_sample
 from hitchview.can import inputs
-from hitchview.can.gateway import (
-    BatchCounts,
-    batch_from_messages,
-    messages_from_batch,
-    orientation_from_sample,
-)
 from hitchview.can.j1939 import (
     ANGLE_DEG_PER_BIT,
-    NS_PER_S,
     PGN_VDS,
     AngularRates,
     ImuDecoder,
     ImuMount,
-    ImuSample,
     StampedMessage,
     encode_identifier,
     imu_mounts,
 )
 from hitchview.config.vehicle import load_vehicle
+from hitchview.core.samples import ImuSample
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import CanInputError, ConfigError, HitchviewError
 from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix
 from hitchview.msgs import CanFrame, CanFrameBatch, ImuOrientation, decode, encode

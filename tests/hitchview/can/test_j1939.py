@@ -31,10 +31,9 @@ from hitchview.can.j1939 import (
     parse_identifier,
     pgn_from_identifier,
     source_address_from_identifier,
-    wrap_deg,
 )
 from hitchview.errors import ConfigError, DecodeError
-from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix
+from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix, wrap_deg
 
 TRACTOR_SA = 0x80
 TRAILER_SA = 0x81

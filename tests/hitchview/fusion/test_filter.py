@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from hitchview.can.j1939 import ImuSample
+from hitchview.core.samples import ImuSample, VisualMeasurement
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.fusion.filter import (
     DIM_X,
     H_IMU,
@@ -18,7 +19,6 @@ from hitchview.fusion.filter import (
     TABLE_3_3_SIGMA_DEG,
     ArticulationFilter,
     FusionConfig,
-    VisualMeasurement,
     imu_measurement_noise,
     imu_relative_measurement_deg,
     process_noise,
@@ -28,7 +28,6 @@ from hitchview.fusion.filter import (
 )
 from hitchview.geometry.rotations import angle_between, matrix_from_rpy_deg, rot_z, rpy_deg_from_matrix
 
-NS_PER_S = 1_000_000_000
 T0_NS = 1_700_000_000 * NS_PER_S
 DT_NS = 50_000_000  # 20 Hz
 

@@ -16,6 +16,7 @@ from hitchview.can.j1939 import (
     ImuMount,
     parse_identifier,
 )
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.sim.imu import (
@@ -29,7 +30,6 @@ from hitchview.sim.imu import (
     simulate,
 )
 
-NS_PER_S = 1_000_000_000
 T0_NS = 1_700_000_000 * NS_PER_S
 STATIC_MINUTES = 20.0  # as the seed's desk test
 

@@ -12,11 +12,11 @@ from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from mcap.reader import make_reader
 
 from hitchview.bev.renderer import BevRenderer, BevSettings
-from hitchview.can.j1939 import ImuDecoder, ImuMount, wrap_deg
+from hitchview.can.j1939 import ImuDecoder, ImuMount
 from hitchview.cli import main
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.geometry.camera import make_camera
-from hitchview.geometry.rotations import rpy_deg_from_matrix
+from hitchview.geometry.rotations import rpy_deg_from_matrix, wrap_deg
 from hitchview.msgs import codec
 from hitchview.msgs.calibration import camera_frame_id
 from hitchview.seed import SEED_ORIENTATIONS_DEG
