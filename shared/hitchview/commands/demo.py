@@ -17,13 +17,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hitchview.bev.poses import BodyPoses
+from hitchview.adapters.fusion import fused_orientation, poses_from_fused_orientation
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, imu_mounts
 from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import ConfigError
 from hitchview.fusion.filter import ArticulationFilter
-from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix, rpy_from_matrix
+from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix
 from hitchview.sim.bench_quality import mark_pixels, score
 from hitchview.sim.mcap_writer import write_mcap
 from hitchview.sim.motion import MANOEUVRES
@@ -81,8 +81,8 @@ class _Pipeline:
         fused = self.filter.output(frame.stamp_ns)
         if fused is None:
             return
-        roll, pitch, _ = rpy_from_matrix(fused.R_bev_from_tractor)
-        poses = BodyPoses.from_relative(self.vehicle, (roll, pitch), fused.R_tractor_from_trailer)
+        # Through the message, as the bev-renderer receives it.
+        poses = poses_from_fused_orientation(self.vehicle, fused_orientation(fused))
         bev = self.renderer.render(frame.images, poses)
         marks = mark_pixels(self.scenario.world, self.vehicle, frame.pose)
         scores = score(

@@ -161,3 +161,44 @@ def wrap_deg(angle_deg: float) -> float:
     elif wrapped <= -HALF_TURN_DEG:
         wrapped += FULL_TURN_DEG
     return wrapped
+
+
+def quaternion_xyzw_from_matrix(R: ArrayLike) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (3, 3), w >= 0 (Shepperd's method)."""
+    m = np.asarray(R, np.float64)
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0.0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        v = [0.0, 0.0, 0.0]
+        v[i] = 0.25 * s
+        v[j] = (m[j, i] + m[i, j]) / s
+        v[k] = (m[k, i] + m[i, k]) / s
+        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / s)
+    q_arr = np.array(q) / np.linalg.norm(q)
+    if q_arr[3] < 0.0:
+        q_arr = -q_arr
+    return float(q_arr[0]), float(q_arr[1]), float(q_arr[2]), float(q_arr[3])
+
+
+def matrix_from_quaternion_xyzw(x: float, y: float, z: float, w: float) -> Matrix3:
+    """Rotation matrix (3, 3) of a quaternion (Hamilton, scalar last); normalised first.
+
+    Raises ValueError for a zero quaternion (no rotation to speak of).
+    """
+    q = np.array([x, y, z, w], dtype=np.float64)
+    norm = float(np.linalg.norm(q))
+    if not norm > _SMALL_ANGLE_RAD:
+        raise ValueError("quaternion (0, 0, 0, 0) is no rotation")
+    x, y, z, w = q / norm
+    return np.array(
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        ]
+    )

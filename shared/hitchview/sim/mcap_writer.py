@@ -3,7 +3,7 @@
 Channels (topic = the Zenoh key, message bytes = hitchview.msgs.encode(msg), schema from mcap_schema,
 log_time = publish_time = the message's stamp):
 - keys.camera_image(vehicle, cam_id): foxglove.CompressedImage, JPEG, frame_id = the camera's optical
-  frame `<cam_id>_optical` (hitchview.msgs.calibration.camera_frame_id);
+  frame `<cam_id>_optical` (hitchview.adapters.calibration.camera_frame_id);
 - keys.camera_calibration(vehicle, cam_id): foxglove.CameraCalibration of the camera as rendered
   (scaled intrinsics when --size changed the images), at the first frame and then at 1 Hz (the
   first frame at least CALIBRATION_PERIOD_NS after the previous calibration), as camera agents do;
@@ -34,12 +34,12 @@ import yaml
 from google.protobuf.message import Message
 from mcap.writer import Writer
 
+from hitchview.adapters.calibration import camera_calibration, camera_frame_id
 from hitchview.adapters.can import batch_from_messages
+from hitchview.adapters.transforms import camera_transforms, frame_transform
 from hitchview.can.j1939 import frame_stamp_ns
-from hitchview.config.vehicle import CameraConfig
 from hitchview.core.vocabulary import DEFAULT_CAN_BUS
 from hitchview.msgs import codec
-from hitchview.msgs.calibration import camera_calibration, camera_frame_id
 from hitchview.sim.scenario import Scenario, SimFrame
 from hitchview.transport import keys
 
@@ -52,36 +52,6 @@ PROGRESS_WIDTH = 30
 CALIBRATION_PERIOD_NS = 1_000_000_000
 
 
-def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a rotation matrix, w >= 0 (Shepperd's method)."""
-    m = np.asarray(R, np.float64)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0.0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        v = [0.0, 0.0, 0.0]
-        v[i] = 0.25 * s
-        v[j] = (m[j, i] + m[i, j]) / s
-        v[k] = (m[k, i] + m[i, k]) / s
-        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / s)
-    q_arr = np.array(q) / np.linalg.norm(q)
-    if q_arr[3] < 0.0:
-        q_arr = -q_arr
-    return float(q_arr[0]), float(q_arr[1]), float(q_arr[2]), float(q_arr[3])
-
-
-def _transform(stamp_ns: int, parent: str, child: str, T: np.ndarray) -> codec.FrameTransform:
-    msg = codec.FrameTransform(parent_frame_id=parent, child_frame_id=child)
-    msg.timestamp.CopyFrom(codec.timestamp_from_ns(stamp_ns))
-    msg.translation.x, msg.translation.y, msg.translation.z = (float(v) for v in T[:3, 3])
-    msg.rotation.x, msg.rotation.y, msg.rotation.z, msg.rotation.w = quaternion_xyzw(T[:3, :3])
-    return msg
-
-
 def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
     """world->bev, bev->tractor, tractor->trailer (the articulation with the hitch offset) at the frame."""
     pose = frame.pose
@@ -89,19 +59,10 @@ def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
     msg = codec.FrameTransforms()
     msg.transforms.extend(
         [
-            _transform(frame.stamp_ns, "world", "bev", pose.T_world_from_bev),
-            _transform(frame.stamp_ns, "bev", "tractor", pose.T_bev_from("tractor")),
-            _transform(frame.stamp_ns, "tractor", "trailer", T_tractor_from_trailer),
+            frame_transform(frame.stamp_ns, "world", "bev", pose.T_world_from_bev),
+            frame_transform(frame.stamp_ns, "bev", "tractor", pose.T_bev_from("tractor")),
+            frame_transform(frame.stamp_ns, "tractor", "trailer", T_tractor_from_trailer),
         ]
-    )
-    return msg
-
-
-def camera_transforms(cameras: list[CameraConfig], stamp_ns: int) -> codec.FrameTransforms:
-    """Each camera's mounting: its body's frame -> its optical frame, T_body_from_camera."""
-    msg = codec.FrameTransforms()
-    msg.transforms.extend(
-        _transform(stamp_ns, cam.body, camera_frame_id(cam), cam.T_body_from_camera) for cam in cameras
     )
     return msg
 

@@ -11,6 +11,7 @@ import pytest
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from mcap.reader import make_reader
 
+from hitchview.adapters.calibration import camera_frame_id
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, ImuMount
 from hitchview.cli import main
@@ -18,7 +19,6 @@ from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.geometry.camera import make_camera
 from hitchview.geometry.rotations import rpy_deg_from_matrix, wrap_deg
 from hitchview.msgs import codec
-from hitchview.msgs.calibration import camera_frame_id
 from hitchview.seed import SEED_ORIENTATIONS_DEG
 from hitchview.sim import bench_quality
 from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG

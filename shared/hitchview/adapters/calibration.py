@@ -1,6 +1,6 @@
 """foxglove.CameraCalibration from a camera's configuration (the `camera/<cam_id>/calibration` key).
 
-    from hitchview.msgs.calibration import camera_calibration
+    from hitchview.adapters.calibration import camera_calibration
     msg = camera_calibration(vehicle.camera("cam1"), stamp_ns)
 
 Choices (Foxglove's CameraCalibration documentation; ROS CameraInfo conventions where it is silent):

@@ -6,16 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from hitchview.config.vehicle import CameraConfig
-from hitchview.geometry.camera import make_camera
-from hitchview.msgs import codec
-from hitchview.msgs.calibration import (
+from hitchview.adapters.calibration import (
     FISHEYE_MODEL,
     PLUMB_BOB_MODEL,
     RATIONAL_POLYNOMIAL_MODEL,
     camera_calibration,
     camera_frame_id,
 )
+from hitchview.config.vehicle import CameraConfig
+from hitchview.geometry.camera import make_camera
+from hitchview.msgs import codec
 from hitchview.testing import load_shipped
 
 STAMP_NS = 1_700_000_000_123_456_789
