@@ -46,7 +46,9 @@ class LatestSubscriber(Closeable, Generic[M]):
             self._ready.notify_all()
 
     def wait_newer(self, timeout_s: float | None = None) -> Received[M] | None:
-        """The newest sample not handed out yet; waits up to `timeout_s` s (None: ever); None on timeout."""
+        """The newest sample not handed out yet, or None after `timeout_s` s without one.
+
+        timeout_s None waits until a sample comes."""
         with self._ready:
             if not self._ready.wait_for(lambda: self._slot is not None, timeout=timeout_s):
                 return None
