@@ -12,8 +12,10 @@ Outputs, all under `hitchview/<vehicle>/`:
 - `can/<bus>/frames`: the frames received, in `CanFrameBatch`es closed every `BATCH_PERIOD_NS` of frame
   time, `BATCH_MAX_AGE_S` of wall time or `BATCH_MAX_FRAMES` frames. Only for a local input: frames
   that came from Zenoh are never published again (no echo between gateways);
-- `health/can-gateway`: a `ServiceHealth` every `HEALTH_PERIOD_S` with the counters, and a last one
-  with STATUS_STOPPING.
+- `health/can-gateway`: the service runtime's `ServiceHealth` (`hitchview.service.Health`) with the
+  gateway's counters and status (STARTING before the first frame, DEGRADED after `INPUT_STALE_S`
+  without one). Run as a service (`hitchview.can.service`), the runtime owns it; a gateway built on
+  a bare session makes its own, reporting while `run` runs and a last STOPPING report after.
 
 `batch_from_messages` / `messages_from_batch` convert between python-can and the schema, exactly
 (identifier, flags, data, integer ns stamps; received frames are `StampedMessage`s). Bad input is
@@ -24,35 +26,30 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import can
 import zenoh
 
-import hitchview
 from hitchview.adapters.can import BatchCounts, batch_from_messages, messages_from_batch
 from hitchview.adapters.imu import orientation_from_sample
 from hitchview.can.j1939 import ImuDecoder, ImuMount, StampedMessage, frame_stamp_ns
 from hitchview.closing import Closeable
 from hitchview.core.samples import ImuSample
-from hitchview.core.vocabulary import (
-    DEFAULT_CAN_BUS,
-    NS_PER_S,
-    now_ns,
-)
+from hitchview.core.vocabulary import DEFAULT_CAN_BUS, NS_PER_S
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
+from hitchview.service.health import Health, HealthStatus
 from hitchview.transport import Publisher, QueueSubscriber, keys
 
 __all__ = [
     "BATCH_MAX_AGE_S",
     "BATCH_MAX_FRAMES",
     "BATCH_PERIOD_NS",
-    "HEALTH_PERIOD_S",
+    "INPUT_STALE_S",
     "SERVICE_NAME",
     "CanGateway",
     "ZenohBus",
@@ -69,7 +66,6 @@ BATCH_MAX_AGE_S = BATCH_PERIOD_NS / NS_PER_S
 # A 1 Mbit/s bus carries at most ~18 classic frames per ms; 500 per batch bounds a burst (and the
 # payload, <= ~40 kB) when a log is replayed as fast as possible.
 BATCH_MAX_FRAMES = 500
-HEALTH_PERIOD_S = 1.0
 # Health turns DEGRADED when a running input has delivered no frame for this long, s.
 INPUT_STALE_S = 2.0
 # Frames between the reader thread and the gateway loop: ~1 s of a busy J1939 bus. A full queue
@@ -106,6 +102,11 @@ class ZenohBus(Closeable):
         self._counts = BatchCounts()
         self._batches_received = 0
         self._subscriber = QueueSubscriber(session, self.key, CanFrameBatch, depth=depth)
+
+    @property
+    def subscription(self) -> QueueSubscriber[CanFrameBatch]:
+        """The typed subscription of the frames key (its counters flow into the gateway's health)."""
+        return self._subscriber
 
     def messages(
         self, stop: threading.Event | None = None, idle_timeout_s: float | None = None
@@ -159,6 +160,9 @@ class CanGateway(Closeable):
     mounts: {source address: ImuMount}, e.g. `imu_mounts(load_vehicle(path))`. bus: the bus name of
     the frames key. publish_frames: publish raw batches (never for a ZenohBus input).
     block_when_congested: zenoh BLOCK instead of DROP, for replaying a log faster than real time.
+    health: the service runtime's health to count into (None: one of its own on `health/<service>`).
+    measure_latency: record each orientation's latency (publish time - CAN receive stamp); off for
+    logs, whose stamps are the recording's.
     """
 
     def __init__(
@@ -171,6 +175,8 @@ class CanGateway(Closeable):
         publish_frames: bool = True,
         block_when_congested: bool = False,
         service: str = SERVICE_NAME,
+        health: Health | None = None,
+        measure_latency: bool = True,
     ) -> None:
         self.vehicle = vehicle
         self.bus = bus
@@ -187,7 +193,9 @@ class CanGateway(Closeable):
         self._frames_publisher = Publisher(
             session, keys.can_frames(vehicle, bus), CanFrameBatch, congestion_control=congestion
         )
-        self._health_publisher = Publisher(session, keys.health(vehicle, service), ServiceHealth)
+        self._owns_health = health is None
+        self.health = Health(session, vehicle, service) if health is None else health
+        self.measure_latency = measure_latency
         self._batch_counts = BatchCounts()
         self._pending = _PendingBatch()
         self._counters: dict[str, int] = dict.fromkeys(
@@ -200,11 +208,14 @@ class CanGateway(Closeable):
             ),
             0,
         )
-        self._extra_counters: Callable[[], Mapping[str, int]] | None = None
-        self._started_monotonic_s = time.monotonic()
+        self._remote_buses: list[ZenohBus] = []
+        self._count_frames_as_input = True  # False while the input is a ZenohBus (its batches count)
         self._last_frame_monotonic_s: float | None = None
-        self._health_frames_mark = 0
-        self._health_mark_s = self._started_monotonic_s
+        for publisher in (*self._imu_publishers.values(), self._frames_publisher):
+            self.health.watch_publisher(publisher)
+        self.health.add_counters(self._own_counters)
+        if self._owns_health:
+            self.health.set_status_hook(self.status)
 
     # --- public ---------------------------------------------------------------------------------------
     def wait_for_subscribers(self, timeout_s: float) -> bool:
@@ -217,16 +228,29 @@ class CanGateway(Closeable):
         return all(p.wait_for_subscribers(max(0.0, deadline - time.monotonic())) for p in publishers)
 
     def counters(self) -> dict[str, int]:
-        """Every counter the health message carries (monotonic since start)."""
-        published = self._counters["samples_published"] + self._counters["batches_published"]
+        """Every counter the health message carries (monotonic since start): the runtime's
+        (`received`, `published`, drops, ...) and the gateway's own."""
+        return self.health.counters()
+
+    def status(self) -> HealthStatus:
+        """STARTING before the first frame, DEGRADED after `INPUT_STALE_S` without one, else OK."""
+        last_s = self._last_frame_monotonic_s
+        if last_s is None:
+            return HealthStatus(ServiceHealth.STATUS_STARTING, "waiting for the first CAN frame")
+        if time.monotonic() - last_s >= INPUT_STALE_S:
+            return HealthStatus(
+                ServiceHealth.STATUS_DEGRADED, f"no CAN frames for {INPUT_STALE_S:.1f} s or more"
+            )
+        return HealthStatus(ServiceHealth.STATUS_OK)
+
+    def _own_counters(self) -> dict[str, int]:
         out = {
             **self.decoder.counts.as_dict(),
             **self._counters,
-            "published": published,
             "frames_unencodable": self._batch_counts.frames_unencodable,
         }
-        if self._extra_counters is not None:
-            out.update(self._extra_counters())
+        for remote in self._remote_buses:
+            out.update(remote.counters())
         return out
 
     def run(
@@ -237,16 +261,21 @@ class CanGateway(Closeable):
     ) -> dict[str, int]:
         """Process `source` until it ends, `stop` is set or `max_seconds` pass; returns the counters.
 
-        The source is read on a thread of its own, so batches and health go out on time even while
-        it blocks. An exception of the source (e.g. CanInputError for a broken log) is raised here
-        after the shutdown (last batch and a STOPPING health published).
+        The source is read on a thread of its own, so batches go out on time even while it blocks.
+        Frames of a local source count as inputs; from a ZenohBus, its batches do (its subscription
+        counts them, and its malformed payloads). An exception of the source (e.g. CanInputError for
+        a broken log) is raised here after the shutdown (last batch published and, with a health of
+        its own, a STOPPING report).
         """
         stop = stop if stop is not None else threading.Event()
         reader_stop = threading.Event()
         publish_frames = self.publish_frames
+        self._count_frames_as_input = not isinstance(source, ZenohBus)
         if isinstance(source, ZenohBus):
             publish_frames = False  # frames that came from Zenoh go back out only as decoded samples
-            self._extra_counters = source.counters
+            if source not in self._remote_buses:
+                self._remote_buses.append(source)
+                self.health.watch(source.subscription)
             frames: Iterable[can.Message] = source.messages(reader_stop)
         else:
             frames = source
@@ -256,16 +285,16 @@ class CanGateway(Closeable):
         )
         deadline_s = None if max_seconds is None else time.monotonic() + max_seconds
         failure: BaseException | None = None
-        self._publish_health(ServiceHealth.STATUS_STARTING)
-        next_health_s = time.monotonic() + HEALTH_PERIOD_S
+        if self._owns_health:
+            self.health.start()
         reader.start()
         try:
             while not stop.is_set():
                 now_s = time.monotonic()
                 if deadline_s is not None and now_s >= deadline_s:
                     break
-                # Wake for whichever comes first: a frame, the open batch's age limit, health, a poll.
-                wake_s = min(now_s + POLL_S, next_health_s)
+                # Wake for whichever comes first: a frame, the open batch's age limit, a poll.
+                wake_s = now_s + POLL_S
                 if self._pending.messages:
                     wake_s = min(wake_s, self._pending.opened_monotonic_s + BATCH_MAX_AGE_S)
                 if deadline_s is not None:
@@ -285,14 +314,11 @@ class CanGateway(Closeable):
                 pending = self._pending
                 if pending.messages and now_s - pending.opened_monotonic_s >= BATCH_MAX_AGE_S:
                     self._flush()
-                if now_s >= next_health_s:
-                    self._publish_health(self._status())
-                    # Stay on the period's grid unless a whole period was missed.
-                    next_health_s = max(next_health_s + HEALTH_PERIOD_S, now_s)
         finally:
             reader_stop.set()
             self._flush()
-            self._publish_health(ServiceHealth.STATUS_STOPPING)
+            if self._owns_health:
+                self.health.stop()
             reader.join(timeout=READER_JOIN_TIMEOUT_S)
             if reader.is_alive():
                 _log.warning(
@@ -303,13 +329,17 @@ class CanGateway(Closeable):
         return self.counters()
 
     def close(self) -> None:
-        """Undeclare the publishers (idempotent; closing the session does it as well)."""
-        for publisher in (*self._imu_publishers.values(), self._frames_publisher, self._health_publisher):
+        """Undeclare the publishers, and the own health (idempotent; closing the session does it too)."""
+        for publisher in (*self._imu_publishers.values(), self._frames_publisher):
             publisher.close()
+        if self._owns_health:
+            self.health.close()
 
     # --- internals ------------------------------------------------------------------------------------
     def _handle(self, message: can.Message, publish_frames: bool) -> None:
         self._counters["frames_received"] += 1
+        if self._count_frames_as_input:
+            self.health.count_input()
         self._last_frame_monotonic_s = time.monotonic()
         sample = self.decoder.feed(message)
         if sample is not None:
@@ -338,6 +368,8 @@ class CanGateway(Closeable):
             self._publish_error("orientation", exc)
             return
         self._counters["samples_published"] += 1
+        if self.measure_latency:
+            self.health.record_latency(sample.stamp_ns)
 
     def _flush(self) -> None:
         pending = self._pending
@@ -357,46 +389,10 @@ class CanGateway(Closeable):
 
     def _publish_error(self, what: str, exc: Exception) -> None:
         self._counters["publish_errors"] += 1
+        self.health.record_error(f"cannot publish {what}: {exc}")
         n = self._counters["publish_errors"]
         if n == 1 or n % LOG_EVERY_N == 0:
             _log.warning("%s: cannot publish %s (#%d): %s", self.service, what, n, exc)
-
-    def _status(self) -> int:
-        last_s = self._last_frame_monotonic_s
-        if last_s is None:
-            return ServiceHealth.STATUS_STARTING
-        if time.monotonic() - last_s >= INPUT_STALE_S:
-            return ServiceHealth.STATUS_DEGRADED
-        return ServiceHealth.STATUS_OK
-
-    def _publish_health(self, status: int) -> None:
-        now_s = time.monotonic()
-        frames = self._counters["frames_received"]
-        elapsed_s = now_s - self._health_mark_s
-        metrics: dict[str, float] = {}
-        if elapsed_s > 0.0:
-            metrics["frame_rate_hz"] = (frames - self._health_frames_mark) / elapsed_s
-        self._health_frames_mark, self._health_mark_s = frames, now_s
-        message = ""
-        if status == ServiceHealth.STATUS_DEGRADED:
-            message = f"no CAN frames for {INPUT_STALE_S:.1f} s or more"
-        elif status == ServiceHealth.STATUS_STARTING:
-            message = "waiting for the first CAN frame"
-        health = ServiceHealth(
-            stamp_ns=now_ns(),
-            frame_id=self.service,
-            status=status,  # type: ignore[arg-type]
-            counters=self.counters(),
-            metrics=metrics,
-            message=message,
-            uptime_ns=round((now_s - self._started_monotonic_s) * NS_PER_S),
-            pid=os.getpid(),
-            version=hitchview.__version__,
-        )
-        try:
-            self._health_publisher.put(health)
-        except (ValueError, zenoh.ZError) as exc:
-            self._publish_error("health", exc)
 
 
 def _read_into(frames: Iterable[can.Message], inbox: queue.Queue[object], stop: threading.Event) -> None:

@@ -35,7 +35,8 @@ import zenoh
 
 import hitchview
 from hitchview.closing import Closeable
-from hitchview.msgs import ServiceHealth, now_ns
+from hitchview.core.vocabulary import NS_PER_MS, NS_PER_S, now_ns
+from hitchview.msgs import ServiceHealth
 from hitchview.transport import Publisher, keys
 
 __all__ = [
@@ -53,8 +54,6 @@ HEALTH_PERIOD_S = 1.0
 ERROR_DEGRADES_S = 10.0
 # Latencies kept per period for the percentiles (the newest win); bounds memory at high rates.
 MAX_LATENCY_SAMPLES = 10_000
-NS_PER_MS = 1_000_000
-NS_PER_S = 1_000_000_000
 # Log the first failed health put and then one in this many.
 LOG_EVERY_N = 100
 # Subscriber counters summed into the runtime's counters of the same name.
