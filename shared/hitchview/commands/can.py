@@ -7,22 +7,19 @@ on stderr counting decoded, ignored and rejected frames. With --vehicle the IMUs
 and mounting rotations) come from the vehicle file.
 
 `hitchview can gateway --vehicle CONFIG (--interface NAME --channel CH | --log FILE [--realtime] |
---zenoh-bus BUS) [--connect ENDPOINT] [--max-seconds S]` runs the can-gateway
-(`hitchview.can.gateway`) as a client of the stack's router, multicast scouting off.
+--zenoh-bus BUS) [--connect ENDPOINT] [--max-seconds S]` runs the can-gateway service
+(`hitchview.can.service`, the same as `services/can-gateway/main.py`) on settings built from its
+options, as a client of the stack's router, multicast scouting off; unlike the service, it fails at
+once when the router is not up.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
-import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from pathlib import Path
-from types import FrameType
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, TextIO
 
 from pydantic import ValidationError
@@ -32,11 +29,11 @@ from hitchview.can.j1939 import ImuDecoder, ImuMount, imu_mounts
 from hitchview.config.validation import describe_validation_error
 from hitchview.config.vehicle import VehicleConfig, load_vehicle
 from hitchview.core.samples import ImuSample
-from hitchview.core.vocabulary import BODIES, DEFAULT_CAN_BUS, J1939_MAX_SOURCE_ADDRESS, NS_PER_S
-from hitchview.errors import CanInputError, ConfigError, HitchviewError
+from hitchview.core.vocabulary import BODIES, J1939_MAX_SOURCE_ADDRESS, NS_PER_S
+from hitchview.errors import ConfigError
 
 if TYPE_CHECKING:
-    import zenoh
+    from hitchview.can.service import CanGatewaySettings
 
 TABLE_HEADER = f"{'t_s':>18}  {'frame':<8} {'roll_deg':>10} {'pitch_deg':>10} {'yaw_deg':>10}"
 
@@ -101,7 +98,7 @@ def _register_gateway(tools: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help=f"router endpoint (repeat; default {DEFAULT_ROUTER_ENDPOINT})",
+        help=f"router endpoint (default {DEFAULT_ROUTER_ENDPOINT})",
     )
     gateway.add_argument("--max-seconds", type=float, metavar="S", help="stop after S seconds")
     gateway.add_argument(
@@ -206,46 +203,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 # --- gateway ------------------------------------------------------------------------------------------
-# Pause between the gateway's last put and closing the session, s.
-CLOSE_LINGER_S = 0.1
-
-
-@contextmanager
-def _stop_on_sigterm(stop: threading.Event) -> Iterator[None]:
-    """SIGTERM (docker stop) sets `stop` while the gateway runs; the previous handler comes back after."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(_signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def _open_client(endpoints: Sequence[str]) -> zenoh.Session:
-    import zenoh
-
-    from hitchview.transport import client_config, open_session
-
-    try:
-        config = client_config(*endpoints)
-    except ValidationError as exc:
-        raise ConfigError(f"--{describe_validation_error(exc)}") from None
-    try:
-        return open_session(config)
-    except zenoh.ZError as exc:
-        raise HitchviewError(
-            f"--connect {', '.join(config.connect)}: cannot reach the Zenoh router ({exc})"
-        ) from None
-
-
-def _check_gateway_arguments(args: argparse.Namespace) -> str:
-    """Cross-option checks argparse cannot express; returns the bus name of the keys."""
+def _check_gateway_arguments(args: argparse.Namespace) -> None:
+    """Cross-option checks argparse cannot express, named by their options."""
     if args.interface is not None and args.channel is None:
         raise ConfigError("--interface needs --channel, e.g. --interface socketcan --channel can0")
     if args.interface is None and args.channel is not None:
@@ -258,68 +217,58 @@ def _check_gateway_arguments(args: argparse.Namespace) -> str:
         raise ConfigError(f"--max-seconds {args.max_seconds}: expected > 0")
     if args.wait_subscribers < 0.0:
         raise ConfigError(f"--wait-subscribers {args.wait_subscribers}: expected >= 0")
-    bus = args.zenoh_bus or args.bus or (args.channel if args.interface is not None else DEFAULT_CAN_BUS)
-    return str(bus)
+    if len(args.connect) > 1:
+        raise ConfigError("--connect: give one router endpoint (one router per vehicle)")
+
+
+def gateway_settings(args: argparse.Namespace) -> CanGatewaySettings:
+    """The can-gateway service's settings for `hitchview can gateway`'s options."""
+    from hitchview.can.service import CanGatewaySettings
+    from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
+
+    _check_gateway_arguments(args)
+    if args.zenoh_bus is not None:
+        source: dict[str, object] = {"kind": "remote", "bus": args.zenoh_bus}
+    elif args.log is not None:
+        source = {"kind": "log", "path": args.log, "realtime": args.realtime}
+    else:
+        source = {"kind": "interface", "interface": args.interface, "channel": args.channel}
+    data = {
+        "vehicle": args.vehicle,
+        "router": args.connect[0] if args.connect else DEFAULT_ROUTER_ENDPOINT,
+        # The command fails at once when the router is not up (a service waits for it instead).
+        "connect_timeout_s": 0.0,
+        "input": source,
+        "bus": None if args.zenoh_bus is not None else args.bus,
+        "max_seconds": args.max_seconds,
+        "wait_subscribers_s": args.wait_subscribers,
+    }
+    try:
+        return CanGatewaySettings.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"options: {describe_validation_error(exc, data)}") from None
 
 
 def run_gateway(args: argparse.Namespace) -> int:
-    # Imported here: `hitchview can decode` needs neither zenoh nor the transport.
-    from hitchview.can.gateway import CanGateway, ZenohBus
-    from hitchview.can.inputs import bus_messages, open_bus
-    from hitchview.transport import keys
+    # Imported here: `hitchview can decode` needs neither zenoh nor the service runtime.
+    from hitchview.can.service import CanGatewayService
+    from hitchview.service import ServiceContext, serve, stop_on_signals
 
-    bus_name = _check_gateway_arguments(args)
-    vehicle = load_vehicle(args.vehicle)
-    mounts = vehicle_mounts(vehicle, args.vehicle)
-    if args.log is not None and not Path(args.log).is_file():
-        raise CanInputError(f"{args.log}: no such CAN log file")  # before connecting to anything
-    try:
-        keys.can_frames(vehicle.name, bus_name)
-    except ValueError:
-        raise ConfigError(
-            f"vehicle name {vehicle.name!r} / bus {bus_name!r}: not usable in a key (letters, digits, _ . -)"
-        ) from None
-    stop = threading.Event()
-    counters: dict[str, int] = {}
-    with (
-        _open_client(args.connect) as session,
-        _stop_on_sigterm(stop),
-        CanGateway(
-            session,
-            vehicle.name,
-            mounts,
-            bus=bus_name,
-            publish_frames=args.zenoh_bus is None,
-            # A log replayed as fast as possible must not be thinned out by zenoh's DROP policy.
-            block_when_congested=args.log is not None and not args.realtime,
-        ) as gateway,
-    ):
-        if args.wait_subscribers > 0.0:
-            gateway.wait_for_subscribers(args.wait_subscribers)
-        source_text = args.log or args.zenoh_bus or f"{args.interface}:{args.channel}"
+    settings = gateway_settings(args)
+
+    def ready(ctx: ServiceContext) -> None:
         print(
-            f"can-gateway: vehicle {vehicle.name}, input {source_text}, "
-            f"publishing under hitchview/{vehicle.name}/",
+            f"can-gateway: vehicle {ctx.vehicle_name}, input {settings.input.describe()}, "
+            f"publishing under hitchview/{ctx.vehicle_name}/",
             file=sys.stderr,
             flush=True,
         )
-        try:
-            if args.zenoh_bus is not None:
-                with ZenohBus(session, vehicle.name, bus_name) as remote:
-                    counters = gateway.run(remote, stop=stop, max_seconds=args.max_seconds)
-            elif args.log is not None:
-                frames = log_messages(args.log, realtime=args.realtime)
-                counters = gateway.run(frames, stop=stop, max_seconds=args.max_seconds)
-            else:
-                with open_bus(args.interface, args.channel) as can_bus:
-                    frames = bus_messages(can_bus, stop=stop)
-                    counters = gateway.run(frames, stop=stop, max_seconds=args.max_seconds)
-        except KeyboardInterrupt:
-            counters = gateway.counters()
-        # Let zenoh hand the last samples (final batch, STOPPING health) to the router before closing.
-        time.sleep(CLOSE_LINGER_S)
+
+    stop = threading.Event()
+    with stop_on_signals(stop):  # SIGTERM (docker stop) and Ctrl-C end it cleanly
+        service = serve(CanGatewayService, settings, stop, on_ready=ready)
     print(
-        "can-gateway: " + ", ".join(f"{name} {value}" for name, value in counters.items()),
+        "can-gateway: " + ", ".join(f"{name} {value}" for name, value in service.final_counters.items()),
         file=sys.stderr,
     )
     return 0

@@ -65,6 +65,7 @@ _log = logging.getLogger(__name__)
 
 M = TypeVar("M", bound=Message)
 SettingsT = TypeVar("SettingsT", bound=ServiceSettings)
+ServiceT = TypeVar("ServiceT", bound="Service[Any]")
 
 # Pause between the last put and closing the session, so zenoh hands the last samples (final
 # outputs, STOPPING health) to the router; well inside the 2 s a stop may take.
@@ -237,13 +238,14 @@ def _service_name(service_cls: type[Service[Any]], settings: ServiceSettings) ->
 
 
 def serve(
-    service_cls: type[Service[SettingsT]],
-    settings: SettingsT,
+    service_cls: type[ServiceT],
+    settings: ServiceSettings,
     stop: threading.Event,
     *,
     on_ready: Callable[[ServiceContext], None] | None = None,
-) -> None:
-    """Run one service until `stop` is set or its `run` returns (see the module docstring).
+) -> ServiceT:
+    """Run one service until `stop` is set or its `run` returns (see the module docstring); returns
+    the service object, closed (for what it kept, e.g. final counters).
 
     on_ready(ctx) is called after `setup`, before `run`. An exception of the service is raised
     here after the shutdown (its text in the STOPPING health's message).
@@ -261,12 +263,15 @@ def serve(
     service = service_cls(settings, vehicle)
     try:
         session = connect(settings, stop)
-        if session is None:
-            return
-        with contextlib.closing(session):
-            _serve_connected(service, session, settings, vehicle, name, stop, on_ready)
-    finally:
+    except BaseException:
         service.close()
+        raise
+    if session is None:  # stopped before the router answered
+        service.close()
+        return service
+    with contextlib.closing(session):
+        _serve_connected(service, session, settings, vehicle, name, stop, on_ready)
+    return service
 
 
 def _serve_connected(
@@ -298,6 +303,7 @@ def _serve_connected(
             health.stop(failure)
             # The last outputs and the STOPPING health must reach the router before the session goes.
             time.sleep(CLOSE_LINGER_S)
+            service.close()
             ctx.close()
             health.close()
 
