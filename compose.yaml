@@ -2,8 +2,9 @@
 # `make compose-test` brings it up for real and checks it over 127.0.0.1.
 # Host networking: Zenoh talks over the host's interfaces as in the tests, and a real vehicle
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
-# endpoints are explicit. The services of step 6 (can-gateway, camera agents, orientation-fusion,
-# visual-estimator, bev-renderer, recorder) join here, each a client of the router.
+# endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
+# equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
+# step 6 (camera agents, orientation-fusion, visual-estimator, bev-renderer, recorder) join here.
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
@@ -29,3 +30,15 @@ services:
       start_period: 30s
       start_interval: 1s
       retries: 3
+
+  can-gateway:
+    <<: *hitchview
+    # Reads the remote bus can0 (CanFrameBatches on Zenoh: the simulator, a replay or an ECU's
+    # gateway), so it runs without CAN hardware; a vehicle with SocketCAN sets HITCHVIEW_INPUT here.
+    entrypoint: ["python3", "services/can-gateway/main.py"]
+    command: ["--settings", "services/can-gateway/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy

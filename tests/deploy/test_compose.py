@@ -51,3 +51,17 @@ def test_running_router_relays_between_host_clients() -> None:
         pub.put(ServiceHealth(stamp_ns=1, frame_id="probe"))
         received = sub.get(timeout_s=WAIT_S)
         assert received is not None and received.msg.frame_id == "probe"
+
+
+@pytest.mark.skipif(RUNNING_ROUTER is None, reason="needs the stack up: deploy/docker/compose-test.sh")
+def test_running_can_gateway_is_alive_and_reports_health() -> None:
+    assert RUNNING_ROUTER is not None
+    vehicle, service = "sim-tractor-trailer", "can-gateway"  # services/can-gateway/settings.example.yaml
+    with (
+        open_session(client_config(RUNNING_ROUTER)) as session,
+        QueueSubscriber(session, keys.health(vehicle, service), ServiceHealth) as sub,
+    ):
+        replies = session.liveliness().get(keys.alive(vehicle, service), timeout=WAIT_S)
+        assert [str(r.ok.key_expr) for r in replies if r.ok is not None] == [keys.alive(vehicle, service)]
+        received = sub.get(timeout_s=WAIT_S)  # 1 Hz
+        assert received is not None and received.msg.frame_id == service

@@ -3,6 +3,7 @@
 from hitchview.service import Service, ServiceContext, ServiceSettings, run_service
 """
 
+from hitchview.service.catalog import ServiceEntry, load_service_list
 from hitchview.service.health import ERROR_DEGRADES_S, HEALTH_PERIOD_S, CounterSource, Health, HealthStatus
 from hitchview.service.latest import LatestSubscriber
 from hitchview.service.runtime import (
@@ -32,9 +33,11 @@ __all__ = [
     "RunningService",
     "Service",
     "ServiceContext",
+    "ServiceEntry",
     "ServiceSettings",
     "connect",
     "env_variable",
+    "load_service_list",
     "load_settings",
     "run_service",
     "running_service",

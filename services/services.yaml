@@ -1,0 +1,8 @@
+# The stack's services, one entry each: compose.yaml and the launcher run exactly these commands
+# (tests/services/test_service_list.py keeps compose.yaml equal to this list). Paths are relative to
+# the project root, the folder above services/ (in the image: /opt/hitchview, its working directory).
+# Loaded by hitchview.service.load_service_list.
+services:
+  - name: can-gateway
+    main: services/can-gateway/main.py
+    settings: services/can-gateway/settings.example.yaml

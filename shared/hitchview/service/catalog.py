@@ -1,0 +1,84 @@
+"""The list of the stack's services (`services/services.yaml`): what compose and the launcher run.
+
+    entries = load_service_list(root / "services" / "services.yaml")
+    entries[0].command()   # ["python3", "services/can-gateway/main.py", "--settings", "services/..."]
+
+Each entry: `name` (also its folder, `services/<name>/`, and its health / alive key), `main` (the
+entry point) and `settings` (its settings file), paths relative to the project root (the folder
+above `services/`; the image's working directory). A bad list is one ConfigError line naming the
+file and the field.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from hitchview.config.validation import describe_validation_error
+from hitchview.errors import ConfigError
+
+__all__ = ["PYTHON", "SERVICE_FILES", "ServiceEntry", "ServiceList", "load_service_list"]
+
+# The interpreter a service's command starts (the image's venv puts its own first on PATH).
+PYTHON = "python3"
+# What every service folder holds.
+SERVICE_FILES = ("main.py", "README.md", "settings.example.yaml")
+_NAME = r"^[a-z0-9][a-z0-9\-]*$"
+
+
+class ServiceEntry(BaseModel):
+    """One service: its name, entry point and settings file (paths relative to the project root)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str = Field(pattern=_NAME)
+    main: str = Field(min_length=1)
+    settings: str = Field(min_length=1)
+
+    @property
+    def folder(self) -> str:
+        """`services/<name>`, relative to the project root."""
+        return f"services/{self.name}"
+
+    @model_validator(mode="after")
+    def _inside_its_folder(self) -> ServiceEntry:
+        for field, value in (("main", self.main), ("settings", self.settings)):
+            if Path(value).is_absolute() or not value.startswith(f"{self.folder}/"):
+                raise ValueError(f"{field} {value!r}: expected a path inside {self.folder}/")
+        return self
+
+    def command(self) -> list[str]:
+        """The argv that runs it from the project root."""
+        return [PYTHON, self.main, "--settings", self.settings]
+
+
+class ServiceList(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    services: list[ServiceEntry] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _names_unique(self) -> ServiceList:
+        names = [entry.name for entry in self.services]
+        duplicates = sorted({name for name in names if names.count(name) > 1})
+        if duplicates:
+            raise ValueError(f"service names must be unique, got {', '.join(duplicates)} twice")
+        return self
+
+
+def load_service_list(path: Path | str) -> list[ServiceEntry]:
+    """The entries of the service list at `path`; ConfigError names the file and the field."""
+    path = Path(path)
+    try:
+        data: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the service list ({exc.strerror or exc})") from None
+    except yaml.YAMLError:
+        raise ConfigError(f"{path}: not valid YAML: expected 'services:' and a list of entries") from None
+    try:
+        return list(ServiceList.model_validate(data).services)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {describe_validation_error(exc, data)}") from None

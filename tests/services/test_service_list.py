@@ -1,0 +1,95 @@
+"""services/services.yaml: every entry is a complete service folder, and compose.yaml runs exactly these."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hitchview.errors import ConfigError
+from hitchview.service import load_service_list, load_settings
+from hitchview.service.catalog import SERVICE_FILES
+from hitchview.service.runtime import Service
+
+REPO = Path(__file__).resolve().parents[2]
+SERVICE_LIST = REPO / "services" / "services.yaml"
+# compose services that are not services of the list (infrastructure).
+COMPOSE_INFRASTRUCTURE = {"router"}
+
+
+def _compose_services() -> dict[str, dict]:
+    return yaml.safe_load((REPO / "compose.yaml").read_text())["services"]
+
+
+def test_every_entry_is_a_complete_service_folder() -> None:
+    entries = load_service_list(SERVICE_LIST)
+    assert [e.name for e in entries][:1] == ["can-gateway"]
+    for entry in entries:
+        folder = REPO / entry.folder
+        for name in SERVICE_FILES:
+            assert (folder / name).is_file(), f"{entry.folder}/{name} missing"
+        assert (REPO / entry.main).is_file() and (REPO / entry.settings).is_file()
+
+
+def test_every_example_settings_file_loads(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The entry point names its service class; the settings file must load with that class's settings.
+    from hitchview.can.service import CanGatewayService
+
+    classes: dict[str, type[Service]] = {CanGatewayService.name: CanGatewayService}
+    monkeypatch.chdir(REPO)  # the settings' relative paths are relative to the project root
+    for entry in load_service_list(SERVICE_LIST):
+        assert entry.name in classes, f"add {entry.name}'s service class to this test"
+        assert f"import {classes[entry.name].__name__}" in (REPO / entry.main).read_text()
+        settings = load_settings(classes[entry.name].settings_class, REPO / entry.settings, {})
+        assert (REPO / settings.vehicle).is_file()
+
+
+def test_compose_runs_exactly_the_listed_services() -> None:
+    compose = _compose_services()
+    entries = {e.name: e for e in load_service_list(SERVICE_LIST)}
+    in_compose = set(compose) - COMPOSE_INFRASTRUCTURE
+    assert in_compose <= set(entries), (
+        f"compose services missing from services.yaml: {in_compose - set(entries)}"
+    )
+    for name in in_compose:
+        service = compose[name]
+        assert [*service["entrypoint"], *service["command"]] == entries[name].command(), name
+        # The compose stack's router, not the settings file's, and only after the router is up.
+        assert service["environment"]["HITCHVIEW_ROUTER"] == compose["router"]["command"][2], name
+        assert service["depends_on"]["router"]["condition"] == "service_healthy", name
+
+
+def test_the_image_holds_the_services() -> None:
+    dockerfile = (REPO / "deploy" / "docker" / "Dockerfile").read_text()
+    assert "COPY services /opt/hitchview/services" in dockerfile
+    assert "WORKDIR /opt/hitchview" in dockerfile  # the entries' paths are relative to it
+    ignore = (REPO / ".dockerignore").read_text().splitlines()
+    assert "!services" in ignore
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("services: []\n", "services: List should have at least 1 item"),
+        ("services:\n  - {name: a, main: services/a/main.py}\n", "services[a].settings: missing"),
+        (
+            "services:\n  - {name: a, main: elsewhere/main.py, settings: services/a/s.yaml}\n",
+            "expected a path inside services/a/",
+        ),
+        (
+            "services:\n"
+            "  - {name: a, main: services/a/main.py, settings: services/a/s.yaml}\n"
+            "  - {name: a, main: services/a/main.py, settings: services/a/s.yaml}\n",
+            "a twice",
+        ),
+        ("services:\n  - {name: A B, main: x, settings: y}\n", "services[A B].name"),
+    ],
+)
+def test_bad_lists_are_one_line_naming_the_file(tmp_path: Path, text: str, expected: str) -> None:
+    path = tmp_path / "services.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_service_list(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and expected in message and "\n" not in message
