@@ -39,6 +39,7 @@ from typing import Any, ClassVar, Generic, Self, TypeVar
 import zenoh
 from google.protobuf.message import Message
 
+from hitchview.closing import Closeable
 from hitchview.config.vehicle import VehicleConfig, load_vehicle
 from hitchview.errors import ConfigError, HitchviewError
 from hitchview.service.health import Health, HealthStatus
@@ -106,7 +107,7 @@ class ServiceContext:
         self.vehicle_name = vehicle.name
         self.service = service
         self.health = health
-        self._declared: list[contextlib.AbstractContextManager[Any]] = []
+        self._declared: list[Closeable] = []
 
     # --- declarations -------------------------------------------------------------------------------
     def publisher(self, key: str, schema: type[M], **options: Any) -> Publisher[M]:
@@ -160,7 +161,7 @@ class ServiceContext:
         while self._declared:
             declared = self._declared.pop()
             with contextlib.suppress(zenoh.ZError):
-                declared.__exit__(None, None, None)
+                declared.close()
 
 
 class Service(ABC, Generic[SettingsT]):
