@@ -172,3 +172,36 @@ def test_service_name_setting_names_health_and_token(
         assert service.ctx.service == "relay2"
         assert wait_until(lambda: _alive(observer, "relay2"), WAIT_S)
         assert not _alive(observer, SERVICE)
+
+
+def test_a_service_resumes_when_its_router_comes_back() -> None:
+    endpoint = loopback_endpoint()
+    tractor, trailer = keys.imu_orientation(VEHICLE, "tractor"), keys.imu_orientation(VEHICLE, "trailer")
+
+    def relayed_once(stamp_ns: int) -> bool:
+        """Whether a message put on the tractor key comes back on the trailer key (routes may lag)."""
+        with (
+            open_session(client_config(endpoint)) as observer,
+            QueueSubscriber(observer, trailer, ImuOrientation) as out,
+            Publisher(observer, tractor, ImuOrientation) as source,
+        ):
+            assert source.wait_for_subscribers(WAIT_S)
+            deadline = time.monotonic() + WAIT_S
+            while time.monotonic() < deadline:
+                source.put(ImuOrientation(stamp_ns=stamp_ns, frame_id="tractor"))
+                received = out.get(timeout_s=10 * POLL_S)
+                if received is not None and received.msg.stamp_ns == stamp_ns:
+                    return True
+            return False
+
+    service = running_service(Relay, _settings(endpoint))
+    try:
+        with open_router(router_config(endpoint)):
+            service.start()
+            assert relayed_once(T0_NS)
+        # The router went away and comes back on the same endpoint: the service never restarted.
+        with open_router(router_config(endpoint)):
+            assert relayed_once(T0_NS + 1)
+            assert service.running
+    finally:
+        service.stop(STOP_BOUND_S)
