@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hitchview.errors import ConfigError
 from hitchview.service import load_service_list, load_settings
 from hitchview.service.catalog import SERVICE_FILES
 from hitchview.service.runtime import Service
@@ -66,30 +65,3 @@ def test_the_image_holds_the_services() -> None:
     assert "WORKDIR /opt/hitchview" in dockerfile  # the entries' paths are relative to it
     ignore = (REPO / ".dockerignore").read_text().splitlines()
     assert "!services" in ignore
-
-
-@pytest.mark.parametrize(
-    ("text", "expected"),
-    [
-        ("services: []\n", "services: List should have at least 1 item"),
-        ("services:\n  - {name: a, main: services/a/main.py}\n", "services[a].settings: missing"),
-        (
-            "services:\n  - {name: a, main: elsewhere/main.py, settings: services/a/s.yaml}\n",
-            "expected a path inside services/a/",
-        ),
-        (
-            "services:\n"
-            "  - {name: a, main: services/a/main.py, settings: services/a/s.yaml}\n"
-            "  - {name: a, main: services/a/main.py, settings: services/a/s.yaml}\n",
-            "a twice",
-        ),
-        ("services:\n  - {name: A B, main: x, settings: y}\n", "services[A B].name"),
-    ],
-)
-def test_bad_lists_are_one_line_naming_the_file(tmp_path: Path, text: str, expected: str) -> None:
-    path = tmp_path / "services.yaml"
-    path.write_text(text)
-    with pytest.raises(ConfigError) as info:
-        load_service_list(path)
-    message = str(info.value)
-    assert message.startswith(f"{path}: ") and expected in message and "\n" not in message

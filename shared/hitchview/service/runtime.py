@@ -71,8 +71,9 @@ ServiceT = TypeVar("ServiceT", bound="Service[Any]")
 # Pause between the last put and closing the session, so zenoh hands the last samples (final
 # outputs, STOPPING health) to the router; well inside the 2 s a stop may take.
 CLOSE_LINGER_S = 0.1
-# Backoff between attempts to reach the router: first wait, growth factor, longest wait (s). The
-# longest wait is also how late a stop during connecting can be noticed: never, stop.wait wakes.
+# Backoff between attempts to reach the router: first wait, growth factor, longest wait (s). Each
+# attempt fails within milliseconds (zenoh's client default) and the waits are stop.wait, so a stop
+# while connecting takes effect at once.
 CONNECT_RETRY_FIRST_S = 0.1
 CONNECT_RETRY_FACTOR = 2.0
 CONNECT_RETRY_MAX_S = 2.0

@@ -1,0 +1,53 @@
+"""The service list loader: typed entries, commands, and one-line errors naming the file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hitchview.errors import ConfigError
+from hitchview.service import load_service_list
+
+
+def test_entries_and_their_commands(tmp_path: Path) -> None:
+    path = tmp_path / "services.yaml"
+    path.write_text(
+        "services:\n"
+        "  - {name: cam-agent, main: services/cam-agent/main.py, settings: services/cam-agent/s.yaml}\n"
+    )
+    (entry,) = load_service_list(path)
+    assert entry.folder == "services/cam-agent"
+    assert entry.command() == [
+        "python3",
+        "services/cam-agent/main.py",
+        "--settings",
+        "services/cam-agent/s.yaml",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("services: []\n", "services: List should have at least 1 item"),
+        ("services:\n  - {name: a, main: services/a/main.py}\n", "services[a].settings: missing"),
+        (
+            "services:\n  - {name: a, main: elsewhere/main.py, settings: services/a/s.yaml}\n",
+            "expected a path inside services/a/",
+        ),
+        (
+            "services:\n"
+            "  - {name: a, main: services/a/main.py, settings: services/a/s.yaml}\n"
+            "  - {name: a, main: services/a/main.py, settings: services/a/s.yaml}\n",
+            "a twice",
+        ),
+        ("services:\n  - {name: A B, main: x, settings: y}\n", "services[A B].name"),
+    ],
+)
+def test_bad_lists_are_one_line_naming_the_file(tmp_path: Path, text: str, expected: str) -> None:
+    path = tmp_path / "services.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_service_list(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and expected in message and "\n" not in message
