@@ -25,8 +25,8 @@ from hitchview.errors import ConfigError
 from hitchview.fusion.filter import ArticulationFilter
 from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix
 from hitchview.sim.bench_quality import mark_pixels, score
-from hitchview.sim.mcap_writer import write_mcap
 from hitchview.sim.motion import MANOEUVRES
+from hitchview.sim.recording import write_mcap
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame
 from hitchview.sim.worlds import WORLD_NAMES
 from hitchview.testing import SIM_VEHICLE

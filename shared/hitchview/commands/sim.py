@@ -8,8 +8,8 @@ import re
 
 from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import ConfigError
-from hitchview.sim.mcap_writer import write_mcap
 from hitchview.sim.motion import MANOEUVRES
+from hitchview.sim.recording import write_mcap
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import WORLD_NAMES
 from hitchview.testing import SIM_VEHICLE

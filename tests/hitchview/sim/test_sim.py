@@ -22,9 +22,9 @@ from hitchview.msgs import codec
 from hitchview.seed import SEED_ORIENTATIONS_DEG
 from hitchview.sim import bench_quality
 from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG
-from hitchview.sim.mcap_writer import encode_jpeg
 from hitchview.sim.motion import PlanarState, pose_on_terrain, start_state, trajectory
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev, scaled_camera
+from hitchview.sim.recording import encode_jpeg
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import SKY_BGR, make_world
 from hitchview.testing import WHEEL_LOADER as WHEEL_LOADER_YAML

@@ -31,8 +31,6 @@ import can
 import cv2
 import numpy as np
 import yaml
-from google.protobuf.message import Message
-from mcap.writer import Writer
 
 from hitchview.adapters.calibration import camera_calibration, camera_frame_id
 from hitchview.adapters.can import batch_from_messages
@@ -40,9 +38,11 @@ from hitchview.adapters.transforms import camera_transforms, frame_transform
 from hitchview.can.j1939 import frame_stamp_ns
 from hitchview.core.vocabulary import DEFAULT_CAN_BUS
 from hitchview.msgs import codec
+from hitchview.recording.mcap_writer import McapWriter
 from hitchview.sim.scenario import Scenario, SimFrame
 from hitchview.transport import keys
 
+MCAP_LIBRARY = "hitchview-sim"
 CAN_BATCH_NS = 10_000_000  # the can-gateway's 10 ms batches
 JPEG_QUALITY = 90
 # Fast PNG compression: the truth BEV is large and written every frame.
@@ -109,25 +109,6 @@ def vehicle_yaml(scenario: Scenario) -> str:
     return yaml.safe_dump(data, sort_keys=False)
 
 
-class _Channels:
-    def __init__(self, writer: Writer) -> None:
-        self._writer = writer
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-
-    def write(self, topic: str, msg: Message, stamp_ns: int) -> None:
-        if topic not in self._channels:
-            info = codec.mcap_schema(type(msg))
-            if info.name not in self._schemas:
-                self._schemas[info.name] = self._writer.register_schema(info.name, info.encoding, info.data)
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=codec.MCAP_MESSAGE_ENCODING, schema_id=self._schemas[info.name]
-            )
-        self._writer.add_message(
-            self._channels[topic], log_time=stamp_ns, data=codec.encode(msg), publish_time=stamp_ns
-        )
-
-
 @dataclass(frozen=True)
 class WriteStats:
     frames: int
@@ -160,16 +141,9 @@ def write_mcap(
     vehicle = scenario.vehicle.name
     cfg = scenario.config
     started = time.perf_counter()
-    count = 0
-    with open(path, "wb") as stream:
-        writer = Writer(stream)
-        writer.start(profile="", library="hitchview-sim")
+    with open(path, "wb") as stream, McapWriter(stream, library=MCAP_LIBRARY) as writer:
         writer.add_attachment(
-            create_time=cfg.start_stamp_ns,
-            log_time=cfg.start_stamp_ns,
-            name="vehicle.yaml",
-            media_type="application/yaml",
-            data=vehicle_yaml(scenario).encode("utf-8"),
+            "vehicle.yaml", "application/yaml", vehicle_yaml(scenario).encode("utf-8"), cfg.start_stamp_ns
         )
         writer.add_metadata(
             "hitchview.sim",
@@ -183,7 +157,6 @@ def write_mcap(
                 "vehicle": vehicle,
             },
         )
-        channels = _Channels(writer)
         can_topic = keys.can_frames(vehicle, bus)
         # CAN batches interleave with the frames in stamp order.
         pending = list(can_batches(scenario.can_frames(), bus, cfg.start_stamp_ns))
@@ -195,35 +168,29 @@ def write_mcap(
         for frame in scenario.frames():
             while pending_keys and pending_keys[0][0] <= frame.stamp_ns:
                 stamp_ns, i = heapq.heappop(pending_keys)
-                channels.write(can_topic, pending[i], stamp_ns)
-                count += 1
+                writer.write(can_topic, pending[i], stamp_ns)
             if last_calibration_ns is None or frame.stamp_ns - last_calibration_ns >= CALIBRATION_PERIOD_NS:
                 for cam_id, camera in cameras.items():
                     calibration = camera_calibration(camera, frame.stamp_ns)
-                    channels.write(keys.camera_calibration(vehicle, cam_id), calibration, frame.stamp_ns)
-                    count += 1
+                    writer.write(keys.camera_calibration(vehicle, cam_id), calibration, frame.stamp_ns)
                 mounts = camera_transforms(list(cameras.values()), frame.stamp_ns)
-                channels.write(keys.tf(vehicle), mounts, frame.stamp_ns)
-                count += 1
+                writer.write(keys.tf(vehicle), mounts, frame.stamp_ns)
                 last_calibration_ns = frame.stamp_ns
             for cam_id, image in frame.images.items():
                 frame_id = camera_frame_id(cameras[cam_id])
                 msg = _image_msg(frame.stamp_ns, frame_id, encode_jpeg(image), "jpeg")
-                channels.write(keys.camera_image(vehicle, cam_id), msg, frame.stamp_ns)
-                count += 1
-            channels.write(keys.truth_tf(vehicle), truth_transforms(frame), frame.stamp_ns)
+                writer.write(keys.camera_image(vehicle, cam_id), msg, frame.stamp_ns)
+            writer.write(keys.truth_tf(vehicle), truth_transforms(frame), frame.stamp_ns)
             png = encode_truth_png(frame.truth_bev, frame.truth_mask)
-            channels.write(
+            writer.write(
                 keys.truth_bev_image(vehicle), _image_msg(frame.stamp_ns, "bev", png, "png"), frame.stamp_ns
             )
-            count += 2
             if on_frame is not None:
                 on_frame(frame)
             if show:
                 _progress(frame.index + 1, total, sys.stderr)
         while pending_keys:
             stamp_ns, i = heapq.heappop(pending_keys)
-            channels.write(can_topic, pending[i], stamp_ns)
-            count += 1
-        writer.finish()
-    return WriteStats(scenario.frame_count, count, time.perf_counter() - started)
+            writer.write(can_topic, pending[i], stamp_ns)
+        messages = writer.messages_written
+    return WriteStats(scenario.frame_count, messages, time.perf_counter() - started)
