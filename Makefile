@@ -23,7 +23,7 @@ lint: setup
 	$(VENV)/bin/ruff format --check .
 
 schemas: setup
-	$(PY) -m hitchview.msgs.build
+	$(VENV)/bin/hitchview schemas
 
 demo: setup
 	$(VENV)/bin/hitchview demo --out $(DEMO_OUT)

@@ -1,25 +1,17 @@
-"""The `hitchview` console command: one subcommand per module in COMMANDS."""
+"""The `hitchview` console command: one subcommand per module of `hitchview.commands` in COMMANDS."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 
+from hitchview.commands import bench, can, demo, render, router, schemas, sim, vehicle
 from hitchview.errors import HitchviewError
 
 # Each module exposes `register(subparsers)`, adding one subcommand whose parser sets `func`
 # (a callable taking the parsed args and returning an exit code).
-COMMANDS: tuple[str, ...] = (
-    "hitchview.commands.vehicle",
-    "hitchview.commands.render",
-    "hitchview.commands.bench",
-    "hitchview.commands.demo",
-    "hitchview.commands.router",
-    "hitchview.commands.can",
-    "hitchview.commands.sim",
-)
+COMMANDS = (vehicle, render, bench, demo, router, can, sim, schemas)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,8 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="HitchView: surround-view for articulated vehicles.",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module_name in COMMANDS:
-        importlib.import_module(module_name).register(subparsers)
+    for command in COMMANDS:
+        command.register(subparsers)
     return parser
 
 

@@ -3,19 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 
-# Each module exposes `register(subparsers)` adding one benchmark.
-BENCHES: tuple[str, ...] = (
-    "hitchview.bev.bench",
-    "hitchview.fusion.bench",
-    "hitchview.sim.bench_quality",
-    "hitchview.sim.bench_render",
-)
+from hitchview.bev import bench as bench_bev
+from hitchview.commands import bench_fusion, bench_quality, bench_sim
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("bench", help="run a benchmark and print its figures")
     benches = parser.add_subparsers(dest="bench", metavar="NAME", required=True)
-    for module_name in BENCHES:
-        importlib.import_module(module_name).register(benches)
+    for command in (bench_bev, bench_fusion, bench_quality, bench_sim):
+        command.register(benches)

@@ -22,9 +22,9 @@ from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, imu_mounts
 from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import ConfigError
+from hitchview.evaluation.bev_quality import mark_pixels, score
 from hitchview.fusion.filter import ArticulationFilter
 from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix
-from hitchview.sim.bench_quality import mark_pixels, score
 from hitchview.sim.motion import MANOEUVRES
 from hitchview.sim.recording import write_mcap
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame

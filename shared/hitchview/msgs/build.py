@@ -1,4 +1,4 @@
-"""Regenerate the committed protobuf code: `python -m hitchview.msgs.build [--check]`.
+"""Regenerate the committed protobuf code (`hitchview schemas [--check]`, `make schemas`).
 
 Reads `schemas/hitchview/v1/*.proto` (repository root, found from this file's location, never the
 cwd) and writes `*_pb2.py` / `*_pb2.pyi` into `shared/hitchview/msgs/v1/`.
@@ -11,11 +11,9 @@ data) independent of where the Python code lives.
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 import tempfile
-from collections.abc import Sequence
 from pathlib import Path
 
 MSGS_DIR = Path(__file__).resolve().parent
@@ -91,29 +89,3 @@ def write(files: dict[str, str], output_dir: Path = OUTPUT_DIR) -> None:
         (output_dir / name).unlink()
     for name, text in files.items():
         (output_dir / name).write_text(text, encoding="utf-8")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """CLI entry point. Exit status 0 on success; with --check, 1 when the committed code is stale."""
-    parser = argparse.ArgumentParser(
-        prog="python -m hitchview.msgs.build", description=(__doc__ or "").split("\n")[0]
-    )
-    parser.add_argument(
-        "--check", action="store_true", help="only compare with the committed files, write nothing"
-    )
-    args = parser.parse_args(argv)
-    fresh = generate()
-    if args.check:
-        stale = stale_files(fresh, committed())
-        if stale:
-            print(f"generated code is stale, run `python -m hitchview.msgs.build`: {', '.join(stale)}")
-            return 1
-        print(f"generated code up to date ({len(fresh)} files)")
-        return 0
-    write(fresh)
-    print(f"wrote {len(fresh)} files into {OUTPUT_DIR}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -15,7 +15,7 @@ def test_committed_code_is_fresh() -> None:
         pytest.skip(f"schemas not found at {build.SCHEMAS_DIR} (not a source checkout)")
     fresh = build.generate()
     assert fresh, "protoc generated nothing"
-    assert build.stale_files(fresh, build.committed()) == [], "run `python -m hitchview.msgs.build`"
+    assert build.stale_files(fresh, build.committed()) == [], "run `hitchview schemas`"
 
 
 def test_one_module_pair_per_proto() -> None:

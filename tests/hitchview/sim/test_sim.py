@@ -16,11 +16,11 @@ from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, ImuMount
 from hitchview.cli import main
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
+from hitchview.evaluation import bev_quality
 from hitchview.geometry.camera import make_camera
 from hitchview.geometry.rotations import rpy_deg_from_matrix, wrap_deg
 from hitchview.msgs import codec
 from hitchview.seed import SEED_ORIENTATIONS_DEG
-from hitchview.sim import bench_quality
 from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG
 from hitchview.sim.motion import PlanarState, pose_on_terrain, start_state, trajectory
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev, scaled_camera
@@ -86,7 +86,7 @@ def _flat_parking_truth_and_render(vehicle: VehicleConfig) -> tuple:
     images = VehicleRaycaster(world, vehicle, threads=1).render(pose)
     truth, mask = ground_truth_bev(world, vehicle, pose)
     renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
-    image, valid = bench_quality.render_bev(renderer, images, pose, "tilted")
+    image, valid = bev_quality.render_bev(renderer, images, pose, "tilted")
     return world, pose, truth, mask, image, valid
 
 
@@ -101,12 +101,12 @@ def test_ground_truth_bev_matches_renderer_on_flat_world() -> None:
         np.abs(rows - centre_r - 110) * grid.m_per_px < 6.0
     )
     both = near & (mask > 0) & (valid > 0)
-    diff = np.abs(bench_quality._grey(image) - bench_quality._grey(truth))[both]
+    diff = np.abs(bev_quality._grey(image) - bev_quality._grey(truth))[both]
     # Texture contrast (std of grey) is ~15-30; interpolation of the coarse cameras leaves a few levels.
     assert diff.size > 10_000
     assert float(np.median(diff)) < 6.0, float(np.median(diff))
-    errors = bench_quality.mark_errors_cm(
-        image, valid, truth, mask, bench_quality.mark_pixels(world, SIM, pose), grid.m_per_px
+    errors = bev_quality.mark_errors_cm(
+        image, valid, truth, mask, bev_quality.mark_pixels(world, SIM, pose), grid.m_per_px
     )
     found = errors[np.isfinite(errors)]
     assert found.size >= 20
@@ -298,7 +298,7 @@ def test_wheel_loader_ground_truth_bev_matches_renderer_on_flat_world() -> None:
     cameras_xy = [(pose.T_bev_from(cam.body) @ cam.T_body_from_camera)[:2, 3] for cam in vehicle.cameras]
     near = np.min([np.hypot(*(bev_xy - xy).transpose(2, 0, 1)) for xy in cameras_xy], axis=0) < NEAR_CAMERA_M
     both = near & (mask > 0) & (valid > 0)
-    blur = lambda im: cv2.GaussianBlur(bench_quality._grey(im), (0, 0), COMPARE_BLUR_PX)  # noqa: E731
+    blur = lambda im: cv2.GaussianBlur(bev_quality._grey(im), (0, 0), COMPARE_BLUR_PX)  # noqa: E731
     diff = np.abs(blur(image) - blur(truth))[both]
     assert diff.size > 10_000
     assert float(np.median(diff)) < MEDIAN_GREY_DIFF_MAX, float(np.median(diff))

@@ -1,12 +1,7 @@
-"""`hitchview bench quality [--json]`: the BEV renderer against the simulator's ground-truth BEV.
+"""The BEV against the simulator's ground truth: image metrics and the position error of ground marks.
 
-For each world, at fixed moments (the vehicle parked at the world's sites: its start, the seed's
-table site where the terrain gives the bodies the tilts of Tables 4.1-4.3, the crest world's ramp
-and crest), the sim tractor-trailer's six cameras are ray-cast and the BEV is rendered in the
-plane modes flat, tilted and auto from the true world orientations (what ideal IMUs report; no
-gain compensation, no vehicle outlines). Against the ground-truth BEV, on the pixels that are
-ground (mask) and that the renderer covers:
-
+What `hitchview bench quality` (`hitchview.benchmarks.quality`) and the demo score with. Against the
+ground-truth BEV, on the pixels that are ground (mask) and that the renderer covers:
 - mae: mean absolute error of the grey levels (0-255); psnr (dB) from their mean squared error;
 - ssim: mean SSIM (Gaussian window, sigma 1.5 px) over those pixels;
 - coverage: the fraction of ground pixels the renderer covers;
@@ -37,21 +32,13 @@ ground (mask) and that the renderer covers:
   marks in each; blind to what a mode loses); marks_common: the fraction of candidates found in all
   three modes.
 
-Figures are means over a world's moments (the position errors: medians over all its moments'
-marks). The last line of --json output is {"worlds": {WORLD: {MODE: {"mae", "psnr", "ssim",
-"coverage", "position_err_cm", "position_err_cm_found", "position_err_cm_common", "marks_found",
-"marks_common"}}}}.
-
 `score` / `mark_errors_cm` without predictions (callers that have no poses to predict from) search
 blind instead: coarse to fine over +-BLIND_SEARCH_HALF_M around X (see the constants).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -59,25 +46,17 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
-from hitchview.bev.renderer import BAND_LABEL, BevFrame, BevRenderer, BevSettings
+from hitchview.bev.poses import BodyPoses, GroundPlane, PlaneMode
+from hitchview.bev.renderer import BAND_LABEL, BevFrame, BevRenderer
 from hitchview.bev.seams import Seam
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.geometry.camera import CameraModel, make_camera
-from hitchview.sim.motion import VehiclePose, pose_on_terrain, start_state
-from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev, intersect_object
-from hitchview.sim.worlds import WORLD_NAMES, World, make_world
-from hitchview.testing import load_shipped
+from hitchview.sim.motion import VehiclePose
+from hitchview.sim.raycast import intersect_object
+from hitchview.sim.worlds import World
 
 FloatArray = NDArray[np.float64]
 
-# Which sites of each world the benchmark uses.
-MOMENTS: dict[str, tuple[str, ...]] = {
-    "parking": ("start", "table_4_1"),
-    "tilted_road": ("start", "table_4_2"),
-    "hill": ("start", "table_4_3"),
-    "crest": ("onto_ramp", "over_crest"),
-}
 # Predicted search: the window around the predicted landing point (m). The marks repeat every 1.5 m
 # and a corner's patch differs from its square's other corners (0.35 m away), so within this window
 # the corner matches itself only; a renderer off by more than this loses the mark (unfound).
@@ -619,133 +598,3 @@ def render_bev(
     """The renderer's BEV image and valid mask from the true world orientations (ideal IMUs)."""
     frame = render_frame(renderer, images, pose, mode)  # type: ignore[arg-type]
     return frame.image, frame.valid
-
-
-def _median(values: FloatArray) -> float | None:
-    """The median rounded to 0.1 mm; None (JSON null) for no values or an infinite median."""
-    if not values.size:
-        return None
-    median = float(np.median(values))
-    return round(median, 3) if math.isfinite(median) else None
-
-
-def _cm(value: float | None) -> str:
-    return "   n/a" if value is None else f"{value:6.2f}"
-
-
-def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, dict[str, float | None]]:
-    world = make_world(world_name, seed)
-    raycaster = VehicleRaycaster(world, vehicle)
-    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
-    auto_threshold_rad = math.radians(renderer.settings.auto_tilt_threshold_deg)
-    T_pix_from_world = vehicle.bev.T_pix_from_world
-    per_mode: dict[str, list[Scores]] = {mode: [] for mode in PLANE_MODES}
-    for site in MOMENTS[world_name]:
-        pose = pose_on_terrain(world, vehicle, start_state(vehicle, world.sites[site]))
-        images = raycaster.render(pose)
-        truth, mask = ground_truth_bev(world, vehicle, pose)
-        # The candidates: the same marks in every mode.
-        points_in_bev = mark_points_in_bev(world, vehicle, pose)
-        marks_px = bev_px(T_pix_from_world, points_in_bev[:, :2])
-        keep = candidate_marks(mask, marks_px)
-        points_in_bev, marks_px = points_in_bev[keep], marks_px[keep]
-        cameras = view_cameras(vehicle, pose)
-        sees = np.array(
-            [in_view(c, points_in_bev) & unoccluded(world, pose, c, points_in_bev) for c in cameras]
-        )
-        height_in_bev = terrain_height_in_bev(world, pose)
-        poses = ideal_poses(vehicle, pose)
-        for mode in PLANE_MODES:
-            frame = renderer.render(images, poses, mode)
-            planes = planes_for_mode(poses, mode, auto_threshold_rad)
-            predictions = predict_marks(
-                points_in_bev,
-                cameras,
-                sees,
-                planes,
-                frame.labels,
-                frame.seams,
-                T_pix_from_world,
-                height_in_bev,
-            )
-            per_mode[mode].append(
-                score(frame.image, frame.valid, truth, mask, marks_px, vehicle.bev.m_per_px, predictions)
-            )
-    raycaster.close()
-    renderer.close()
-    # Per mode, every moment's candidates in the same order: found in all modes is element-wise.
-    errors = {mode: np.concatenate([s.mark_errors_cm for s in scores]) for mode, scores in per_mode.items()}
-    common = np.logical_and.reduce([np.isfinite(e) for e in errors.values()])
-    out: dict[str, dict[str, float | None]] = {}
-    for mode, scores in per_mode.items():
-        found = np.isfinite(errors[mode])
-        count = int(errors[mode].size)
-        out[mode] = {
-            "mae": round(float(np.mean([s.mae for s in scores])), 3),
-            "psnr": round(float(np.mean([s.psnr for s in scores])), 3),
-            "ssim": round(float(np.mean([s.ssim for s in scores])), 4),
-            "coverage": round(float(np.mean([s.coverage for s in scores])), 4),
-            # Unfound marks are infinite errors: a mode that loses ground is not better for it.
-            "position_err_cm": _median(errors[mode]),
-            "position_err_cm_found": _median(errors[mode][found]),
-            # Over the marks found in every mode: the same marks for each.
-            "position_err_cm_common": _median(errors[mode][common]),
-            "marks": count,
-            "marks_found": round(float(found.mean()), 3) if count else 0.0,
-            "marks_common": round(float(common.mean()), 3) if count else 0.0,
-        }
-    return out
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "quality", help="BEV (flat/tilted/auto) against the simulator's ground truth"
-    )
-    parser.add_argument("--json", action="store_true", help="last line: one JSON object of the figures")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--world", action="append", choices=WORLD_NAMES, help="only these worlds (repeatable)"
-    )
-    parser.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    vehicle = load_shipped("sim")
-    started = time.perf_counter()
-    worlds: dict[str, dict[str, dict[str, float | None]]] = {}
-    for world_name in args.world or WORLD_NAMES:
-        worlds[world_name] = run_world(world_name, vehicle, args.seed)
-        for mode, figures in worlds[world_name].items():
-            print(
-                f"{world_name:12s} {mode:7s} mae {figures['mae']:6.2f}  psnr {figures['psnr']:6.2f} dB  "
-                f"ssim {figures['ssim']:.3f}  coverage {figures['coverage']:.3f}  "
-                f"position {_cm(figures['position_err_cm'])} cm, "
-                f"found {_cm(figures['position_err_cm_found'])} cm "
-                f"({100 * figures['marks_found']:.0f}% of {figures['marks']} marks), "
-                f"common {_cm(figures['position_err_cm_common'])} cm "
-                f"({100 * figures['marks_common']:.0f}% found in all modes)"
-            )
-    print(f"elapsed {time.perf_counter() - started:.1f} s")
-    if args.json:
-        keys = (
-            "mae",
-            "psnr",
-            "ssim",
-            "coverage",
-            "position_err_cm",
-            "position_err_cm_found",
-            "position_err_cm_common",
-            "marks_found",
-            "marks_common",
-        )
-        print(
-            json.dumps(
-                {
-                    "worlds": {
-                        w: {m: {k: f[k] for k in keys} for m, f in modes.items()}
-                        for w, modes in worlds.items()
-                    }
-                }
-            )
-        )
-    return 0

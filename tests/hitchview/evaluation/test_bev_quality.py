@@ -18,10 +18,10 @@ import pytest
 from hitchview.bev.poses import BodyPoses, GroundPlane, planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
 from hitchview.bev.seams import Seam
+from hitchview.evaluation import bev_quality
+from hitchview.evaluation.bev_quality import MarkPrediction, ViewCamera
 from hitchview.geometry.camera import make_camera
 from hitchview.geometry.transforms import make_transform
-from hitchview.sim import bench_quality
-from hitchview.sim.bench_quality import MarkPrediction, ViewCamera
 from hitchview.sim.motion import pose_on_terrain, start_state
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
 from hitchview.sim.worlds import make_world
@@ -43,8 +43,8 @@ def _parking_truth() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     world = make_world("parking", 0)
     pose = pose_on_terrain(world, SIM, start_state(SIM, world.sites["start"]))
     truth, mask = ground_truth_bev(world, SIM, pose)
-    marks = bench_quality.mark_pixels(world, SIM, pose)
-    return truth, mask, marks[bench_quality.candidate_marks(mask, marks)]
+    marks = bev_quality.mark_pixels(world, SIM, pose)
+    return truth, mask, marks[bev_quality.candidate_marks(mask, marks)]
 
 
 def _predictions(landing_px: np.ndarray, jacobian_px: np.ndarray) -> list[list[MarkPrediction]]:
@@ -58,7 +58,7 @@ def test_a_shifted_bev_is_measured_as_its_shift_even_where_the_prediction_says_o
     expected_cm = math.hypot(*SHIFT_PX) * CM_PER_PX
     # Predicted right and predicted "no displacement": both measure the shift the image has.
     for landing in (marks + np.array(SHIFT_PX), marks):
-        errors = bench_quality.mark_errors_cm(
+        errors = bev_quality.mark_errors_cm(
             shifted, valid, truth, mask, marks, M_PER_PX, _predictions(landing, np.eye(2))
         )
         found = np.isfinite(errors)
@@ -68,7 +68,7 @@ def test_a_shifted_bev_is_measured_as_its_shift_even_where_the_prediction_says_o
 
 def test_a_bev_on_a_wrong_plane_is_measured_with_the_displacement_it_has() -> None:
     truth, mask, marks = _parking_truth()
-    about_px = bench_quality.bev_px(SIM.bev.T_pix_from_world, np.array(ABOUT_M))
+    about_px = bev_quality.bev_px(SIM.bev.T_pix_from_world, np.array(ABOUT_M))
     A = A_RENDERED_FROM_TRUE
     # rendered(q) = truth(about + A^-1 (q - about)): the mark at X is shown at about + A (X - about).
     A_inv = np.linalg.inv(A)
@@ -78,9 +78,7 @@ def test_a_bev_on_a_wrong_plane_is_measured_with_the_displacement_it_has() -> No
     valid = cv2.warpAffine(np.full(mask.shape, 255, np.uint8), M, size, flags=cv2.WARP_INVERSE_MAP)
     landing = about_px + (marks - about_px) @ A.T
     expected_cm = np.linalg.norm(landing - marks, axis=1) * CM_PER_PX
-    errors = bench_quality.mark_errors_cm(
-        warped, valid, truth, mask, marks, M_PER_PX, _predictions(landing, A)
-    )
+    errors = bev_quality.mark_errors_cm(warped, valid, truth, mask, marks, M_PER_PX, _predictions(landing, A))
     h, w = mask.shape
     inside = (landing[:, 0] > 30) & (landing[:, 0] < w - 30) & (landing[:, 1] > 30) & (landing[:, 1] < h - 30)
     found = np.isfinite(errors)
@@ -94,16 +92,16 @@ def test_unseen_or_mispredicted_marks_are_unfound_not_small_errors() -> None:
     truth, mask, marks = _parking_truth()
     valid = np.full(mask.shape, 255, np.uint8)
     # Nothing shown: every candidate unfound.
-    blank = bench_quality.mark_errors_cm(
+    blank = bev_quality.mark_errors_cm(
         truth, np.zeros_like(valid), truth, mask, marks, M_PER_PX, _predictions(marks, np.eye(2))
     )
     assert blank.size == len(marks) and not np.isfinite(blank).any()
     # No camera shows it in this mode: unfound.
-    none = bench_quality.mark_errors_cm(truth, valid, truth, mask, marks, M_PER_PX, [[] for _ in marks])
+    none = bev_quality.mark_errors_cm(truth, valid, truth, mask, marks, M_PER_PX, [[] for _ in marks])
     assert not np.isfinite(none).any()
     # Shown 0.75 m away (between the 1.5 m grid of marks), predicted in place: beyond the window.
     far = np.roll(truth, 30, axis=1)
-    errors = bench_quality.mark_errors_cm(
+    errors = bev_quality.mark_errors_cm(
         far, valid, truth, mask, marks, M_PER_PX, _predictions(marks, np.eye(2))
     )
     assert np.isfinite(errors).mean() < 0.05
@@ -123,12 +121,12 @@ def test_landing_on_a_plane_below_a_raised_mark_pushes_it_away_from_the_camera()
     level = GroundPlane(np.zeros(3), np.array([0.0, 0.0, 1.0]), "tractor")
     camera = _level_camera(height_m)
     mark = np.array([[1.0, 0.6, mark_above_m]])
-    landed = bench_quality.land_on_plane(camera.T_bev_from_camera[:3, 3], mark, level)
+    landed = bev_quality.land_on_plane(camera.T_bev_from_camera[:3, 3], mark, level)
     # Similar triangles: the ray reaches the plane at height / (height - h) of the mark's distance.
     np.testing.assert_allclose(landed[0], [*(mark[0, :2] * height_m / (height_m - mark_above_m)), 0.0])
     # A plane above the camera is never met looking down.
     high = GroundPlane(np.array([0.0, 0.0, 3.0]), np.array([0.0, 0.0, 1.0]), "tractor")
-    assert np.isnan(bench_quality.land_on_plane(camera.T_bev_from_camera[:3, 3], mark, high)).all()
+    assert np.isnan(bev_quality.land_on_plane(camera.T_bev_from_camera[:3, 3], mark, high)).all()
 
     # The same through predict_marks, on a terrain at that height: landing and Jacobian.
     T_pix_from_world = SIM.bev.T_pix_from_world
@@ -138,24 +136,22 @@ def test_landing_on_a_plane_below_a_raised_mark_pushes_it_away_from_the_camera()
     def raised(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.full(np.shape(x), mark_above_m)
 
-    (prediction,) = bench_quality.predict_marks(
+    (prediction,) = bev_quality.predict_marks(
         mark, [camera], sees, {"tractor": level}, labels, [], T_pix_from_world, raised
     )[0]
     scale = height_m / (height_m - mark_above_m)
-    np.testing.assert_allclose(
-        prediction.landing_px, bench_quality.bev_px(T_pix_from_world, landed[:, :2])[0]
-    )
+    np.testing.assert_allclose(prediction.landing_px, bev_quality.bev_px(T_pix_from_world, landed[:, :2])[0])
     np.testing.assert_allclose(prediction.jacobian_px, scale * np.eye(2), atol=1e-9)
     # Another camera's region at the landing point: not shown by this one; a blend zone with its
     # seam's cameras: shown; a blend zone of two others: not.
-    assert bench_quality.predict_marks(
+    assert bev_quality.predict_marks(
         mark, [camera], sees, {"tractor": level}, labels * 2, [], T_pix_from_world, raised
     ) == [[]]
     band = np.full_like(labels, BAND_LABEL)
     ours = Seam(0, 1, np.zeros(2), np.array([1.0, 0.0]))
     theirs = Seam(2, 3, np.zeros(2), np.array([1.0, 0.0]))
     for seams, shown in (([ours], 1), ([theirs], 0)):
-        result = bench_quality.predict_marks(
+        result = bev_quality.predict_marks(
             mark, [camera], sees, {"tractor": level}, band, seams, T_pix_from_world, raised
         )
         assert len(result[0]) == shown
@@ -177,13 +173,13 @@ def test_end_to_end_flat_misplaces_trailer_marks_as_the_geometry_says_and_tilted
 ) -> None:
     world, pose, images = hill_table["world"], hill_table["pose"], hill_table["images"]
     truth, mask = ground_truth_bev(world, SIM, pose)  # type: ignore[arg-type]
-    points = bench_quality.mark_points_in_bev(world, SIM, pose)  # type: ignore[arg-type]
-    marks = bench_quality.bev_px(SIM.bev.T_pix_from_world, points[:, :2])
-    keep = bench_quality.candidate_marks(mask, marks)
+    points = bev_quality.mark_points_in_bev(world, SIM, pose)  # type: ignore[arg-type]
+    marks = bev_quality.bev_px(SIM.bev.T_pix_from_world, points[:, :2])
+    keep = bev_quality.candidate_marks(mask, marks)
     points, marks = points[keep], marks[keep]
-    cameras = bench_quality.view_cameras(SIM, pose)  # type: ignore[arg-type]
-    sees = np.array([bench_quality.in_view(c, points) for c in cameras])
-    height = bench_quality.terrain_height_in_bev(world, pose)  # type: ignore[arg-type]
+    cameras = bev_quality.view_cameras(SIM, pose)  # type: ignore[arg-type]
+    sees = np.array([bev_quality.in_view(c, points) for c in cameras])
+    height = bev_quality.terrain_height_in_bev(world, pose)  # type: ignore[arg-type]
     poses = BodyPoses.from_imu_rpy_deg(SIM, pose.tractor_rpy_deg, pose.trailer_rpy_deg)  # type: ignore[attr-defined]
     renderer = BevRenderer(SIM, BevSettings(gain_compensation=False, draw_vehicle=False))
     trailer_cameras = {k for k, c in enumerate(cameras) if c.body == "trailer"}
@@ -191,10 +187,10 @@ def test_end_to_end_flat_misplaces_trailer_marks_as_the_geometry_says_and_tilted
     for mode in ("flat", "tilted"):
         frame = renderer.render(images, poses, mode)  # type: ignore[arg-type]
         planes = planes_for_mode(poses, mode, math.radians(renderer.settings.auto_tilt_threshold_deg))
-        predictions = bench_quality.predict_marks(
+        predictions = bev_quality.predict_marks(
             points, cameras, sees, planes, frame.labels, frame.seams, SIM.bev.T_pix_from_world, height
         )
-        errors = bench_quality.mark_errors_cm(
+        errors = bev_quality.mark_errors_cm(
             frame.image, frame.valid, truth, mask, marks, M_PER_PX, predictions
         )
         on_trailer = np.array([any(p.camera_index in trailer_cameras for p in ps) for ps in predictions])

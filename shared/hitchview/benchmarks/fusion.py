@@ -15,7 +15,6 @@ The last line of --json output is one JSON object.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -251,18 +250,20 @@ def run_bench(minutes: float = 10.0, seed: int = 1) -> dict[str, float]:
     }
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("fusion", help="articulation filter on a simulated figure-8 drive")
-    parser.add_argument("--json", action="store_true", help="last line: one JSON object of the figures")
-    parser.add_argument("--minutes", type=float, default=10.0, help="length of the drive (default 10)")
-    parser.add_argument("--seed", type=int, default=1, help="random seed of the simulation")
-    parser.set_defaults(func=run)
+@dataclass(frozen=True)
+class FusionBenchOptions:
+    """minutes: length of the figure-8 drive; seed: the simulation's; json: the last line."""
+
+    minutes: float = 10.0
+    seed: int = 1
+    json: bool = False
 
 
-def run(args: argparse.Namespace) -> int:
-    if not args.minutes * S_PER_MIN > EVALUATION_START_S:
-        raise ConfigError(f"--minutes {args.minutes}: must be longer than the 1-minute warm-up")
-    figures = run_bench(args.minutes, args.seed)
+def main(options: FusionBenchOptions) -> int:
+    """Run the drive through the filter, print the figures (and the JSON line); exit status."""
+    if not options.minutes * S_PER_MIN > EVALUATION_START_S:
+        raise ConfigError(f"--minutes {options.minutes}: must be longer than the 1-minute warm-up")
+    figures = run_bench(options.minutes, options.seed)
     lines = [
         f"fusion bench: {figures['minutes']:g} min figure-8, trailer IMU drift 0.5 deg/min, "
         f"visual 2 Hz 0.5 deg, 10% outliers, 0.3 s late",
@@ -279,7 +280,7 @@ def run(args: argparse.Namespace) -> int:
         f"  filter step: median {figures['filter_us_per_step']:.1f} us ({figures['imu_steps']:.0f} steps)",
     ]
     print("\n".join(lines))
-    if args.json:
+    if options.json:
         keys = (
             "rms_yaw_deg",
             "max_yaw_deg",

@@ -7,17 +7,16 @@ frame while the vehicle drives a figure of eight, on each world. Only the camera
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from hitchview.config.vehicle import load_vehicle
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import WORLD_NAMES
-from hitchview.testing import SIM_VEHICLE
 
 DEFAULT_FRAMES = 30
 DEFAULT_SIZE = (480, 480)
@@ -29,40 +28,29 @@ FRAME_INTERVAL_S = 0.1
 WARMUP_FRAMES = 1
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"size {text!r}: expected WxH, e.g. 480x480") from exc
-    if width <= 0 or height <= 0:
-        raise argparse.ArgumentTypeError(f"size {text!r}: width and height must be positive")
-    return width, height
+@dataclass(frozen=True)
+class SimBenchOptions:
+    """frames: timed frames per world; worlds: empty for all; size_px: camera (width, height)."""
+
+    vehicle: str
+    frames: int = DEFAULT_FRAMES
+    worlds: tuple[str, ...] = ()
+    size_px: tuple[int, int] = DEFAULT_SIZE
+    threads: int = 2
+    json: bool = False
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("sim", help="live ray-cast camera rendering speed")
-    parser.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help="timed frames per world")
-    parser.add_argument(
-        "--world", choices=WORLD_NAMES, action="append", help="world to render (repeatable; default: all)"
-    )
-    parser.add_argument("--size", type=_size, default=DEFAULT_SIZE, help="camera image size WxH")
-    parser.add_argument("--vehicle", default=str(SIM_VEHICLE), help="vehicle YAML")
-    parser.add_argument("--threads", type=int, default=2, help="render threads")
-    parser.add_argument("--json", action="store_true", help="last line: one JSON object of figures")
-    parser.set_defaults(func=run)
-
-
-def frame_times_s(world: str, args: argparse.Namespace) -> list[float]:
+def frame_times_s(world: str, options: SimBenchOptions) -> list[float]:
     """Seconds to render all cameras, per timed frame, of the figure-of-eight scenario on `world`."""
-    frames = max(args.frames, 1)
+    frames = max(options.frames, 1)
     config = ScenarioConfig(
         world=world,
-        vehicle=load_vehicle(args.vehicle),
+        vehicle=load_vehicle(options.vehicle),
         manoeuvre=MANOEUVRE,
         duration_s=(frames + WARMUP_FRAMES) * FRAME_INTERVAL_S,
         fps=1.0 / FRAME_INTERVAL_S,
-        size=tuple(args.size),
-        threads=args.threads,
+        size=options.size_px,
+        threads=options.threads,
     )
     scenario = Scenario(config)
     times = []
@@ -78,15 +66,16 @@ def frame_times_s(world: str, args: argparse.Namespace) -> list[float]:
     return times
 
 
-def run(args: argparse.Namespace) -> int:
-    log = sys.stderr if args.json else sys.stdout
-    worlds = args.world or list(WORLD_NAMES)
-    width, height = args.size
-    cameras = len(load_vehicle(args.vehicle).cameras)
-    print(f"bench sim: {cameras} cameras at {width}x{height}, {MANOEUVRE}, {args.frames} frames", file=log)
+def main(options: SimBenchOptions) -> int:
+    """Time the ray caster on each world, print the figures (and the JSON line); exit status."""
+    log = sys.stderr if options.json else sys.stdout
+    worlds = options.worlds or WORLD_NAMES
+    width, height = options.size_px
+    cameras = len(load_vehicle(options.vehicle).cameras)
+    print(f"bench sim: {cameras} cameras at {width}x{height}, {MANOEUVRE}, {options.frames} frames", file=log)
     figures: dict[str, dict[str, float]] = {}
     for world in worlds:
-        times = frame_times_s(world, args)
+        times = frame_times_s(world, options)
         median_s = float(np.median(times))
         figures[world] = {"fps": round(1.0 / median_s, 2), "ms_per_frame": round(1000.0 * median_s, 1)}
         print(
@@ -96,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         )
     min_fps = min(v["fps"] for v in figures.values())
     print(f"slowest world: {min_fps:.1f} fps", file=log)
-    if args.json:
+    if options.json:
         result = {"worlds": figures, "cameras": cameras, "size": [width, height], "min_fps": min_fps}
         print(json.dumps(result))
     return 0
