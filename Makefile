@@ -21,6 +21,7 @@ test: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 schemas: setup
 	$(VENV)/bin/hitchview schemas
