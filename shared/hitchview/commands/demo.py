@@ -19,8 +19,9 @@ import numpy as np
 
 from hitchview.adapters.fusion import fused_orientation, poses_from_fused_orientation
 from hitchview.bev.renderer import BevRenderer, BevSettings
-from hitchview.can.j1939 import ImuDecoder, imu_mounts
+from hitchview.can.j1939 import ImuDecoder, frame_stamp_ns, imu_mounts
 from hitchview.config.vehicle import load_vehicle
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError
 from hitchview.evaluation.bev_quality import mark_pixels, score
 from hitchview.fusion.filter import ArticulationFilter
@@ -72,7 +73,7 @@ class _Pipeline:
         # Everything the CAN bus delivered up to the camera frame's capture time.
         while self.next_can < len(self.frames_can):
             message = self.frames_can[self.next_can]
-            if message.timestamp * 1e9 > frame.stamp_ns:
+            if frame_stamp_ns(message) > frame.stamp_ns:
                 break
             self.next_can += 1
             sample = self.decoder.feed(message)
@@ -92,7 +93,7 @@ class _Pipeline:
         true_yaw = rpy_deg_from_matrix(frame.pose.R_tractor_from_trailer)[2]
         self.rows.append(
             {
-                "t_s": (frame.stamp_ns - self.scenario.config.start_stamp_ns) / 1e9,
+                "t_s": (frame.stamp_ns - self.scenario.config.start_stamp_ns) / NS_PER_S,
                 "articulation_true_deg": true_yaw,
                 "articulation_fused_deg": fused.yaw_rel_deg,
                 "articulation_error_deg": math.degrees(

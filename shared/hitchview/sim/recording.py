@@ -36,7 +36,7 @@ from hitchview.adapters.calibration import camera_calibration, camera_frame_id
 from hitchview.adapters.can import batch_from_messages
 from hitchview.adapters.transforms import camera_transforms, frame_transform
 from hitchview.can.j1939 import frame_stamp_ns
-from hitchview.core.vocabulary import DEFAULT_CAN_BUS
+from hitchview.core.vocabulary import DEFAULT_CAN_BUS, NS_PER_S
 from hitchview.msgs import codec
 from hitchview.recording.mcap_writer import McapWriter
 from hitchview.sim.scenario import Scenario, SimFrame
@@ -49,7 +49,7 @@ JPEG_QUALITY = 90
 PNG_COMPRESSION = 1
 PROGRESS_WIDTH = 30
 # Camera agents publish their calibration at 1 Hz (transport.keys); the simulator does the same.
-CALIBRATION_PERIOD_NS = 1_000_000_000
+CALIBRATION_PERIOD_NS = NS_PER_S
 
 
 def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
