@@ -21,9 +21,10 @@ test: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 schemas: setup
-	$(PY) -m hitchview.msgs.build
+	$(VENV)/bin/hitchview schemas
 
 demo: setup
 	$(VENV)/bin/hitchview demo --out $(DEMO_OUT)
