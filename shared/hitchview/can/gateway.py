@@ -31,6 +31,7 @@ import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 import zenoh
@@ -211,7 +212,7 @@ class CanGateway(Closeable):
         self._remote_buses: list[ZenohBus] = []
         self._count_frames_as_input = True  # False while the input is a ZenohBus (its batches count)
         self._last_frame_monotonic_s: float | None = None
-        for publisher in (*self._imu_publishers.values(), self._frames_publisher):
+        for publisher in self._publishers():
             self.health.watch_publisher(publisher)
         self.health.add_counters(self._own_counters)
         if self._owns_health:
@@ -222,9 +223,7 @@ class CanGateway(Closeable):
         """Wait up to `timeout_s` s until every IMU key (and the frames key, when published) has a
         subscriber; whether they all do. For replays that must not lose their first samples."""
         deadline = time.monotonic() + timeout_s
-        publishers = list(self._imu_publishers.values())
-        if self.publish_frames:
-            publishers.append(self._frames_publisher)
+        publishers = self._publishers() if self.publish_frames else list(self._imu_publishers.values())
         return all(p.wait_for_subscribers(max(0.0, deadline - time.monotonic())) for p in publishers)
 
     def counters(self) -> dict[str, int]:
@@ -330,12 +329,15 @@ class CanGateway(Closeable):
 
     def close(self) -> None:
         """Undeclare the publishers, and the own health (idempotent; closing the session does it too)."""
-        for publisher in (*self._imu_publishers.values(), self._frames_publisher):
+        for publisher in self._publishers():
             publisher.close()
         if self._owns_health:
             self.health.close()
 
     # --- internals ------------------------------------------------------------------------------------
+    def _publishers(self) -> list[Publisher[Any]]:
+        return [*self._imu_publishers.values(), self._frames_publisher]
+
     def _handle(self, message: can.Message, publish_frames: bool) -> None:
         self._counters["frames_received"] += 1
         if self._count_frames_as_input:
