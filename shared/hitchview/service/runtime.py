@@ -151,6 +151,9 @@ class ServiceContext:
     def count_malformed(self, n: int = 1) -> None:
         self.health.count_malformed(n)
 
+    def count_dropped(self, n: int = 1) -> None:
+        self.health.count_dropped(n)
+
     def record_latency(self, stamp_ns: int) -> None:
         self.health.record_latency(stamp_ns)
 
