@@ -16,7 +16,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.config.vehicle import VehicleConfig, load_vehicle
+from hitchview.config.vehicle import (
+    SIM_VEHICLE_NAME,
+    WHEEL_LOADER_NAME,
+    VehicleConfig,
+    load_vehicle,
+    resolve_vehicle,
+    shipped_vehicles_dir,
+)
 from hitchview.geometry.camera import make_camera
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.geometry.transforms import make_transform
@@ -24,19 +31,27 @@ from hitchview.geometry.transforms import make_transform
 # Re-exported: the tests' reference poses.
 from hitchview.seed import SEED_ORIENTATIONS_DEG as SEED_ORIENTATIONS_DEG
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-VEHICLES_DIR = REPO_ROOT / "deploy" / "vehicles"
-SIM_VEHICLE = VEHICLES_DIR / "sim-tractor-trailer.yaml"
-WHEEL_LOADER = VEHICLES_DIR / "wheel-loader.yaml"
-
-
 BACKGROUND_GREY = 70
 MARKER_GREY = 235
 
+# The shipped vehicles' files, resolved on first use (module __getattr__) as the CLI resolves them.
+_SHIPPED_FILES = {"SIM_VEHICLE": SIM_VEHICLE_NAME, "WHEEL_LOADER": WHEEL_LOADER_NAME}
+SIM_VEHICLE: Path
+WHEEL_LOADER: Path
+VEHICLES_DIR: Path
+
+
+def __getattr__(name: str) -> Path:
+    if name in _SHIPPED_FILES:
+        return resolve_vehicle(_SHIPPED_FILES[name])
+    if name == "VEHICLES_DIR":
+        return shipped_vehicles_dir()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 def load_shipped(name: str) -> VehicleConfig:
-    """'sim' or 'wheel-loader'."""
-    return load_vehicle(SIM_VEHICLE if name == "sim" else WHEEL_LOADER)
+    """'sim' (the sim tractor-trailer) or a shipped vehicle's name, e.g. 'wheel-loader'."""
+    return load_vehicle(SIM_VEHICLE_NAME if name == "sim" else name)
 
 
 def true_body_transforms(

@@ -1,4 +1,4 @@
-"""The J1939 IMU DBC (deploy/j1939/imu.dbc) through cantools: the reference decoder.
+"""The J1939 IMU DBC (`imu.dbc`, package data beside this module) through cantools: the reference decoder.
 
 `hitchview.can.j1939` decodes the same signals from the bytes directly (it needs the raw values for
 the not-available ranges); tests compare the two on random frames. Load the database once and keep
@@ -7,6 +7,7 @@ the `DbcDecoder`; messages are matched by PGN because the source address in the 
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 import cantools
@@ -16,14 +17,15 @@ from cantools.database.can import Database, Message
 
 from hitchview.errors import ConfigError, DecodeError
 
-DBC_RELATIVE_PATH = Path("deploy/j1939/imu.dbc")
-# shared/hitchview/can/dbc.py -> repository root (editable install / source checkout).
-_REPO_ROOT_PARENTS = 3
+# The shipped DBC: package data of hitchview.can (deploy/j1939/README.md documents it).
+DBC_PACKAGE = "hitchview.can"
+DBC_FILE_NAME = "imu.dbc"
 
 
 def default_dbc_path() -> Path:
-    """deploy/j1939/imu.dbc of the source tree this package lives in."""
-    return Path(__file__).resolve().parents[_REPO_ROOT_PARENTS] / DBC_RELATIVE_PATH
+    """The DBC shipped in the package, in a source tree and in an installed wheel alike."""
+    # Wheels install unpacked, so the package's resources are plain files that a Path can name.
+    return Path(str(resources.files(DBC_PACKAGE) / DBC_FILE_NAME))
 
 
 def load_imu_database(path: Path | str | None = None) -> Database:

@@ -63,7 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     decode.add_argument(
         "--vehicle",
         metavar="CONFIG",
-        help="take the IMUs (source addresses, mounting rotations) from this vehicle file instead of --imu",
+        help="take the IMUs (source addresses, mounting rotations) from this vehicle file (a path or a "
+        "shipped name) instead of --imu",
     )
     decode.add_argument("--json", action="store_true", help="one JSON object per sample")
     decode.add_argument("--realtime", action="store_true", help="pace the frames like the recording")
@@ -84,7 +85,9 @@ def _register_gateway(tools: argparse._SubParsersAction) -> None:
             "hitchview/<vehicle>/health/can-gateway, as a client of the stack's router."
         ),
     )
-    gateway.add_argument("--vehicle", required=True, metavar="CONFIG", help="vehicle file (its imus)")
+    gateway.add_argument(
+        "--vehicle", required=True, metavar="CONFIG", help="vehicle file (its imus): a path or a shipped name"
+    )
     source = gateway.add_mutually_exclusive_group(required=True)
     source.add_argument("--interface", metavar="NAME", help="python-can interface, e.g. socketcan")
     source.add_argument("--log", metavar="FILE", help="CAN log file to replay (candump .log, .asc, .blf)")
@@ -162,9 +165,7 @@ def mounts_from_arguments(imu_values: Sequence[str], vehicle_path: str | None) -
         raise ConfigError("give either --imu or --vehicle, not both")
     if vehicle_path is None:
         if not imu_values:
-            raise ConfigError(
-                "--imu or --vehicle: give the IMUs, e.g. --vehicle deploy/vehicles/wheel-loader.yaml"
-            )
+            raise ConfigError("--imu or --vehicle: give the IMUs, e.g. --vehicle wheel-loader")
         return parse_imu_arguments(imu_values)
     return vehicle_mounts(load_vehicle(vehicle_path), vehicle_path)
 

@@ -20,7 +20,7 @@ import numpy as np
 from hitchview.adapters.fusion import fused_orientation, poses_from_fused_orientation
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, imu_mounts
-from hitchview.config.vehicle import load_vehicle
+from hitchview.config.vehicle import SIM_VEHICLE_NAME, load_vehicle
 from hitchview.errors import ConfigError
 from hitchview.fusion.filter import ArticulationFilter
 from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix
@@ -29,7 +29,6 @@ from hitchview.sim.motion import MANOEUVRES
 from hitchview.sim.recording import write_mcap
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame
 from hitchview.sim.worlds import WORLD_NAMES
-from hitchview.testing import SIM_VEHICLE
 
 # A banked, climbing road: both bodies tilt, so the tilted planes matter, and the ground stays
 # close to planar under each body (on `hill` the terrain curves away under the low sim cameras).
@@ -114,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--duration and --fps: expected positive numbers")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    vehicle = load_vehicle(SIM_VEHICLE)
+    vehicle = load_vehicle(SIM_VEHICLE_NAME)
     scenario = Scenario(
         ScenarioConfig(
             world=args.world,

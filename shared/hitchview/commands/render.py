@@ -20,7 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="render one BEV image from camera images and IMU orientations",
         description="Writes BEV.png and, beside it, BEV.json with the grid's frame and T_pix_from_world.",
     )
-    parser.add_argument("config", help="vehicle YAML file")
+    parser.add_argument("config", help="vehicle file: a path or a shipped name (e.g. wheel-loader)")
     parser.add_argument(
         "--image", action="append", default=[], metavar="ID=PATH", help="a camera image (repeat; any subset)"
     )

@@ -6,13 +6,12 @@ from __future__ import annotations
 import argparse
 import re
 
-from hitchview.config.vehicle import load_vehicle
+from hitchview.config.vehicle import SIM_VEHICLE_NAME, load_vehicle
 from hitchview.errors import ConfigError
 from hitchview.sim.motion import MANOEUVRES
 from hitchview.sim.recording import write_mcap
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import WORLD_NAMES
-from hitchview.testing import SIM_VEHICLE
 
 _SIZE_RE = re.compile(r"^(\d+)x(\d+)$")
 
@@ -36,7 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("world", choices=WORLD_NAMES)
     render.add_argument("--manoeuvre", choices=MANOEUVRES, default="straight")
     render.add_argument(
-        "--vehicle", default=str(SIM_VEHICLE), help="vehicle YAML (default: the sim tractor-trailer)"
+        "--vehicle",
+        default=SIM_VEHICLE_NAME,
+        help=f"vehicle file: a path, or a shipped vehicle's name (default: {SIM_VEHICLE_NAME})",
     )
     render.add_argument("--duration", type=float, default=10.0, help="seconds (default 10)")
     render.add_argument("--fps", type=float, default=10.0, help="camera frames per second (default 10)")

@@ -15,7 +15,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("vehicle", help="inspect a vehicle configuration")
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     show = actions.add_parser("show", help="print the vehicle's transforms, cameras, IMUs and BEV grid")
-    show.add_argument("config", help="vehicle YAML file (e.g. deploy/vehicles/wheel-loader.yaml)")
+    show.add_argument("config", help="vehicle file: a path or a shipped name (e.g. wheel-loader)")
     show.add_argument("--json", action="store_true", help="one JSON object, matrices row-major")
     show.set_defaults(func=run_show)
 

@@ -2,7 +2,8 @@
 
 One YAML file per vehicle (see deploy/vehicles/README.md for every field). All positions are in
 metres in FLU body frames (x forward, y left, z up); camera rotations map the camera's optical
-frame (x right, y down, z forward) into its body frame.
+frame (x right, y down, z forward) into its body frame. The shipped vehicles are package data
+(`hitchview/config/vehicles/<name>.yaml`); `resolve_vehicle` turns a path or a shipped name into a file.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from functools import cached_property
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -29,6 +31,13 @@ from hitchview.geometry.rotations import (
 from hitchview.geometry.transforms import make_transform, translation
 
 SCHEMA_VERSION = 1
+# The shipped vehicle files: package data, `<name>.yaml` in the `vehicles` folder beside this module.
+SHIPPED_VEHICLES_PACKAGE = "hitchview.config"
+SHIPPED_VEHICLES_FOLDER = "vehicles"
+VEHICLE_FILE_SUFFIX = ".yaml"
+# Shipped names the commands and tests default to.
+SIM_VEHICLE_NAME = "sim-tractor-trailer"
+WHEEL_LOADER_NAME = "wheel-loader"
 # Larger BEV grids cost more than a frame budget and are certainly a units mistake.
 MAX_BEV_SIDE_PX = 4096
 # Tolerance on R.T @ R == I for a configured rotation: hand-typed matrices carry ~7 digits.
@@ -265,9 +274,45 @@ def parse_vehicle(data: Any, source: str = "<vehicle>") -> VehicleConfig:
         raise ConfigError(f"{source}: {describe_validation_error(exc, data)}") from None
 
 
-def load_vehicle(path: str | Path) -> VehicleConfig:
-    """Load and validate a vehicle YAML file."""
-    path = Path(path)
+def shipped_vehicles_dir() -> Path:
+    """The folder of the vehicle files shipped in the package (a source tree or an installed wheel)."""
+    # Wheels install unpacked, so the package's resources are plain files that a Path can name.
+    return Path(str(resources.files(SHIPPED_VEHICLES_PACKAGE) / SHIPPED_VEHICLES_FOLDER))
+
+
+def shipped_vehicle_names() -> tuple[str, ...]:
+    """The names `resolve_vehicle` accepts besides paths, e.g. ('sim-tractor-trailer', 'wheel-loader')."""
+    return tuple(sorted(path.stem for path in shipped_vehicles_dir().glob(f"*{VEHICLE_FILE_SUFFIX}")))
+
+
+def resolve_vehicle(reference: str | Path) -> Path:
+    """The vehicle file a reference names: an existing path, else a shipped vehicle's name.
+
+    A name is a bare file name (no folder, not even `./`), with or without `.yaml`: `wheel-loader`
+    and `wheel-loader.yaml` both name the shipped wheel loader, unless a file of that name exists.
+    ConfigError (one line naming the reference and listing the shipped names) for anything else.
+    """
+    path = Path(reference)
+    if path.exists():
+        return path
+    if path.name == str(reference):
+        name = path.name.removesuffix(VEHICLE_FILE_SUFFIX)
+        shipped = shipped_vehicles_dir() / f"{name}{VEHICLE_FILE_SUFFIX}"
+        if shipped.is_file():
+            return shipped
+    names = shipped_vehicle_names()
+    choices = (
+        f"one of {', '.join(names)}" if names else f"a name shipped in {shipped_vehicles_dir()} (none is)"
+    )
+    raise ConfigError(
+        f"{reference}: cannot read vehicle file: no such file and no shipped vehicle of that name "
+        f"(expected a path to a vehicle YAML file or {choices})"
+    )
+
+
+def load_vehicle(reference: str | Path) -> VehicleConfig:
+    """Load and validate a vehicle file, given its path or a shipped name (see `resolve_vehicle`)."""
+    path = resolve_vehicle(reference)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:

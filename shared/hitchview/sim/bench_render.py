@@ -14,10 +14,9 @@ import time
 
 import numpy as np
 
-from hitchview.config.vehicle import load_vehicle
+from hitchview.config.vehicle import SIM_VEHICLE_NAME, load_vehicle
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import WORLD_NAMES
-from hitchview.testing import SIM_VEHICLE
 
 DEFAULT_FRAMES = 30
 DEFAULT_SIZE = (480, 480)
@@ -46,7 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--world", choices=WORLD_NAMES, action="append", help="world to render (repeatable; default: all)"
     )
     parser.add_argument("--size", type=_size, default=DEFAULT_SIZE, help="camera image size WxH")
-    parser.add_argument("--vehicle", default=str(SIM_VEHICLE), help="vehicle YAML")
+    parser.add_argument(
+        "--vehicle", default=SIM_VEHICLE_NAME, help="vehicle file: a path or a shipped vehicle's name"
+    )
     parser.add_argument("--threads", type=int, default=2, help="render threads")
     parser.add_argument("--json", action="store_true", help="last line: one JSON object of figures")
     parser.set_defaults(func=run)
