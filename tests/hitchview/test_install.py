@@ -18,6 +18,7 @@ import sysconfig
 import venv
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -132,28 +133,25 @@ def _in_venv(installed: Installed, path: str) -> bool:
     return Path(path).resolve().is_relative_to(installed.root.resolve())
 
 
+def _show(installed: Installed, reference: str, cwd: Path) -> dict[str, Any]:
+    result = _check(installed.run([str(installed.hitchview), "vehicle", "show", reference, "--json"], cwd))
+    return json.loads(result.stdout)
+
+
 def test_installed_cli_shows_a_shipped_vehicle_by_name_from_any_directory(
     installed: Installed, tmp_path: Path
 ) -> None:
+    # Each CLI start costs seconds: `wheel-loader.yaml` and other spellings are tested in-process.
     expected = json.loads(json.dumps(vehicle_to_json(load_vehicle("wheel-loader"))))
-    for reference in ("wheel-loader", "wheel-loader.yaml"):
-        result = _check(
-            installed.run([str(installed.hitchview), "vehicle", "show", reference, "--json"], tmp_path)
-        )
-        assert json.loads(result.stdout) == expected
+    assert _show(installed, "wheel-loader", tmp_path) == expected
 
 
 def test_installed_cli_shows_a_vehicle_file_by_path(installed: Installed, tmp_path: Path) -> None:
     data = yaml.safe_load(resolve_vehicle("wheel-loader").read_text())
     data["name"] = "site-loader"
-    (tmp_path / "site-loader.yaml").write_text(yaml.safe_dump(data))
-    elsewhere = tmp_path / "elsewhere"
-    elsewhere.mkdir()
-    for reference, cwd in (("site-loader.yaml", tmp_path), (str(tmp_path / "site-loader.yaml"), elsewhere)):
-        result = _check(
-            installed.run([str(installed.hitchview), "vehicle", "show", reference, "--json"], cwd)
-        )
-        assert json.loads(result.stdout)["name"] == "site-loader"
+    (tmp_path / "site").mkdir()
+    (tmp_path / "site" / "site-loader.yaml").write_text(yaml.safe_dump(data))
+    assert _show(installed, "site/site-loader.yaml", tmp_path)["name"] == "site-loader"
 
 
 def test_installed_cli_rejects_an_unknown_vehicle_in_one_line(installed: Installed, tmp_path: Path) -> None:

@@ -1,6 +1,6 @@
 """J1939 identifiers and the IMU orientation decoder (VDS + VDS2 into FLU `ImuSample`s).
 
-The message layouts are documented in `deploy/j1939/imu.dbc` (the source of truth, see
+The message layouts are documented in `imu.dbc` beside this module (the source of truth, see
 `deploy/j1939/README.md`); this module decodes the few signals HitchView needs directly from the
 bytes because that is what lets it check the raw not-available ranges, and tests check it agrees with
 cantools on random frames (`hitchview.can.dbc`).
@@ -196,7 +196,7 @@ class SignalLayout:
         return NOT_AVAILABLE_MIN_2BYTE if self.n_bytes == 2 else NOT_AVAILABLE_MIN_3BYTE
 
 
-# The angle and rate signals of deploy/j1939/imu.dbc, by PGN (status / latency fields are not needed).
+# The angle and rate signals of imu.dbc (package data), by PGN (status / latency fields are not needed).
 SIGNAL_LAYOUTS: dict[int, tuple[SignalLayout, ...]] = {
     PGN_VDS: (
         SignalLayout("CompassBearing", 0, 2, ANGLE_DEG_PER_BIT, BEARING_OFFSET_DEG),
