@@ -62,12 +62,11 @@ from numpy.typing import NDArray
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevFrame, BevRenderer, BevSettings
 from hitchview.bev.seams import Seam
-from hitchview.config.vehicle import VehicleConfig
+from hitchview.config.vehicle import SIM_VEHICLE_NAME, VehicleConfig, load_vehicle
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.sim.motion import VehiclePose, pose_on_terrain, start_state
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev, intersect_object
 from hitchview.sim.worlds import WORLD_NAMES, World, make_world
-from hitchview.testing import load_shipped
 
 FloatArray = NDArray[np.float64]
 
@@ -710,7 +709,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    vehicle = load_shipped("sim")
+    vehicle = load_vehicle(SIM_VEHICLE_NAME)
     started = time.perf_counter()
     worlds: dict[str, dict[str, dict[str, float | None]]] = {}
     for world_name in args.world or WORLD_NAMES:

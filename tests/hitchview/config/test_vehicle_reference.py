@@ -12,7 +12,6 @@ import hitchview.can
 import hitchview.config
 from hitchview import testing
 from hitchview.can.dbc import default_dbc_path
-from hitchview.can.j1939 import ImuSample
 from hitchview.cli import build_parser
 from hitchview.config.vehicle import (
     SIM_VEHICLE_NAME,
@@ -22,6 +21,7 @@ from hitchview.config.vehicle import (
     shipped_vehicle_names,
     shipped_vehicles_dir,
 )
+from hitchview.core.samples import ImuSample
 from hitchview.errors import ConfigError
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import run_command, write_candump
