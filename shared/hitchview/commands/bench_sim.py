@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from hitchview.benchmarks import sim
+from hitchview.config.vehicle import SIM_VEHICLE_NAME
 from hitchview.sim.worlds import WORLD_NAMES
-from hitchview.testing import SIM_VEHICLE
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -26,7 +26,9 @@ def register(benches: argparse._SubParsersAction) -> None:
         "--world", choices=WORLD_NAMES, action="append", help="world to render (repeatable; default: all)"
     )
     parser.add_argument("--size", type=_size, default=sim.DEFAULT_SIZE, help="camera image size WxH")
-    parser.add_argument("--vehicle", default=str(SIM_VEHICLE), help="vehicle YAML")
+    parser.add_argument(
+        "--vehicle", default=SIM_VEHICLE_NAME, help="vehicle file: a path or a shipped vehicle's name"
+    )
     parser.add_argument("--threads", type=int, default=2, help="render threads")
     parser.add_argument("--json", action="store_true", help="last line: one JSON object of figures")
     parser.set_defaults(func=run)
