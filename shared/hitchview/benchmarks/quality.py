@@ -24,7 +24,7 @@ import numpy as np
 
 from hitchview.bev.poses import PLANE_MODES, planes_for_mode
 from hitchview.bev.renderer import BevRenderer, BevSettings
-from hitchview.config.vehicle import VehicleConfig
+from hitchview.config.vehicle import SIM_VEHICLE_NAME, VehicleConfig, load_vehicle
 from hitchview.evaluation.bev_quality import (
     FloatArray,
     Scores,
@@ -42,7 +42,6 @@ from hitchview.evaluation.bev_quality import (
 from hitchview.sim.motion import pose_on_terrain, start_state
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
 from hitchview.sim.worlds import WORLD_NAMES, make_world
-from hitchview.testing import load_shipped
 
 # Which sites of each world the benchmark uses.
 MOMENTS: dict[str, tuple[str, ...]] = {
@@ -140,7 +139,7 @@ def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, d
 
 def main(options: QualityBenchOptions) -> int:
     """Score every world in every plane mode, print a line each (and the JSON line); exit status."""
-    vehicle = load_shipped("sim")
+    vehicle = load_vehicle(SIM_VEHICLE_NAME)
     started = time.perf_counter()
     worlds: dict[str, dict[str, dict[str, float | None]]] = {}
     for world_name in options.worlds or WORLD_NAMES:
