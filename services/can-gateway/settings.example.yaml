@@ -3,8 +3,9 @@
 # HITCHVIEW_INPUT='{kind: interface, interface: socketcan, channel: can0}'.
 # Relative paths are relative to the working directory (the project root; /opt/hitchview in the image).
 
-# The vehicle file: its name for the keys, its IMUs (J1939 source addresses, mountings).
-vehicle: deploy/vehicles/sim-tractor-trailer.yaml
+# The vehicle: a shipped vehicle's name (sim-tractor-trailer, wheel-loader) or the path of a vehicle
+# file. Its name goes into the keys; its IMUs (J1939 source addresses, mountings) are decoded.
+vehicle: sim-tractor-trailer
 # The Zenoh router this service is a client of (multicast scouting is always off).
 router: tcp/127.0.0.1:7447
 # How long to keep trying to reach the router at start, s; null: until stopped (the router may

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 import yaml
 
+from hitchview.config.vehicle import load_vehicle
 from hitchview.service import load_service_list, load_settings
 from hitchview.service.catalog import SERVICE_FILES
 from hitchview.service.runtime import Service
@@ -31,17 +31,16 @@ def test_every_entry_is_a_complete_service_folder() -> None:
         assert (REPO / entry.main).is_file() and (REPO / entry.settings).is_file()
 
 
-def test_every_example_settings_file_loads(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_every_example_settings_file_loads() -> None:
     # The entry point names its service class; the settings file must load with that class's settings.
     from hitchview.can.service import CanGatewayService
 
     classes: dict[str, type[Service]] = {CanGatewayService.name: CanGatewayService}
-    monkeypatch.chdir(REPO)  # the settings' relative paths are relative to the project root
     for entry in load_service_list(SERVICE_LIST):
         assert entry.name in classes, f"add {entry.name}'s service class to this test"
         assert f"import {classes[entry.name].__name__}" in (REPO / entry.main).read_text()
         settings = load_settings(classes[entry.name].settings_class, REPO / entry.settings, {})
-        assert (REPO / settings.vehicle).is_file()
+        assert load_vehicle(settings.vehicle).imus  # a shipped name: found from any directory
 
 
 def test_compose_runs_exactly_the_listed_services() -> None:

@@ -205,8 +205,9 @@ class Service(ABC, Generic[SettingsT]):
 
 
 def load_service_vehicle(settings: ServiceSettings) -> VehicleConfig:
-    """The vehicle of `settings.vehicle` (a file path); ConfigError names the file."""
-    return load_vehicle(Path(settings.vehicle))
+    """The vehicle `settings.vehicle` names (a shipped vehicle's name or a path to a vehicle file);
+    ConfigError names it."""
+    return load_vehicle(settings.vehicle)
 
 
 def connect(settings: ServiceSettings, stop: threading.Event) -> zenoh.Session | None:

@@ -35,7 +35,7 @@ S = TypeVar("S", bound="ServiceSettings")
 class ServiceSettings(BaseModel):
     """The fields every service has; a service's settings class adds its own.
 
-    vehicle: the vehicle file (a path today; `runtime.load_service_vehicle` is where it is read).
+    vehicle: a shipped vehicle's name (e.g. sim-tractor-trailer) or the path of a vehicle file.
     router: the Zenoh router this service is a client of.
     connect_timeout_s: how long to keep trying to reach the router at start; None keeps trying
     until the service is stopped (a router that starts after the service is normal under compose),
