@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16hitchview/v1/bev.proto\x12\x0chitchview.v1\"\xfb\x02\n\x10\x42\x65vFrameMetadata\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x10\n\x08\x66rame_id\x18\x02 \x01(\t\x12\x10\n\x08m_per_px\x18\x03 \x01(\x01\x12\r\n\x05width\x18\x04 \x01(\r\x12\x0e\n\x06height\x18\x05 \x01(\r\x12\x16\n\x0eT_pix_from_bev\x18\x06 \x03(\x01\x12\x12\n\nplane_mode\x18\x07 \x01(\t\x12\x14\n\x0c\x63\x61meras_used\x18\x08 \x03(\t\x12\x17\n\x0f\x63\x61meras_missing\x18\t \x03(\t\x12L\n\x10\x63\x61mera_stamps_ns\x18\n \x03(\x0b\x32\x32.hitchview.v1.BevFrameMetadata.CameraStampsNsEntry\x12\x1c\n\x14orientation_stamp_ns\x18\x0b \x01(\x04\x12\x14\n\x0cimage_format\x18\x0c \x01(\t\x1a\x35\n\x13\x43\x61meraStampsNsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x04:\x02\x38\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16hitchview/v1/bev.proto\x12\x0chitchview.v1\"\xa3\x04\n\x10\x42\x65vFrameMetadata\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x10\n\x08\x66rame_id\x18\x02 \x01(\t\x12\x10\n\x08m_per_px\x18\x03 \x01(\x01\x12\r\n\x05width\x18\x04 \x01(\r\x12\x0e\n\x06height\x18\x05 \x01(\r\x12\x16\n\x0eT_pix_from_bev\x18\x06 \x03(\x01\x12\x12\n\nplane_mode\x18\x07 \x01(\t\x12\x14\n\x0c\x63\x61meras_used\x18\x08 \x03(\t\x12\x17\n\x0f\x63\x61meras_missing\x18\t \x03(\t\x12L\n\x10\x63\x61mera_stamps_ns\x18\n \x03(\x0b\x32\x32.hitchview.v1.BevFrameMetadata.CameraStampsNsEntry\x12\x1c\n\x14orientation_stamp_ns\x18\x0b \x01(\x04\x12\x14\n\x0cimage_format\x18\x0c \x01(\t\x12\x15\n\rcameras_stale\x18\r \x03(\t\x12T\n\x14\x63\x61mera_decode_scales\x18\x0e \x03(\x0b\x32\x36.hitchview.v1.BevFrameMetadata.CameraDecodeScalesEntry\x1a\x35\n\x13\x43\x61meraStampsNsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x04:\x02\x38\x01\x1a\x39\n\x17\x43\x61meraDecodeScalesEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\r:\x02\x38\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,8 +33,12 @@ if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_BEVFRAMEMETADATA_CAMERASTAMPSNSENTRY']._loaded_options = None
   _globals['_BEVFRAMEMETADATA_CAMERASTAMPSNSENTRY']._serialized_options = b'8\001'
+  _globals['_BEVFRAMEMETADATA_CAMERADECODESCALESENTRY']._loaded_options = None
+  _globals['_BEVFRAMEMETADATA_CAMERADECODESCALESENTRY']._serialized_options = b'8\001'
   _globals['_BEVFRAMEMETADATA']._serialized_start=41
-  _globals['_BEVFRAMEMETADATA']._serialized_end=420
-  _globals['_BEVFRAMEMETADATA_CAMERASTAMPSNSENTRY']._serialized_start=367
-  _globals['_BEVFRAMEMETADATA_CAMERASTAMPSNSENTRY']._serialized_end=420
+  _globals['_BEVFRAMEMETADATA']._serialized_end=588
+  _globals['_BEVFRAMEMETADATA_CAMERASTAMPSNSENTRY']._serialized_start=476
+  _globals['_BEVFRAMEMETADATA_CAMERASTAMPSNSENTRY']._serialized_end=529
+  _globals['_BEVFRAMEMETADATA_CAMERADECODESCALESENTRY']._serialized_start=531
+  _globals['_BEVFRAMEMETADATA_CAMERADECODESCALESENTRY']._serialized_end=588
 # @@protoc_insertion_point(module_scope)
