@@ -140,7 +140,8 @@ TF = KeySpec(
     f"{_V}/tf",
     "foxglove.FrameTransforms",
     "50 Hz",
-    "orientation-fusion (bev->tractor->trailer, each fused update); camera agents (body->camera, 1 Hz)",
+    "orientation-fusion (bev->tractor->hitch->trailer, each fused update); "
+    "camera agents (body->`<cam_id>_optical`, 1 Hz)",
 )
 HEALTH = KeySpec(f"{_V}/health/{{service}}", "hitchview.v1.ServiceHealth", "1 Hz", _EVERY_SERVICE)
 LOG = KeySpec(f"{_V}/log/{{service}}", "foxglove.Log", "on event", _EVERY_SERVICE)
