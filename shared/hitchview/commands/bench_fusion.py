@@ -7,7 +7,7 @@ import argparse
 from hitchview.benchmarks import fusion
 
 
-def register(benches: argparse._SubParsersAction) -> None:
+def register(benches: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = benches.add_parser("fusion", help="articulation filter on a simulated figure-8 drive")
     parser.add_argument("--json", action="store_true", help="last line: one JSON object of the figures")
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the drive (default 10)")

@@ -8,7 +8,7 @@ from hitchview.benchmarks import quality
 from hitchview.sim.worlds import WORLD_NAMES
 
 
-def register(benches: argparse._SubParsersAction) -> None:
+def register(benches: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = benches.add_parser("quality", help="BEV (flat/tilted/auto) against the simulator's ground truth")
     parser.add_argument("--json", action="store_true", help="last line: one JSON object of the figures")
     parser.add_argument("--seed", type=int, default=0)

@@ -19,7 +19,7 @@ def _size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def register(benches: argparse._SubParsersAction) -> None:
+def register(benches: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = benches.add_parser("sim", help="live ray-cast camera rendering speed")
     parser.add_argument("--frames", type=int, default=sim.DEFAULT_FRAMES, help="timed frames per world")
     parser.add_argument(

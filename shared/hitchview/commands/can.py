@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 TABLE_HEADER = f"{'t_s':>18}  {'frame':<8} {'roll_deg':>10} {'pitch_deg':>10} {'yaw_deg':>10}"
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("can", help="CAN / J1939 tools")
     tools = parser.add_subparsers(dest="can_command", metavar="TOOL", required=True)
     decode = tools.add_parser(
@@ -71,7 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_gateway(tools)
 
 
-def _register_gateway(tools: argparse._SubParsersAction) -> None:
+def _register_gateway(tools: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
 
     gateway = tools.add_parser(

@@ -41,7 +41,7 @@ DEMO_FPS = 5.0
 SAVE_EVERY_N_FRAMES = 10
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "demo", help="simulate a drive and run it through decoding, fusion and the BEV, scored against truth"
     )

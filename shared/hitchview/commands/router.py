@@ -11,7 +11,7 @@ from hitchview.errors import ConfigError
 from hitchview.transport import DEFAULT_ROUTER_ENDPOINT, router_config, run_router
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("router", help="run the stack's Zenoh router (multicast scouting off)")
     parser.add_argument(
         "--listen",

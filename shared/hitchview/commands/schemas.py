@@ -7,7 +7,7 @@ import argparse
 from hitchview.msgs import build
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "schemas",
         help="regenerate shared/hitchview/msgs/v1 from schemas/ (a source checkout with the dev extra)",

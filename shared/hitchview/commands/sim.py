@@ -24,7 +24,7 @@ def _size(text: str) -> tuple[int, int]:
     return int(match.group(1)), int(match.group(2))
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("sim", help="the simulator: render scenarios")
     commands = parser.add_subparsers(dest="sim_command", metavar="COMMAND", required=True)
     render = commands.add_parser(

@@ -11,7 +11,7 @@ import numpy as np
 from hitchview.config.vehicle import load_vehicle, vehicle_to_json
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("vehicle", help="inspect a vehicle configuration")
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     show = actions.add_parser("show", help="print the vehicle's transforms, cameras, IMUs and BEV grid")
