@@ -18,8 +18,9 @@ names its schema, and `hitchview.transport` subscribers drop samples declaring a
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar, overload
+from typing import TYPE_CHECKING, Any, TypeVar, overload
 
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
@@ -52,6 +53,9 @@ from hitchview.msgs.v1.common_pb2 import Quaternion, Rotation
 from hitchview.msgs.v1.health_pb2 import ServiceHealth
 from hitchview.msgs.v1.imu_pb2 import ImuOrientation
 from hitchview.msgs.v1.orientation_pb2 import FusedOrientation
+
+if TYPE_CHECKING:
+    from google._upb._message import FileDescriptor as UpbFileDescriptor
 
 __all__ = [
     "MCAP_MESSAGE_ENCODING",
@@ -282,7 +286,9 @@ def _check_log(msg: Log, out: list[str]) -> None:
         out.append("name is empty")
 
 
-_CHECKS = {
+# Each check takes the schema class it is keyed by (Callable is contravariant in the message, so
+# no narrower parameter type fits every entry).
+_CHECKS: dict[type[pb_message.Message], Callable[[Any, list[str]], None]] = {
     ImuOrientation: _check_imu,
     CanFrameBatch: _check_can,
     ArticulationEstimate: _check_articulation,
@@ -365,11 +371,11 @@ class McapSchema:
     data: bytes
 
 
-def _file_descriptor_set(file: FileDescriptor) -> FileDescriptorSet:
+def _file_descriptor_set(file: FileDescriptor | UpbFileDescriptor) -> FileDescriptorSet:
     out = FileDescriptorSet()
     seen: set[str] = set()
 
-    def add(fd: FileDescriptor) -> None:
+    def add(fd: FileDescriptor | UpbFileDescriptor) -> None:
         if fd.name in seen:
             return
         seen.add(fd.name)
