@@ -24,7 +24,7 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Callable
-from typing import Literal, Self
+from typing import Literal, Self, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -91,7 +91,7 @@ def _validate_intrinsics(K: ArrayLike, width: int, height: int) -> FloatArray:
     return K_array
 
 
-def _validate_distortion(D: ArrayLike, lengths: tuple[int, ...]) -> FloatArray:
+def _validate_distortion(D: ArrayLike | None, lengths: tuple[int, ...]) -> FloatArray:
     D_array = np.array(D if D is not None else [], dtype=np.float64).ravel()
     if D_array.size not in lengths:
         raise ValueError(f"D: expected {' or '.join(map(str, lengths))} coefficients, got {D_array.size}")
@@ -145,7 +145,7 @@ class _MonotonicInverse:
         w_uniform = np.linspace(0.0, w_samples[-1], SEED_TABLE_SIZE)
         self._x_seed = np.interp(w_uniform, w_samples, x_samples)
         self._x_seed_step = np.diff(self._x_seed, append=self._x_seed[-1])
-        self._index_per_w = (SEED_TABLE_SIZE - 1) / w_samples[-1] if w_samples[-1] > 0.0 else 0.0
+        self._index_per_w: float = (SEED_TABLE_SIZE - 1) / w_samples[-1] if w_samples[-1] > 0.0 else 0.0
         self._tolerance = tolerance
 
     def seed(self, y: FloatArray) -> FloatArray:
@@ -437,7 +437,8 @@ class PinholeCamera(CameraModel):
         y = r[:, None] * np.sin(phi)
         radial, d_radial, denominator = self._radial_factor(x * x + y * y)
         a, b, d = self._jacobian(x, y, radial, d_radial)
-        return np.all((a * d - b * b > 0.0) & (denominator > 0.0), axis=1)
+        # cast: numpy's stubs type np.all(..., axis=...) as Any
+        return cast(BoolArray, np.all((a * d - b * b > 0.0) & (denominator > 0.0), axis=1))
 
     def _distort(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         if not (self._has_radial or self._has_tangential):

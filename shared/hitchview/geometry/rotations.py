@@ -150,7 +150,9 @@ def R_body_from_optical(yaw_deg: float, pitch_down_deg: float, roll_deg: float =
 
 def relative_rotation(R_world_from_tractor: ArrayLike, R_world_from_trailer: ArrayLike) -> Matrix3:
     """Articulation on SO(3): R_tractor_from_trailer = R_world_from_tractor.T @ R_world_from_trailer."""
-    return np.asarray(R_world_from_tractor).T @ np.asarray(R_world_from_trailer)
+    R_a = np.asarray(R_world_from_tractor, dtype=np.float64)
+    R_b = np.asarray(R_world_from_trailer, dtype=np.float64)
+    return R_a.T @ R_b
 
 
 def wrap_deg(angle_deg: float) -> float:
