@@ -344,7 +344,7 @@ class DecodeCounts:
     unpaired: int = 0  # decoded halves (VDS or VDS2) dropped because no partner came within the window
 
     def as_dict(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in self.__slots__}  # type: ignore[attr-defined]
+        return {name: getattr(self, name) for name in self.__slots__}
 
 
 class _PendingPair:
@@ -377,11 +377,11 @@ def frame_stamp_ns(message: can.Message) -> int:
     return stamp_ns_from_timestamp(message.timestamp)
 
 
-def _raw16(data: bytes, start: int) -> int:
+def _raw16(data: bytes | bytearray, start: int) -> int:
     return data[start] | (data[start + 1] << 8)
 
 
-def _raw24(data: bytes, start: int) -> int:
+def _raw24(data: bytes | bytearray, start: int) -> int:
     return data[start] | (data[start + 1] << 8) | (data[start + 2] << 16)
 
 
@@ -462,11 +462,13 @@ class ImuDecoder:
         n = len(data)
         if pgn == PGN_VDS:
             if n < 6:
-                return self._reject_short()
+                self._reject_short()
+                return None
             bearing_raw = _raw16(data, 0)
             pitch_raw = _raw16(data, 4)
             if bearing_raw >= NOT_AVAILABLE_MIN_2BYTE or pitch_raw >= NOT_AVAILABLE_MIN_2BYTE:
-                return self._reject_not_available()
+                self._reject_not_available()
+                return None
             counts.decoded += 1
             if pending.vds_stamp_ns is not None:
                 counts.unpaired += 1
@@ -476,10 +478,12 @@ class ImuDecoder:
             return self._try_pair(source_address, pending)
         if pgn == PGN_VDS2:
             if n < 2:
-                return self._reject_short()
+                self._reject_short()
+                return None
             roll_raw = _raw16(data, 0)
             if roll_raw >= NOT_AVAILABLE_MIN_2BYTE:
-                return self._reject_not_available()
+                self._reject_not_available()
+                return None
             counts.decoded += 1
             if pending.vds2_stamp_ns is not None:
                 counts.unpaired += 1
@@ -488,10 +492,12 @@ class ImuDecoder:
             return self._try_pair(source_address, pending)
         if pgn == PGN_SSI2:
             if n < 6:
-                return self._reject_short()
+                self._reject_short()
+                return None
             pitch_raw, roll_raw = _raw24(data, 0), _raw24(data, 3)
             if pitch_raw >= NOT_AVAILABLE_MIN_3BYTE and roll_raw >= NOT_AVAILABLE_MIN_3BYTE:
-                return self._reject_not_available()
+                self._reject_not_available()
+                return None
             counts.decoded += 1
             self.latest_tilt[source_address] = ExtendedTilt(
                 stamp_ns,
@@ -505,10 +511,12 @@ class ImuDecoder:
             return None
         # PGN_ARI: bytes 1-2 pitch rate (J670 y), 3-4 roll rate (x), 5-6 yaw rate (z).
         if n < 6:
-            return self._reject_short()
+            self._reject_short()
+            return None
         raws = (_raw16(data, 0), _raw16(data, 2), _raw16(data, 4))
         if all(raw >= NOT_AVAILABLE_MIN_2BYTE for raw in raws):
-            return self._reject_not_available()
+            self._reject_not_available()
+            return None
         counts.decoded += 1
         pitch_rate, roll_rate, yaw_rate = (
             None if raw >= NOT_AVAILABLE_MIN_2BYTE else raw * RATE_DEG_S_PER_BIT + RATE_OFFSET_DEG_S
