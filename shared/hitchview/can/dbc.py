@@ -31,7 +31,7 @@ def load_imu_database(path: Path | str | None = None) -> Database:
     dbc_path = Path(path) if path is not None else default_dbc_path()
     try:
         db = cantools.database.load_file(str(dbc_path))
-    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+    except (OSError, cantools.database.errors.UnsupportedDatabaseFormatError) as exc:
         raise ConfigError(f"{dbc_path}: cannot load the J1939 DBC ({exc})") from exc
     if not isinstance(db, Database):
         raise ConfigError(f"{dbc_path}: expected a CAN database")
@@ -44,7 +44,8 @@ class DbcDecoder:
     def __init__(self, db: Database | None = None) -> None:
         self.db = db if db is not None else load_imu_database()
         self._by_pgn: dict[int, Message] = {
-            cantools.j1939.pgn_from_frame_id(message.frame_id): message for message in self.db.messages
+            cantools.j1939.pgn_from_frame_id(message.frame_id): message  # type: ignore[no-untyped-call]  # cantools: unannotated
+            for message in self.db.messages
         }
 
     @property
@@ -53,7 +54,7 @@ class DbcDecoder:
 
     def message_for(self, arbitration_id: int) -> Message | None:
         """The DBC message of this identifier's PGN, or None for another group."""
-        return self._by_pgn.get(cantools.j1939.pgn_from_frame_id(arbitration_id))
+        return self._by_pgn.get(cantools.j1939.pgn_from_frame_id(arbitration_id))  # type: ignore[no-untyped-call]  # cantools: unannotated
 
     def decode(self, arbitration_id: int, data: bytes, scaling: bool = True) -> dict[str, float]:
         """Signals of one frame (J1939 units and signs). DecodeError for an unknown PGN or bad data."""
@@ -61,7 +62,8 @@ class DbcDecoder:
         if message is None:
             raise DecodeError(f"identifier {arbitration_id:#x}: PGN not in the IMU DBC")
         try:
-            values = message.decode(bytes(data), decode_choices=False, scaling=scaling)
+            values = message.decode_simple(bytes(data), decode_choices=False, scaling=scaling)
         except Exception as exc:  # cantools raises several types for short / bad data
             raise DecodeError(f"identifier {arbitration_id:#x}: {exc}") from exc
+        # decode_choices=False: numbers only, never the NamedSignalValue the value type also allows
         return {name: float(value) for name, value in values.items()}  # type: ignore[arg-type]
