@@ -27,7 +27,7 @@ __all__ = ["fused_orientation", "fusion_output", "poses_from_fused_orientation",
 # deg^2 -> rad^2 for every entry of the state covariance (see the module docstring).
 RAD2_PER_DEG2: Final = math.radians(1.0) ** 2
 
-_STATUS_TO_MSG: Final[dict[Status, FusedOrientation.Status.ValueType]] = {
+_STATUS_TO_MSG: Final[dict[Status, FusedOrientation.Status]] = {
     "ok": FusedOrientation.STATUS_OK,
     "degraded": FusedOrientation.STATUS_DEGRADED,
     "stale": FusedOrientation.STATUS_STALE,

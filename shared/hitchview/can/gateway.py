@@ -211,7 +211,9 @@ class CanGateway(Closeable):
         """Wait up to `timeout_s` s until every IMU key (and the frames key, when published) has a
         subscriber; whether they all do. For replays that must not lose their first samples."""
         deadline = time.monotonic() + timeout_s
-        publishers = list(self._imu_publishers.values())
+        publishers: list[Publisher[ImuOrientation] | Publisher[CanFrameBatch]] = list(
+            self._imu_publishers.values()
+        )
         if self.publish_frames:
             publishers.append(self._frames_publisher)
         return all(p.wait_for_subscribers(max(0.0, deadline - time.monotonic())) for p in publishers)
@@ -304,7 +306,12 @@ class CanGateway(Closeable):
 
     def close(self) -> None:
         """Undeclare the publishers (idempotent; closing the session does it as well)."""
-        for publisher in (*self._imu_publishers.values(), self._frames_publisher, self._health_publisher):
+        publishers: tuple[Closeable, ...] = (
+            *self._imu_publishers.values(),
+            self._frames_publisher,
+            self._health_publisher,
+        )
+        for publisher in publishers:
             publisher.close()
 
     # --- internals ------------------------------------------------------------------------------------

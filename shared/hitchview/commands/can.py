@@ -134,7 +134,7 @@ def parse_imu_arguments(values: Sequence[str]) -> dict[int, ImuMount]:
             raise ConfigError(f"--imu {value!r}: source address {address:#x} given twice")
         if any(mount.body == body for mount in imus.values()):
             raise ConfigError(f"--imu {value!r}: body {body!r} given twice")
-        imus[address] = ImuMount(body)  # type: ignore[arg-type]
+        imus[address] = ImuMount(body)
     return imus
 
 
