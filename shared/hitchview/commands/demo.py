@@ -13,6 +13,7 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import TypedDict
 
 import cv2
 import numpy as np
@@ -23,7 +24,7 @@ from hitchview.can.j1939 import ImuDecoder, imu_mounts
 from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import ConfigError
 from hitchview.evaluation.bev_quality import mark_pixels, score
-from hitchview.fusion.filter import ArticulationFilter
+from hitchview.fusion.filter import ArticulationFilter, Status
 from hitchview.geometry.rotations import angle_between, rpy_deg_from_matrix
 from hitchview.sim.motion import MANOEUVRES
 from hitchview.sim.recording import write_mcap
@@ -53,6 +54,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.set_defaults(func=run)
 
 
+class _FrameRow(TypedDict):
+    """One scored frame, as frames.json holds it."""
+
+    t_s: float
+    articulation_true_deg: float
+    articulation_fused_deg: float
+    articulation_error_deg: float
+    bev_mae: float
+    bev_coverage: float
+    mark_median_err_cm: float
+    status: Status
+
+
 class _Pipeline:
     """CAN frames -> IMU samples -> articulation filter -> BEV, one camera frame at a time."""
 
@@ -66,7 +80,7 @@ class _Pipeline:
         self.decoder = ImuDecoder(imu_mounts(vehicle))
         self.filter = ArticulationFilter()
         self.renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted"))
-        self.rows: list[dict[str, float]] = []
+        self.rows: list[_FrameRow] = []
 
     def on_frame(self, frame: SimFrame) -> None:
         # Everything the CAN bus delivered up to the camera frame's capture time.
