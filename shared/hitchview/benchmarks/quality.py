@@ -19,10 +19,11 @@ import json
 import math
 import time
 from dataclasses import dataclass
+from typing import Final, TypedDict
 
 import numpy as np
 
-from hitchview.bev.poses import PLANE_MODES, planes_for_mode
+from hitchview.bev.poses import PLANE_MODES, PlaneMode, planes_for_mode
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.evaluation.bev_quality import (
@@ -62,6 +63,21 @@ class QualityBenchOptions:
     json: bool = False
 
 
+class ModeFigures(TypedDict):
+    """One world's figures in one plane mode (None: no finite median)."""
+
+    mae: float
+    psnr: float
+    ssim: float
+    coverage: float
+    position_err_cm: float | None
+    position_err_cm_found: float | None
+    position_err_cm_common: float | None
+    marks: int
+    marks_found: float
+    marks_common: float
+
+
 def _median(values: FloatArray) -> float | None:
     """The median rounded to 0.1 mm; None (JSON null) for no values or an infinite median."""
     if not values.size:
@@ -74,13 +90,13 @@ def _cm(value: float | None) -> str:
     return "   n/a" if value is None else f"{value:6.2f}"
 
 
-def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, dict[str, float | None]]:
+def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, ModeFigures]:
     world = make_world(world_name, seed)
     raycaster = VehicleRaycaster(world, vehicle)
     renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
     auto_threshold_rad = math.radians(renderer.settings.auto_tilt_threshold_deg)
     T_pix_from_world = vehicle.bev.T_pix_from_world
-    per_mode: dict[str, list[Scores]] = {mode: [] for mode in PLANE_MODES}
+    per_mode: dict[PlaneMode, list[Scores]] = {mode: [] for mode in PLANE_MODES}
     for site in MOMENTS[world_name]:
         pose = pose_on_terrain(world, vehicle, start_state(vehicle, world.sites[site]))
         images = raycaster.render(pose)
@@ -117,7 +133,7 @@ def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, d
     # Per mode, every moment's candidates in the same order: found in all modes is element-wise.
     errors = {mode: np.concatenate([s.mark_errors_cm for s in scores]) for mode, scores in per_mode.items()}
     common = np.logical_and.reduce([np.isfinite(e) for e in errors.values()])
-    out: dict[str, dict[str, float | None]] = {}
+    out: dict[str, ModeFigures] = {}
     for mode, scores in per_mode.items():
         found = np.isfinite(errors[mode])
         count = int(errors[mode].size)
@@ -142,7 +158,7 @@ def main(options: QualityBenchOptions) -> int:
     """Score every world in every plane mode, print a line each (and the JSON line); exit status."""
     vehicle = load_shipped("sim")
     started = time.perf_counter()
-    worlds: dict[str, dict[str, dict[str, float | None]]] = {}
+    worlds: dict[str, dict[str, ModeFigures]] = {}
     for world_name in options.worlds or WORLD_NAMES:
         worlds[world_name] = run_world(world_name, vehicle, options.seed)
         for mode, figures in worlds[world_name].items():
@@ -157,7 +173,7 @@ def main(options: QualityBenchOptions) -> int:
             )
     print(f"elapsed {time.perf_counter() - started:.1f} s")
     if options.json:
-        keys = (
+        keys: Final = (
             "mae",
             "psnr",
             "ssim",

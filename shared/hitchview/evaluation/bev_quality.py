@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TypeVar, cast
 
 import cv2
 import numpy as np
@@ -50,12 +51,14 @@ from hitchview.bev.poses import BodyPoses, GroundPlane, PlaneMode
 from hitchview.bev.renderer import BAND_LABEL, BevFrame, BevRenderer
 from hitchview.bev.seams import Seam
 from hitchview.config.vehicle import VehicleConfig
+from hitchview.core.vocabulary import BodyName
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.sim.motion import VehiclePose
 from hitchview.sim.raycast import intersect_object
 from hitchview.sim.worlds import World
 
 FloatArray = NDArray[np.float64]
+_ScalarT = TypeVar("_ScalarT", bound=np.generic)
 
 # Predicted search: the window around the predicted landing point (m). The marks repeat every 1.5 m
 # and a corner's patch differs from its square's other corners (0.35 m away), so within this window
@@ -138,7 +141,7 @@ class ViewCamera:
     """A camera as the bench sees it: where it is (T_bev_from_camera, 4x4), its body, its lens."""
 
     T_bev_from_camera: FloatArray
-    body: str
+    body: BodyName
     model: CameraModel
 
 
@@ -150,14 +153,19 @@ def ssim_map(a: NDArray[np.float32], b: NDArray[np.float32]) -> NDArray[np.float
     """Per-pixel SSIM of two grey images (Gaussian window)."""
 
     def blur(x: NDArray[np.float32]) -> NDArray[np.float32]:
-        return cv2.GaussianBlur(x, (0, 0), SSIM_SIGMA_PX)
+        # cast: OpenCV's stubs return MatLike (no dtype); the blur keeps float32
+        return cast(NDArray[np.float32], cv2.GaussianBlur(x, (0, 0), SSIM_SIGMA_PX))
 
     mu_a, mu_b = blur(a), blur(b)
     var_a = blur(a * a) - mu_a * mu_a
     var_b = blur(b * b) - mu_b * mu_b
     cov = blur(a * b) - mu_a * mu_b
-    return ((2 * mu_a * mu_b + SSIM_C1) * (2 * cov + SSIM_C2)) / (
-        (mu_a * mu_a + mu_b * mu_b + SSIM_C1) * (var_a + var_b + SSIM_C2)
+    # cast: numpy's stubs promote float32 with Python scalars to float64; at run time (NEP 50) the
+    # scalars are weak and the map stays float32
+    return cast(
+        NDArray[np.float32],
+        ((2 * mu_a * mu_b + SSIM_C1) * (2 * cov + SSIM_C2))
+        / ((mu_a * mu_a + mu_b * mu_b + SSIM_C1) * (var_a + var_b + SSIM_C2)),
     )
 
 
@@ -171,7 +179,7 @@ def terrain_height_in_bev(world: World, pose: VehiclePose) -> Callable[[FloatArr
     def height(x_m: FloatArray, y_m: FloatArray) -> FloatArray:
         x_world = T_world_from_bev[0, 0] * x_m + T_world_from_bev[0, 1] * y_m + T_world_from_bev[0, 3]
         y_world = T_world_from_bev[1, 0] * x_m + T_world_from_bev[1, 1] * y_m + T_world_from_bev[1, 3]
-        return np.asarray(world.height_m(x_world, y_world), np.float64) - T_world_from_bev[2, 3]
+        return np.asarray(world.height_m(x_world, y_world), np.float64) - float(T_world_from_bev[2, 3])
 
     return height
 
@@ -247,7 +255,7 @@ def unoccluded(
     fractions = np.linspace(0.0, 1.0, OCCLUSION_SAMPLES)[None, :] * stop[:, None]
     samples = centre_in_bev + fractions[..., None] * offset[:, None, :]
     ground_z = height(samples[..., 0], samples[..., 1])
-    clear = (samples[..., 2] > ground_z - OCCLUSION_TOLERANCE_M).all(axis=1)
+    clear: NDArray[np.bool_] = (samples[..., 2] > ground_z - OCCLUSION_TOLERANCE_M).all(axis=1)
     # Objects live in the world frame.
     T_world_from_bev = pose.T_world_from_bev
     centre_in_world = T_world_from_bev[:3, :3] @ centre_in_bev + T_world_from_bev[:3, 3]
@@ -290,7 +298,7 @@ def predict_marks(
     points_in_bev: FloatArray,
     cameras: Sequence[ViewCamera],
     sees: NDArray[np.bool_],
-    planes: Mapping[str, GroundPlane],
+    planes: Mapping[BodyName, GroundPlane],
     labels: NDArray[np.uint8],
     seams: Sequence[Seam],
     T_pix_from_world: FloatArray,
@@ -303,7 +311,8 @@ def predict_marks(
     index, BAND_LABEL in blend zones, whose two cameras come from `seams`); height_in_bev: the
     terrain's z_bev at bev (x, y), to take the Jacobian's offsets along the terrain.
     """
-    T_world_from_pix = np.linalg.inv(T_pix_from_world)
+    # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
+    T_world_from_pix = cast(FloatArray, np.linalg.inv(T_pix_from_world))
     marks_px = bev_px(T_pix_from_world, points_in_bev[:, :2])
     # The mark and four neighbours a JACOBIAN_STEP_M away along the BEV pixel axes, on the terrain:
     # (M, 5, 3), order centre, +column, -column, +row, -row.
@@ -366,7 +375,7 @@ def mark_errors_cm(
         if predictions is None:
             error_px = matcher.blind_error_px(*(int(v) for v in np.rint(marks_px[m])))
         else:
-            error_px = matcher.predicted_error_px(marks_px[m], predictions[m])
+            error_px = matcher.predicted_error_px(marks_px[m], predictions[int(m)])
         errors.append(error_px * m_per_px * 100.0)
     return np.array(errors, dtype=np.float64)
 
@@ -399,15 +408,22 @@ class _MarkMatcher:
         covered = valid > 0
         self.ground = ground
         self.ground_share = ground.astype(np.float32)
-        self.fine_rendered = fill(cv2.GaussianBlur(_grey(rendered), (0, 0), MATCH_BLUR_PX), covered)
+        # cast: OpenCV's stubs return MatLike (no dtype); the blurs keep float32
+        self.fine_rendered = fill(
+            cast(NDArray[np.float32], cv2.GaussianBlur(_grey(rendered), (0, 0), MATCH_BLUR_PX)), covered
+        )
         self.fine_truth = cv2.GaussianBlur(truth_grey, (0, 0), MATCH_BLUR_PX)
         self.predicted_search_half = round(PREDICTED_SEARCH_HALF_M / m_per_px)
 
         def coarse(image: NDArray[np.float32]) -> NDArray[np.float32]:
             # Blur first: the coarse grid samples the texture without aliasing it.
             blurred = cv2.GaussianBlur(image, (0, 0), 0.5 * COARSE_STEP_PX)
-            return cv2.resize(
-                blurred, None, fx=1 / COARSE_STEP_PX, fy=1 / COARSE_STEP_PX, interpolation=cv2.INTER_AREA
+            # cast: OpenCV's stubs return MatLike (no dtype); INTER_AREA keeps float32
+            return cast(
+                NDArray[np.float32],
+                cv2.resize(
+                    blurred, None, fx=1 / COARSE_STEP_PX, fy=1 / COARSE_STEP_PX, interpolation=cv2.INTER_AREA
+                ),
             )
 
         def coarse_all(usable: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -472,7 +488,8 @@ class _MarkMatcher:
         else:
             usable = (ground > 1.0 - 1e-6).astype(np.float32)
             scores = cv2.matchTemplate(window, template, cv2.TM_CCOEFF_NORMED, mask=usable)
-        scores = np.nan_to_num(scores, nan=-1.0, posinf=-1.0, neginf=-1.0)
+        # cast: OpenCV's stubs return MatLike (no dtype); matchTemplate's scores are float32
+        scores = cast(NDArray[np.float32], np.nan_to_num(scores, nan=-1.0, posinf=-1.0, neginf=-1.0))
         _, best, _, (bx, by) = cv2.minMaxLoc(scores)
         on_edge = bx in (0, scores.shape[1] - 1) or by in (0, scores.shape[0] - 1)
         if best < PREDICTED_MIN_SCORE or on_edge:
@@ -531,7 +548,11 @@ class _MarkMatcher:
         template = _patch(self.fine_truth, col, row, t)
         if r0 < 0 or c0 < 0 or r1 > h or c1 > w or template is None:
             return None
-        scores = cv2.matchTemplate(self.fine_rendered[r0:r1, c0:c1], template, cv2.TM_CCOEFF_NORMED)
+        # cast: OpenCV's stubs return MatLike (no dtype); matchTemplate's scores are float32
+        scores = cast(
+            NDArray[np.float32],
+            cv2.matchTemplate(self.fine_rendered[r0:r1, c0:c1], template, cv2.TM_CCOEFF_NORMED),
+        )
         _, best, _, (bx, by) = cv2.minMaxLoc(scores)
         if best < MATCH_MIN_SCORE:
             return None
@@ -541,7 +562,7 @@ class _MarkMatcher:
         return c0 + t + dx, r0 + t + dy
 
 
-def _patch(image: NDArray, col: int, row: int, half: int) -> NDArray | None:
+def _patch(image: NDArray[_ScalarT], col: int, row: int, half: int) -> NDArray[_ScalarT] | None:
     """The (2 half + 1)^2 patch centred on (col, row); None where it would leave the image."""
     h, w = image.shape
     if col - half < 0 or row - half < 0 or col + half >= w or row + half >= h:
