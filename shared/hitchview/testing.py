@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can
 import cv2
@@ -134,7 +134,10 @@ def raycast_plane_image(
             image += sample
             marker_samples += np.bincount(index[inside], minlength=count)
     grey = np.clip(image / supersample**2 + 0.5, 0, 255).astype(np.uint8)
-    return RaycastImage(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), marker_samples // supersample**2)
+    # cast: OpenCV's stubs return MatLike (no dtype); GRAY2BGR of uint8 is uint8
+    return RaycastImage(
+        cast(NDArray[np.uint8], cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)), marker_samples // supersample**2
+    )
 
 
 def _marker_at(
@@ -169,7 +172,7 @@ def find_marker_centroids(
         pad = 2
         x0, y0 = max(x - pad, 0), max(y - pad, 0)
         x1, y1 = min(x + w + pad, grey.shape[1]), min(y + h + pad, grey.shape[0])
-        wk = weights[y0:y1, x0:x1] * (cv2.dilate((labels[y0:y1, x0:x1] == k).astype(np.uint8), None) > 0)
+        wk = weights[y0:y1, x0:x1] * (cv2.dilate((labels[y0:y1, x0:x1] == k).astype(np.uint8), None) > 0)  # type: ignore[call-overload]  # cv2 takes kernel=None (3x3), its stubs do not
         total = wk.sum()
         if total <= 0:
             continue
