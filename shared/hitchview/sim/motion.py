@@ -135,12 +135,15 @@ def _footprint_xy(fp: FootprintConfig, origin_xy: FloatArray, heading_rad: float
     v = np.linspace(fp.y_min_m, fp.y_max_m, FOOTPRINT_SAMPLES)
     lx, ly = (a.ravel() for a in np.meshgrid(u, v))
     c, s = math.cos(heading_rad), math.sin(heading_rad)
-    return np.c_[origin_xy[0] + c * lx - s * ly, origin_xy[1] + s * lx + c * ly]
+    # numpy's stubs type np.c_[...] as Any
+    xy: FloatArray = np.c_[origin_xy[0] + c * lx - s * ly, origin_xy[1] + s * lx + c * ly]
+    return xy
 
 
 def _normal_of(slope_xy: FloatArray) -> FloatArray:
     n = np.array([-slope_xy[0], -slope_xy[1], 1.0])
-    return n / np.linalg.norm(n)
+    unit: FloatArray = n / np.linalg.norm(n)  # numpy types this division Any
+    return unit
 
 
 def pose_on_terrain(world: World, vehicle: VehicleConfig, state: PlanarState) -> VehiclePose:
@@ -226,7 +229,7 @@ def start_state(vehicle: VehicleConfig, site: Site) -> PlanarState:
 def trajectory(vehicle: VehicleConfig, manoeuvre: str, start: PlanarState, duration_s: float) -> Trajectory:
     """Integrate a manoeuvre from `start` for duration_s (kinematics: module docstring)."""
     n = max(2, math.ceil(duration_s / INTEGRATION_DT_S) + 1)
-    t = np.arange(n) * INTEGRATION_DT_S
+    t = np.arange(n, dtype=np.float64) * INTEGRATION_DT_S
     x, y, psi, gamma = (np.empty(n) for _ in range(4))
     x[0], y[0], psi[0], gamma[0] = start.x_m, start.y_m, start.heading_rad, start.articulation_rad
     hitch_x, hitch_y = vehicle.hitch.position_in_tractor_m[:2]
