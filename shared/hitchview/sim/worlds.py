@@ -25,6 +25,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, TypeVar, cast
 
 import cv2
 import numpy as np
@@ -35,6 +36,8 @@ from hitchview.seed import SEED_ORIENTATIONS_DEG
 
 FloatArray = NDArray[np.float64]
 HeightFn = Callable[[FloatArray, FloatArray], FloatArray]
+_PixelT = TypeVar("_PixelT", bound=np.integer[Any] | np.floating[Any])  # what cv2.remap takes
+_FloatT = TypeVar("_FloatT", np.float32, np.float64)
 
 WORLD_NAMES: tuple[str, ...] = ("parking", "tilted_road", "hill", "crest")
 
@@ -132,7 +135,9 @@ class World:
         ray march needs only h, and a one-channel remap does a third of the three-channel one's work."""
         return np.ascontiguousarray(self.height_grid[..., 0])
 
-    def raster_coords(self, x: NDArray, y: NDArray, m_per_px: float) -> tuple[NDArray, NDArray]:
+    def raster_coords(
+        self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]], m_per_px: float
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Float32 (column, row) of world (x, y) in a raster of `m_per_px` covering the world."""
         scale = 1.0 / m_per_px
         offset = self.half_extent_m * scale - 0.5
@@ -141,26 +146,34 @@ class World:
             (np.asarray(y, np.float32) * np.float32(scale) + np.float32(offset)),
         )
 
-    def sample_height(self, x: NDArray, y: NDArray) -> NDArray[np.float32]:
+    def sample_height(
+        self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]]
+    ) -> NDArray[np.float32]:
         """(..., 3) float32 bilinear (h, dh/dx, dh/dy) of the height raster at world (x, y)."""
         col, row = self.raster_coords(x, y, HEIGHT_RASTER_M)
         return remap_points(self.height_grid, col, row, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
 
-    def sample_texture(self, x: NDArray, y: NDArray, level: int = 0) -> NDArray[np.uint8]:
+    def sample_texture(
+        self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]], level: int = 0
+    ) -> NDArray[np.uint8]:
         """(..., 3) BGR bilinear texture colour at world (x, y) (mip `level`)."""
         col, row = self.raster_coords(x, y, self.texel_m * 2**level)
         return remap_points(self.texture_mips[level], col, row, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
 
-    def is_object_footprint(self, x: NDArray, y: NDArray) -> NDArray[np.bool_]:
+    def is_object_footprint(
+        self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]]
+    ) -> NDArray[np.bool_]:
         """(...) bool: an object stands on the ground at world (x, y)."""
         col, row = self.raster_coords(x, y, self.texel_m)
         return remap_points(self.object_mask, col, row, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT) > 0
 
-    def normal(self, x: NDArray, y: NDArray) -> NDArray[np.float32]:
+    def normal(self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]]) -> NDArray[np.float32]:
         """(..., 3) unit upward terrain normals at world (x, y), from the height raster."""
         hg = self.sample_height(x, y)
         n = np.stack([-hg[..., 1], -hg[..., 2], np.ones_like(hg[..., 0])], axis=-1)
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        # numpy's stubs type norm(axis=...) and so this division as Any
+        unit: NDArray[np.float32] = n / np.linalg.norm(n, axis=-1, keepdims=True)
+        return unit
 
 
 # cv2.remap wants maps with fewer than 2**15 rows and columns: point lists are laid out in rows.
@@ -173,33 +186,42 @@ def remap_layout(n: int) -> tuple[int, int]:
     return -(-n // cols), cols
 
 
-def remap_points(src: NDArray, col: NDArray, row: NDArray, interpolation: int, border: int) -> NDArray:
+def remap_points(
+    src: NDArray[_PixelT],
+    col: NDArray[np.float32],
+    row: NDArray[np.float32],
+    interpolation: int,
+    border: int,
+) -> NDArray[_PixelT]:
     """cv2.remap of `src` at float32 (col, row) points of any shape: (..., channels) or (...)."""
     shape = np.shape(col)
     n = int(np.prod(shape))
     if n == 0:
         return np.zeros((*shape, *src.shape[2:]), src.dtype)
     if len(shape) == 2 and shape[0] < 2**15 and shape[1] < 2**15:
-        out = cv2.remap(src, col, row, interpolation, borderMode=border)
+        # cast: OpenCV's stubs return MatLike (no dtype); remap keeps src's dtype
+        out = cast(NDArray[_PixelT], cv2.remap(src, col, row, interpolation, borderMode=border))
         return out.reshape(*shape, *src.shape[2:])
     rows, cols = remap_layout(n)
     pad = rows * cols - n
     map_x = np.concatenate([np.ravel(col), np.zeros(pad, np.float32)]).reshape(rows, cols)
     map_y = np.concatenate([np.ravel(row), np.zeros(pad, np.float32)]).reshape(rows, cols)
-    out = cv2.remap(src, map_x, map_y, interpolation, borderMode=border)
+    out = cast(NDArray[_PixelT], cv2.remap(src, map_x, map_y, interpolation, borderMode=border))  # as above
     return out.reshape(rows * cols, *src.shape[2:])[:n].reshape(*shape, *src.shape[2:])
 
 
 # --- terrain -------------------------------------------------------------------------------------
 
 
-def _smoothstep(u: FloatArray) -> FloatArray:
+def _smoothstep(u: NDArray[_FloatT]) -> NDArray[_FloatT]:
     u = np.clip(u, 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
 
 
 def _plane_height(normal: FloatArray, point: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
-    return point[2] - (normal[0] * (x - point[0]) + normal[1] * (y - point[1])) / normal[2]
+    # numpy's stubs type the array's scalars, and so this expression, as Any
+    height: FloatArray = point[2] - (normal[0] * (x - point[0]) + normal[1] * (y - point[1])) / normal[2]
+    return height
 
 
 def site_height_fn(
@@ -292,7 +314,8 @@ def _value_noise(rng: np.random.Generator, n_px: int, cell_px: float) -> NDArray
         return (rng.random((n_px, n_px), dtype=np.float32) * 2.0 - 1.0).astype(np.float32)
     cells = max(2, math.ceil(n_px / cell_px) + 1)
     grid = rng.random((cells, cells), dtype=np.float32) * 2.0 - 1.0
-    return cv2.resize(grid, (n_px, n_px), interpolation=cv2.INTER_CUBIC)
+    # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
+    return cast(NDArray[np.float32], cv2.resize(grid, (n_px, n_px), interpolation=cv2.INTER_CUBIC))
 
 
 def _octaves(
@@ -346,7 +369,9 @@ def rect_corners(center: tuple[float, float], size: tuple[float, float], yaw_rad
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     hx, hy = 0.5 * size[0], 0.5 * size[1]
     local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-    return local @ np.array([[c, s], [-s, c]]) + np.asarray(center)
+    # numpy's stubs type np.asarray of a tuple, and so the sum, as Any
+    corners: FloatArray = local @ np.array([[c, s], [-s, c]]) + np.asarray(center)
+    return corners
 
 
 # Survey marks: painted squares of this side (m) on a grid around each site (the position error's
@@ -463,7 +488,9 @@ def _ground_mix(rng: np.random.Generator, n: int, texel: float) -> NDArray[np.fl
     grass = _coloured((55.0, 118.0, 78.0), _octaves(rng, n, texel, _GRASS_LAYERS))
     gravel = _coloured((120.0, 128.0, 136.0), _octaves(rng, n, texel, _GRAVEL_LAYERS))
     mix = _smoothstep(0.5 + 1.5 * _value_noise(rng, n, 6.0 / texel))[..., None]
-    return (grass * (1.0 - mix) + gravel * mix).astype(np.float32)
+    # numpy's overloads resolve this mix to Any
+    mixed: NDArray[np.float32] = (grass * (1.0 - mix) + gravel * mix).astype(np.float32)
+    return mixed
 
 
 def _tilted_road(rng: np.random.Generator, n: int, half: float, texel: float) -> _Draft:
@@ -582,7 +609,8 @@ def _shade(height_grid: NDArray[np.float32], n_texels: int) -> NDArray[np.float3
     sun = (SUN_DIRECTION / np.linalg.norm(SUN_DIRECTION)).astype(np.float32)
     lambert = np.clip(normal @ sun, 0.0, None)
     shade = (AMBIENT + (1.0 - AMBIENT) * lambert / sun[2]).astype(np.float32)
-    return cv2.resize(shade, (n_texels, n_texels), interpolation=cv2.INTER_LINEAR)
+    # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
+    return cast(NDArray[np.float32], cv2.resize(shade, (n_texels, n_texels), interpolation=cv2.INTER_LINEAR))
 
 
 def _rasterise_objects(objects: list[WorldObject], n: int, half: float, texel: float) -> NDArray[np.uint8]:
