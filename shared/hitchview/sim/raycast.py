@@ -29,7 +29,7 @@ import math
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar, cast, overload
 
 import cv2
 import numpy as np
@@ -171,14 +171,16 @@ def _interpolation(grid_px: NDArray[np.int64], size_px: int) -> tuple[NDArray[np
     return cell, fraction.astype(np.float32)
 
 
-def depth_weight(rays_in_camera: NDArray) -> NDArray:
+def depth_weight(rays_in_camera: NDArray[np.floating[Any]]) -> NDArray[np.floating[Any]]:
     """(N,) what turns a distance along each ray (N, 3) into depth along the optical axis.
 
     Inverse depth is linear in pinhole pixel coordinates for any plane, so interpolating it between
     grid pixels gives the exact hit distance on planar ground; clamped for fisheye rays near or beyond
     90 degrees, where the interpolation is only a guess.
     """
-    return np.maximum(rays_in_camera[:, 2], MIN_DEPTH_WEIGHT)
+    # numpy's stubs type the column, and so the maximum, as Any
+    weight: NDArray[np.floating[Any]] = np.maximum(rays_in_camera[:, 2], MIN_DEPTH_WEIGHT)
+    return weight
 
 
 @dataclass(frozen=True)
@@ -274,7 +276,7 @@ class _RaySet:
     dz: F32
 
     @classmethod
-    def of(cls, world: World, origin_in_world: NDArray, d: tuple[F32, F32, F32]) -> _RaySet:
+    def of(cls, world: World, origin_in_world: NDArray[np.floating[Any]], d: tuple[F32, F32, F32]) -> _RaySet:
         """Rays from origin_in_world (3,) or (N, 3) along unit world directions (dx, dy, dz), each (N,)."""
         scale = np.float32(1.0 / HEIGHT_RASTER_M)
         offset = np.float32(world.half_extent_m / HEIGHT_RASTER_M - 0.5)
@@ -291,13 +293,19 @@ class _RaySet:
     def __len__(self) -> int:
         return len(self.dz)
 
-    def take(self, index: NDArray) -> _RaySet:
+    def take(self, index: NDArray[np.integer[Any]] | NDArray[np.bool_]) -> _RaySet:
         """The rays at index (an (M,) index or (N,) bool array)."""
 
+        @overload
+        def pick(v: F32) -> F32: ...
+        @overload
+        def pick(v: F32 | np.float32) -> F32 | np.float32: ...
         def pick(v: F32 | np.float32) -> F32 | np.float32:
-            return v[index] if np.ndim(v) else v
+            return v[index] if isinstance(v, np.ndarray) and v.ndim else v
 
-        return _RaySet(*(pick(v) for v in (self.col0, self.row0, self.z0, self.dcol, self.drow, self.dz)))
+        return _RaySet(
+            pick(self.col0), pick(self.row0), pick(self.z0), pick(self.dcol), pick(self.drow), pick(self.dz)
+        )
 
     def sample(self, world: World, t: F32) -> F32:
         """(N, 3) float32 bilinear (h, dh/dx, dh/dy) of the height raster at the rays' points at t (N,)."""
@@ -328,12 +336,16 @@ class _RaySet:
         map_col[:n] += self.col0
         np.multiply(t, self.drow, out=map_row[:n])
         map_row[:n] += self.row0
-        return cv2.remap(
-            src,
-            map_col.reshape(rows, cols),
-            map_row.reshape(rows, cols),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
+        # cast: OpenCV's stubs return MatLike (no dtype); remap keeps src's float32
+        return cast(
+            F32,
+            cv2.remap(
+                src,
+                map_col.reshape(rows, cols),
+                map_row.reshape(rows, cols),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            ),
         )
 
     def residual(self, world: World, t: F32) -> tuple[F32, F32]:
@@ -343,7 +355,10 @@ class _RaySet:
 
     def slope(self, hg: F32) -> F32:
         """(N,) d/dt of the height above the terrain, from the raster's gradient in hg (N, 3)."""
-        return self.dz - (hg[:, 1] * self.dcol + hg[:, 2] * self.drow) * np.float32(HEIGHT_RASTER_M)
+        # cast: numpy's stubs widen this float32 arithmetic; every operand is float32 at run time
+        return cast(
+            F32, self.dz - (hg[:, 1] * self.dcol + hg[:, 2] * self.drow) * np.float32(HEIGHT_RASTER_M)
+        )
 
 
 def _newton(world: World, rays: _RaySet, t: F32, out: F32, index: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -487,7 +502,7 @@ def _coarse_cells(coarse: CoarseGrid, t_coarse: F32) -> tuple[NDArray[np.uint8],
     """
     rows, cols = coarse.shape
     hit = np.isfinite(t_coarse)
-    q = np.zeros(len(t_coarse), np.float32)
+    q: F32 = np.zeros(len(t_coarse), np.float32)  # (G,), then (rows, cols)
     q[hit] = coarse.depth_weight[hit] / t_coarse[hit]
     q = q.reshape(rows, cols)
     hit = hit.reshape(rows, cols)
@@ -513,11 +528,11 @@ def _coarse_cells(coarse: CoarseGrid, t_coarse: F32) -> tuple[NDArray[np.uint8],
     flag = np.zeros((rows - 1, cols - 1), bool)
     t_min = np.full((rows - 1, cols - 1), np.float32(MAX_RANGE_M))
     t_grid = np.minimum(t_coarse.reshape(rows, cols), np.float32(MAX_RANGE_M))
-    for index in corners:
-        any_hit |= hit[index]
-        all_hit &= hit[index]
-        flag |= sample_flag[index]
-        np.minimum(t_min, t_grid[index], out=t_min)
+    for corner in corners:
+        any_hit |= hit[corner]
+        all_hit &= hit[corner]
+        flag |= sample_flag[corner]
+        np.minimum(t_min, t_grid[corner], out=t_min)
     # Terrain next to sky within range: an occlusion edge. Cells whose corners all see sky or ground
     # beyond the range see neither (smooth terrain: nothing pokes up between four grid rays).
     beyond = t_min >= MAX_RANGE_M
@@ -553,7 +568,7 @@ class _TerrainPass:
 
 
 def _terrain_newton(
-    world: World, rays: CameraRays, d: tuple[F32, F32, F32], origin: NDArray, t_coarse: F32
+    world: World, rays: CameraRays, d: tuple[F32, F32, F32], origin: NDArray[np.floating[Any]], t_coarse: F32
 ) -> tuple[F32, NDArray[np.int64], _RaySet, F32]:
     """Terrain hits of the camera's rays (unit world directions d, each (N,), from origin (3,))
     where Newton finds them and the rays to march (`_TerrainPass` out, march, march_rays, t_start);
@@ -589,7 +604,7 @@ def _terrain_hits(
     world: World,
     rays: CameraRays,
     d: tuple[F32, F32, F32],
-    origin: NDArray,
+    origin: NDArray[np.floating[Any]],
     t_coarse: F32,
     highest_ground_m: float,
 ) -> F32:
@@ -665,7 +680,9 @@ def object_normals(obj: WorldObject, points: F32) -> F32:
         normal = np.stack([px, py, -k2 * pz], axis=1)
         normal[points[:, 2] <= obj.base_z_m + 1e-3] = (0.0, 0.0, -1.0)
     norm = np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-    return (normal / norm).astype(np.float32)
+    # numpy's stubs type norm(axis=...) and so this quotient as Any
+    unit: F32 = (normal / norm).astype(np.float32)
+    return unit
 
 
 def _intersect_box(box: Box, origin: NDArray[np.float64], d: F32) -> F32:
@@ -734,22 +751,31 @@ def _intersect_cone(cone: Cone, origin: NDArray[np.float64], d: F32) -> F32:
     return np.where(base_ok, t_base, t).astype(np.float32)
 
 
-def _rotate(vectors: F32, R: NDArray) -> F32:
+def _rotate(vectors: F32, R: NDArray[np.floating[Any]]) -> F32:
     """(N, 3) float32 rows of vectors (N, 3) rotated by R (3, 3), by cv2: no BLAS (CoarseGrid.interpolate)."""
     n = len(vectors)
-    return cv2.transform(vectors.reshape(n, 1, 3), np.asarray(R, np.float32)).reshape(n, 3)
+    # cast: OpenCV's stubs return MatLike (no dtype); transform keeps float32
+    return cast(F32, cv2.transform(vectors.reshape(n, 1, 3), np.asarray(R, np.float32)).reshape(n, 3))
 
 
 def _remap_sky_border(src: NDArray[np.uint8], col: F32, row: F32) -> NDArray[np.uint8]:
     """cv2.remap of src (h, w, 3) at float32 (col, row) maps (2-D, under 2**15 each); sky outside."""
-    return cv2.remap(src, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=SKY_BGR)
+    # cast: OpenCV's stubs return MatLike (no dtype); remap keeps src's uint8
+    return cast(
+        NDArray[np.uint8],
+        cv2.remap(src, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=SKY_BGR),
+    )
 
 
 def _lambert(bgr: tuple[int, int, int], normals: F32) -> NDArray[np.uint8]:
     sun = (SUN_DIRECTION / np.linalg.norm(SUN_DIRECTION)).astype(np.float32)
     cos_sun = normals[:, 0] * sun[0] + normals[:, 1] * sun[1] + normals[:, 2] * sun[2]
     shade = AMBIENT + (1.0 - AMBIENT) * np.clip(cos_sun, 0.0, None)
-    return np.clip(shade[:, None] * np.array(bgr, np.float32) + 0.5, 0, 255).astype(np.uint8)
+    # numpy's overloads resolve this product to Any
+    lit: NDArray[np.uint8] = np.clip(shade[:, None] * np.array(bgr, np.float32) + 0.5, 0, 255).astype(
+        np.uint8
+    )
+    return lit
 
 
 # --- cameras -------------------------------------------------------------------------------------
@@ -874,6 +900,8 @@ class CameraRaycaster:
         # Laid out as the image: one cv2.remap call.
         rays = self.rays
         height, width = rays.model.height, rays.model.width
+        map_col: F32
+        map_row: F32
         if rays.pixel_index is None:
             map_col, map_row = col.reshape(height, width), row.reshape(height, width)
         else:
