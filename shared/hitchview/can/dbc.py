@@ -44,7 +44,7 @@ class DbcDecoder:
     def __init__(self, db: Database | None = None) -> None:
         self.db = db if db is not None else load_imu_database()
         self._by_pgn: dict[int, Message] = {
-            cantools.j1939.pgn_from_frame_id(message.frame_id): message  # type: ignore[no-untyped-call]  # cantools: unannotated
+            cantools.j1939.pgn_from_frame_id(message.frame_id): message  # type: ignore[no-untyped-call, unused-ignore]  # cantools: unannotated (strict-only check)
             for message in self.db.messages
         }
 
@@ -54,7 +54,7 @@ class DbcDecoder:
 
     def message_for(self, arbitration_id: int) -> Message | None:
         """The DBC message of this identifier's PGN, or None for another group."""
-        return self._by_pgn.get(cantools.j1939.pgn_from_frame_id(arbitration_id))  # type: ignore[no-untyped-call]  # cantools: unannotated
+        return self._by_pgn.get(cantools.j1939.pgn_from_frame_id(arbitration_id))  # type: ignore[no-untyped-call, unused-ignore]  # cantools: unannotated (strict-only check)
 
     def decode(self, arbitration_id: int, data: bytes, scaling: bool = True) -> dict[str, float]:
         """Signals of one frame (J1939 units and signs). DecodeError for an unknown PGN or bad data."""

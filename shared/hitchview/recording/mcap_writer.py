@@ -108,7 +108,7 @@ class McapWriter:
         """Write the last chunk, the summary and the indexes (idempotent)."""
         if not self._finished:
             self._finished = True
-            self._writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish() is unannotated
+            self._writer.finish()  # type: ignore[no-untyped-call, unused-ignore]  # mcap: finish() unannotated (strict-only check)
 
     def __enter__(self) -> McapWriter:
         return self

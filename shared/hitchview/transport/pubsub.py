@@ -134,7 +134,7 @@ class Publisher(_Declared, Generic[M]):
         self.published += 1
 
     def _undeclare(self) -> None:
-        self._publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub: undeclare() unannotated
+        self._publisher.undeclare()  # type: ignore[no-untyped-call, unused-ignore]  # zenoh stub: unannotated (strict-only check)
 
     def has_subscribers(self) -> bool:
         """Whether zenoh currently knows of a subscriber matching this key."""
@@ -265,7 +265,7 @@ class _TypedSubscriber(_Declared, Generic[M]):
                 _log.exception("%s: error #%d handling a sample", self.key, n)
 
     def _undeclare(self) -> None:
-        self._subscriber.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub: undeclare() unannotated
+        self._subscriber.undeclare()  # type: ignore[no-untyped-call, unused-ignore]  # zenoh stub: unannotated (strict-only check)
 
     def _deliver(self, received: Received[M]) -> None:
         raise NotImplementedError

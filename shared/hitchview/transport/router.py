@@ -37,7 +37,7 @@ def open_router(config: ZenohConfig) -> Iterator[zenoh.Session]:
     try:
         yield session
     finally:
-        session.close()  # type: ignore[no-untyped-call]  # zenoh's stub leaves Session.close() unannotated
+        session.close()  # type: ignore[no-untyped-call, unused-ignore]  # zenoh stub: close() unannotated (strict-only check)
 
 
 def run_router(
