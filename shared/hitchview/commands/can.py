@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 TABLE_HEADER = f"{'t_s':>18}  {'frame':<8} {'roll_deg':>10} {'pitch_deg':>10} {'yaw_deg':>10}"
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("can", help="CAN / J1939 tools")
     tools = parser.add_subparsers(dest="can_command", metavar="TOOL", required=True)
     decode = tools.add_parser(
@@ -69,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_gateway(tools)
 
 
-def _register_gateway(tools: argparse._SubParsersAction) -> None:
+def _register_gateway(tools: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
 
     gateway = tools.add_parser(
@@ -134,7 +134,7 @@ def parse_imu_arguments(values: Sequence[str]) -> dict[int, ImuMount]:
             raise ConfigError(f"--imu {value!r}: source address {address:#x} given twice")
         if any(mount.body == body for mount in imus.values()):
             raise ConfigError(f"--imu {value!r}: body {body!r} given twice")
-        imus[address] = ImuMount(body)  # type: ignore[arg-type]
+        imus[address] = ImuMount(body)
     return imus
 
 
