@@ -22,6 +22,8 @@ lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
+	# Each service's entry point on its own: they are scripts, all named main.py.
+	for main in services/*/main.py; do $(VENV)/bin/mypy "$$main" || exit 1; done
 
 schemas: setup
 	$(VENV)/bin/hitchview schemas
