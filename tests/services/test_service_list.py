@@ -33,7 +33,7 @@ def test_every_entry_is_a_complete_service_folder() -> None:
 
 def test_every_example_settings_file_loads() -> None:
     # The entry point names its service class; the settings file must load with that class's settings.
-    from hitchview.can.service import CanGatewayService
+    from hitchview.nodes.can_gateway.service import CanGatewayService
 
     classes: dict[str, type[Service]] = {CanGatewayService.name: CanGatewayService}
     for entry in load_service_list(SERVICE_LIST):

@@ -8,7 +8,7 @@ and mounting rotations) come from the vehicle file.
 
 `hitchview can gateway --vehicle CONFIG (--interface NAME --channel CH | --log FILE [--realtime] |
 --zenoh-bus BUS) [--connect ENDPOINT] [--max-seconds S]` runs the can-gateway service
-(`hitchview.can.service`, the same as `services/can-gateway/main.py`) on settings built from its
+(`hitchview.nodes.can_gateway.service`, the same as `services/can-gateway/main.py`) on settings built from its
 options, as a client of the stack's router, multicast scouting off; unlike the service, it fails at
 once when the router is not up.
 """
@@ -33,7 +33,7 @@ from hitchview.core.vocabulary import BODIES, J1939_MAX_SOURCE_ADDRESS, NS_PER_S
 from hitchview.errors import ConfigError
 
 if TYPE_CHECKING:
-    from hitchview.can.service import CanGatewaySettings
+    from hitchview.nodes.can_gateway.service import CanGatewaySettings
 
 TABLE_HEADER = f"{'t_s':>18}  {'frame':<8} {'roll_deg':>10} {'pitch_deg':>10} {'yaw_deg':>10}"
 
@@ -224,7 +224,7 @@ def _check_gateway_arguments(args: argparse.Namespace) -> None:
 
 def gateway_settings(args: argparse.Namespace) -> CanGatewaySettings:
     """The can-gateway service's settings for `hitchview can gateway`'s options."""
-    from hitchview.can.service import CanGatewaySettings
+    from hitchview.nodes.can_gateway.service import CanGatewaySettings
     from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
 
     _check_gateway_arguments(args)
@@ -252,7 +252,7 @@ def gateway_settings(args: argparse.Namespace) -> CanGatewaySettings:
 
 def run_gateway(args: argparse.Namespace) -> int:
     # Imported here: `hitchview can decode` needs neither zenoh nor the service runtime.
-    from hitchview.can.service import CanGatewayService
+    from hitchview.nodes.can_gateway.service import CanGatewayService
     from hitchview.service import ServiceContext, serve, stop_on_signals
 
     settings = gateway_settings(args)

@@ -14,7 +14,6 @@ import pytest
 import zenoh
 
 from hitchview.adapters.can import batch_from_messages
-from hitchview.can.gateway import SERVICE_NAME, CanGateway, ZenohBus
 from hitchview.can.inputs import bus_messages, open_bus
 from hitchview.can.j1939 import (
     ANGLE_DEG_PER_BIT,
@@ -28,6 +27,7 @@ from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError, HitchviewError
 from hitchview.geometry.rotations import wrap_deg
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
+from hitchview.nodes.can_gateway.gateway import SERVICE_NAME, CanGateway, ZenohBus
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE, run_command, write_candump
 from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session

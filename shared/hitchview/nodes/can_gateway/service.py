@@ -24,12 +24,12 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hitchview.can.gateway import SERVICE_NAME, CanGateway, ZenohBus
 from hitchview.can.inputs import bus_messages, log_messages, open_bus
 from hitchview.can.j1939 import imu_mounts
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.vocabulary import DEFAULT_CAN_BUS
 from hitchview.errors import CanInputError, ConfigError
+from hitchview.nodes.can_gateway.gateway import SERVICE_NAME, CanGateway, ZenohBus
 from hitchview.service import HealthStatus, Service, ServiceContext, ServiceSettings
 
 __all__ = [
@@ -112,7 +112,7 @@ class CanGatewaySettings(ServiceSettings):
 
 
 class CanGatewayService(Service[CanGatewaySettings]):
-    """Decodes the vehicle's J1939 IMUs from one input and publishes them (`hitchview.can.gateway`)."""
+    """Decodes the vehicle's J1939 IMUs from one input and publishes them (`.gateway.CanGateway`)."""
 
     name = SERVICE_NAME
     settings_class = CanGatewaySettings

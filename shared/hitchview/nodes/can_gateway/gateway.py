@@ -14,8 +14,8 @@ Outputs, all under `hitchview/<vehicle>/`:
   that came from Zenoh are never published again (no echo between gateways);
 - `health/can-gateway`: the service runtime's `ServiceHealth` (`hitchview.service.Health`) with the
   gateway's counters and status (STARTING before the first frame, DEGRADED after `INPUT_STALE_S`
-  without one). Run as a service (`hitchview.can.service`), the runtime owns it; a gateway built on
-  a bare session makes its own, reporting while `run` runs and a last STOPPING report after.
+  without one). Run as a service (`hitchview.nodes.can_gateway.service`), the runtime owns it; a
+  gateway built on a bare session makes its own, reporting while `run` runs and a last STOPPING report after.
 
 `batch_from_messages` / `messages_from_batch` convert between python-can and the schema, exactly
 (identifier, flags, data, integer ns stamps; received frames are `StampedMessage`s). Bad input is
