@@ -8,8 +8,6 @@ COPY build/wheelhouse /tmp/wheelhouse
 RUN python3 -m venv /opt/hitchview \
     && /opt/hitchview/bin/pip install --no-index --find-links /tmp/wheelhouse hitchview \
     && rm -rf /tmp/wheelhouse
-# Vehicle files and the DBC, for the services to load by path.
-COPY deploy /opt/hitchview/deploy
 # The services' entry points, READMEs and settings (services/services.yaml lists them).
 COPY services /opt/hitchview/services
 

@@ -22,7 +22,8 @@ if ! docker image inspect "$BASE_IMAGE" >/dev/null 2>&1; then
 fi
 
 echo "build-images: wheelhouse in $BUILD/wheelhouse"
-rm -rf "$BUILD/wheelhouse"
+# setuptools builds in build/lib: a stale copy there would slip files long deleted into the wheel.
+rm -rf "$BUILD/wheelhouse" "$BUILD/lib"
 "$ROOT/.venv/bin/python" -m pip wheel --quiet --wheel-dir "$BUILD/wheelhouse" "$ROOT"
 
 echo "build-images: $IMAGE"
