@@ -212,7 +212,7 @@ def score_markers(
     least `min_marker_pixels` pixels (blend-zone pixels have no single owner and are skipped then).
     """
     xy1 = np.c_[scene.markers_xy, np.ones(len(scene.markers_xy))]
-    expected_px = (frame.T_pix_from_world @ xy1.T).T[:, :2]
+    expected_px = (frame.T_pix_from_bev @ xy1.T).T[:, :2]
     height, width = frame.valid.shape
     rows = np.clip(np.rint(expected_px[:, 1]).astype(int), 0, height - 1)
     cols = np.clip(np.rint(expected_px[:, 0]).astype(int), 0, width - 1)

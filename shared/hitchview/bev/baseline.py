@@ -21,7 +21,7 @@ def homography_bev_from_image(
     K: NDArray[np.float64],
     T_bev_from_camera: NDArray[np.float64],
     plane: GroundPlane,
-    T_pix_from_world: NDArray[np.float64],
+    T_pix_from_bev: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """H_img^bev = T_world^pix H_plane^world H_img^plane (eq. 3.42) for an undistorted image with K.
 
@@ -37,7 +37,7 @@ def homography_bev_from_image(
     # eq. 3.41: plane coordinates to level bev (x, y), dropping the height.
     o = plane.origin_in_bev
     H_world_from_plane = np.array([[e1[0], e2[0], o[0]], [e1[1], e2[1], o[1]], [0.0, 0.0, 1.0]])
-    return T_pix_from_world @ H_world_from_plane @ np.linalg.inv(H_img_from_plane)
+    return T_pix_from_bev @ H_world_from_plane @ np.linalg.inv(H_img_from_plane)
 
 
 class SeedBevRenderer:
@@ -84,7 +84,7 @@ class SeedBevRenderer:
                 cam.K_matrix,
                 poses.T_bev_from(cam.body) @ cam.T_body_from_camera,
                 planes[cam.body],
-                self.vehicle.bev.T_pix_from_world,
+                self.vehicle.bev.T_pix_from_bev,
             )
             warped = cv2.warpPerspective(undistorted, H, self.size, flags=cv2.INTER_LINEAR)
             mask_src = ones.setdefault(image.shape[:2], np.full(image.shape[:2], 255, np.uint8))

@@ -252,19 +252,19 @@ def table_validity(
 
 
 def bev_xy_of_pixels(
-    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray
+    T_bev_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """bev-frame x, y (metres) of BEV pixel coordinates (broadcastable arrays of columns and rows)."""
-    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
-    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
+    x = T_bev_from_pix[0, 0] * cols + T_bev_from_pix[0, 1] * rows + T_bev_from_pix[0, 2]
+    y = T_bev_from_pix[1, 0] * cols + T_bev_from_pix[1, 1] * rows + T_bev_from_pix[1, 2]
     return x, y
 
 
 def points_on_plane(
-    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
+    T_bev_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
 ) -> NDArray[np.float64]:
     """(..., 3) bev-frame points on `plane` straight below/above BEV pixel coordinates (cols, rows)."""
-    x, y = bev_xy_of_pixels(T_world_from_pix, cols, rows)
+    x, y = bev_xy_of_pixels(T_bev_from_pix, cols, rows)
     return np.stack([x, y, plane.height_at(x, y)], axis=-1)
 
 
@@ -287,7 +287,7 @@ def compute_lut(
     camera: CameraModel,
     T_bev_from_camera: NDArray[np.float64],
     plane: GroundPlane,
-    T_pix_from_world: NDArray[np.float64],
+    T_pix_from_bev: NDArray[np.float64],
     roi: Roi,
     step_px: int,
     tolerance_px: float = DEFAULT_LUT_TOLERANCE_PX,
@@ -310,11 +310,11 @@ def compute_lut(
             roi, np.full((h, w, 2), -1.0, np.float32), np.full((h, w), np.pi, np.float32), 0.0, size
         )
     T_camera_from_bev = invert(T_bev_from_camera)
-    T_world_from_pix = np.linalg.inv(T_pix_from_world)
+    T_bev_from_pix = np.linalg.inv(T_pix_from_bev)
 
     def exact(cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
         """Exact table values at full-grid BEV pixel coordinates (broadcastable arrays)."""
-        points = transform_points(T_camera_from_bev, points_on_plane(T_world_from_pix, cols, rows, plane))
+        points = transform_points(T_camera_from_bev, points_on_plane(T_bev_from_pix, cols, rows, plane))
         return project_clamped(camera, points)
 
     if step_px == 1:
@@ -396,10 +396,10 @@ class PlaneTable:
         self,
         T_bev_from_body: NDArray[np.float64],
         own_plane: GroundPlane,
-        T_world_from_pix: NDArray[np.float64],
+        T_bev_from_pix: NDArray[np.float64],
     ) -> NDArray[np.float64]:
         """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), with the body at T_bev_from_body."""
-        return self.affine_from_body(body_from_bev_pixels(T_bev_from_body, own_plane, T_world_from_pix))
+        return self.affine_from_body(body_from_bev_pixels(T_bev_from_body, own_plane, T_bev_from_pix))
 
     def affine_from_body(self, A_body_from_bev_px: NDArray[np.float64]) -> NDArray[np.float64]:
         """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), from body_from_bev_pixels."""
@@ -472,7 +472,7 @@ class PlaneTable:
 
 
 def body_from_bev_pixels(
-    T_bev_from_body: NDArray[np.float64], own_plane: GroundPlane, T_world_from_pix: NDArray[np.float64]
+    T_bev_from_body: NDArray[np.float64], own_plane: GroundPlane, T_bev_from_pix: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """(2, 3): body (x, y) metres of the point on the body's own plane below BEV pixel (c, r, 1).
 
@@ -481,7 +481,7 @@ def body_from_bev_pixels(
     cameras' plane tables (PlaneTable.affine_from_body).
     """
     cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-    points_in_bev = points_on_plane(T_world_from_pix, cols, rows, own_plane)
+    points_in_bev = points_on_plane(T_bev_from_pix, cols, rows, own_plane)
     xy = transform_points(invert(T_bev_from_body), points_in_bev)[:, :2]
     return np.column_stack([xy[1] - xy[0], xy[2] - xy[0], xy[0]])
 
@@ -506,7 +506,7 @@ def compute_plane_table(
         camera,
         T_body_from_camera,
         own_plane,
-        search.T_pix_from_world,
+        search.T_pix_from_bev,
         Roi(0, 0, search.width, search.height),
         1,
     )
@@ -522,13 +522,13 @@ def compute_plane_table(
         camera,
         T_body_from_camera,
         own_plane,
-        table.T_pix_from_world,
+        table.T_pix_from_bev,
         Roi(0, 0, table.width, table.height),
         step_px,
         tolerance_px,
     )
     map_px = np.where(lut.valid()[..., None] > 0, lut.map_px, np.float32(SENTINEL_PX)).astype(np.float32)
-    return PlaneTable(map_px, table.T_pix_from_world, (camera.width, camera.height))
+    return PlaneTable(map_px, table.T_pix_from_bev, (camera.width, camera.height))
 
 
 def _grid(forward_m: tuple[float, float], left_m: tuple[float, float], m_per_px: float) -> BevGridConfig:

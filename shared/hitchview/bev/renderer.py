@@ -147,7 +147,7 @@ class BevFrame:
     missing: tuple[str, ...]
     gains: dict[str, NDArray[np.float64]]
     planes: dict[str, GroundPlane]
-    T_pix_from_world: NDArray[np.float64]
+    T_pix_from_bev: NDArray[np.float64]
     seams: list[Seam] = field(default_factory=list)
 
 
@@ -231,8 +231,8 @@ class BevRenderer(Closeable):
         self.vehicle = vehicle
         self.settings = settings or BevSettings()
         self.grid = vehicle.bev
-        self.T_pix_from_world = vehicle.bev.T_pix_from_world
-        self.T_world_from_pix = np.linalg.inv(self.T_pix_from_world)
+        self.T_pix_from_bev = vehicle.bev.T_pix_from_bev
+        self.T_bev_from_pix = np.linalg.inv(self.T_pix_from_bev)
         self._cameras = [
             _CameraState(
                 cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
@@ -265,7 +265,7 @@ class BevRenderer(Closeable):
         return [poses.T_bev_from(s.config.body) @ s.config.T_body_from_camera for s in self._cameras]
 
     def _to_px(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
-        return xy @ self.T_pix_from_world[:2, :2].T + self.T_pix_from_world[:2, 2]
+        return xy @ self.T_pix_from_bev[:2, :2].T + self.T_pix_from_bev[:2, 2]
 
     def _plane_table(self, index: int) -> PlaneTable:
         """The camera's fixed table on its own body's plane, computed on first use."""
@@ -321,7 +321,7 @@ class BevRenderer(Closeable):
                 state.model,
                 T_bev_from_camera,
                 plane,
-                self.T_pix_from_world,
+                self.T_pix_from_bev,
                 roi,
                 self.settings.lut_step_px,
                 self.settings.lut_tolerance_px,
@@ -420,7 +420,7 @@ class BevRenderer(Closeable):
         ]
         # The left camera's weight: the signed distance from the seam over the zone's width, 0.5 on
         # the seam, affine in the pixel's (col, row).
-        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
+        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_bev_from_pix
         ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
         return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
@@ -514,7 +514,7 @@ class BevRenderer(Closeable):
         ]
         # Each body on its own plane: BEV pixels to body (x, y), shared by its cameras' tables.
         body_plane_px = {
-            body: body_from_bev_pixels(poses.T_bev_from(body), plane, self.T_world_from_pix)
+            body: body_from_bev_pixels(poses.T_bev_from(body), plane, self.T_bev_from_pix)
             for body, plane in planes.items()
             if plane.body == body
         }
@@ -562,7 +562,7 @@ class BevRenderer(Closeable):
             missing=tuple(missing),
             gains={self.camera_ids[i]: gains[i].copy() for i in range(n_cams)},
             planes=dict(planes),
-            T_pix_from_world=self.T_pix_from_world,
+            T_pix_from_bev=self.T_pix_from_bev,
             seams=seams,
         )
 

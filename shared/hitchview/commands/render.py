@@ -18,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "render",
         help="render one BEV image from camera images and IMU orientations",
-        description="Writes BEV.png and, beside it, BEV.json with the grid's frame and T_pix_from_world.",
+        description="Writes BEV.png and, beside it, BEV.json with the grid's frame and T_pix_from_bev.",
     )
     parser.add_argument("config", help="vehicle YAML file")
     parser.add_argument(
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         "m_per_px": vehicle.bev.m_per_px,
         "width": vehicle.bev.width,
         "height": vehicle.bev.height,
-        "T_pix_from_world": frame.T_pix_from_world.tolist(),
+        "T_pix_from_bev": frame.T_pix_from_bev.tolist(),
         "plane": args.plane,
         "cameras": sorted(frames),
         "missing": list(frame.missing),

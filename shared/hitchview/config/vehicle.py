@@ -193,7 +193,7 @@ class BevGridConfig(_Model):
         return math.ceil((self.forward_m[1] - self.forward_m[0]) / self.m_per_px - 1e-9)
 
     @property
-    def T_pix_from_world(self) -> NDArray[np.float64]:
+    def T_pix_from_bev(self) -> NDArray[np.float64]:
         """3x3: bev-frame (x, y, 1) in metres to (column, row, 1) in pixels.
 
         Pixel (c, r) is centred on integer coordinates (OpenCV's convention), so the grid's edges
@@ -207,6 +207,11 @@ class BevGridConfig(_Model):
                 [0.0, 0.0, 1.0],
             ]
         )
+
+    @property
+    def T_pix_from_world(self) -> NDArray[np.float64]:
+        """Old name of T_pix_from_bev, kept until hitchview.sim (not renamed with the rest) moves over."""
+        return self.T_pix_from_bev
 
 
 class VehicleConfig(_Model):
@@ -318,6 +323,6 @@ def vehicle_to_json(vehicle: VehicleConfig) -> dict[str, Any]:
             "m_per_px": vehicle.bev.m_per_px,
             "width": vehicle.bev.width,
             "height": vehicle.bev.height,
-            "T_pix_from_world": vehicle.bev.T_pix_from_world.tolist(),
+            "T_pix_from_bev": vehicle.bev.T_pix_from_bev.tolist(),
         },
     }

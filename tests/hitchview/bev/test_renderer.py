@@ -101,7 +101,7 @@ def test_lookup_table_equals_seed_homography_chain_for_pinhole(cam_id: str) -> N
         model,
         T_bev_from_camera,
         planes[cam.body],
-        grid.T_pix_from_world,
+        grid.T_pix_from_bev,
         Roi(0, 0, grid.width, grid.height),
         step_px=BevSettings().lut_step_px,
         tolerance_px=0.05,
@@ -110,7 +110,7 @@ def test_lookup_table_equals_seed_homography_chain_for_pinhole(cam_id: str) -> N
         cam.K_matrix,
         T_bev_from_camera,
         planes[cam.body],
-        grid.T_pix_from_world,
+        grid.T_pix_from_bev,
     )
     rows, cols = np.nonzero(lut.valid())
     assert rows.size > 50_000
@@ -128,13 +128,13 @@ def test_no_inverted_projection_behind_the_camera() -> None:
     grid = vehicle.bev
     plane = planes_for_mode(poses, "flat", 0.0)["tractor"]
     lut = compute_lut(
-        model, cam.T_body_from_camera, plane, grid.T_pix_from_world, Roi(0, 0, grid.width, grid.height), 8
+        model, cam.T_body_from_camera, plane, grid.T_pix_from_bev, Roi(0, 0, grid.width, grid.height), 8
     )
     valid = lut.valid() > 0
-    T_world_from_pix = np.linalg.inv(grid.T_pix_from_world)
+    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_bev)
     rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
-    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
-    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
+    x = T_bev_from_pix[0, 0] * cols + T_bev_from_pix[0, 1] * rows + T_bev_from_pix[0, 2]
+    y = T_bev_from_pix[1, 0] * cols + T_bev_from_pix[1, 1] * rows + T_bev_from_pix[1, 2]
     points = np.stack([x, y, np.zeros_like(x)], axis=-1)
     R, t = cam.T_body_from_camera[:3, :3], cam.T_body_from_camera[:3, 3]
     z_in_camera = (points - t) @ R[:, 2]
@@ -142,8 +142,8 @@ def test_no_inverted_projection_behind_the_camera() -> None:
     assert behind.sum() > 100_000 and valid.sum() > 100_000
     assert not (valid & behind).any()
     # The seed's chain maps some of those pixels anyway (a homography cannot tell front from back).
-    H = homography_bev_from_image(cam.K_matrix, cam.T_body_from_camera, plane, grid.T_pix_from_world)
-    behind_px = grid.T_pix_from_world @ [cam.position_m[0] - 3.0, 0.0, 1.0]
+    H = homography_bev_from_image(cam.K_matrix, cam.T_body_from_camera, plane, grid.T_pix_from_bev)
+    behind_px = grid.T_pix_from_bev @ [cam.position_m[0] - 3.0, 0.0, 1.0]
     image_h = np.linalg.inv(H) @ behind_px
     u, v = image_h[:2] / image_h[2]
     assert 0 <= u < cam.width and 0 <= v < cam.height  # mirrored into the image
@@ -322,11 +322,11 @@ def test_plane_table_path_equals_exact_tables() -> None:
         image = cv2.cvtColor(np.clip(pattern, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
         T_bev_from_camera = poses.T_bev_from(cam.body) @ cam.T_body_from_camera
         model = renderer._cameras[index].model
-        exact = compute_lut(model, T_bev_from_camera, planes[cam.body], grid.T_pix_from_world, full, 1)
+        exact = compute_lut(model, T_bev_from_camera, planes[cam.body], grid.T_pix_from_bev, full, 1)
         expected = cv2.remap(image, exact.map_px, None, cv2.INTER_LINEAR)
         table = renderer._plane_table(index)
         A = table.affine_from_bev_pixels(
-            poses.T_bev_from(cam.body), planes[cam.body], renderer.T_world_from_pix
+            poses.T_bev_from(cam.body), planes[cam.body], renderer.T_bev_from_pix
         )
         maps = table.strip_maps(A, full, strips, renderer.settings.map_step_px)
         out = np.empty((grid.height, grid.width, 3), np.uint8)
@@ -397,7 +397,7 @@ def test_blend_zones_beside_a_missing_camera_show_the_other_camera_in_full() -> 
             continue
         other = seam.right_index if seam.left_index == 0 else seam.left_index
         poly = band_polygon(seam, settings.blend_width_m)
-        poly_px = poly @ frame.T_pix_from_world[:2, :2].T + frame.T_pix_from_world[:2, 2]
+        poly_px = poly @ frame.T_pix_from_bev[:2, :2].T + frame.T_pix_from_bev[:2, 2]
         zone = np.zeros(frame.valid.shape, np.uint8)
         cv2.fillConvexPoly(zone, np.round(poly_px).astype(np.int32), 255)
         inside = (cv2.erode(zone, np.ones((5, 5), np.uint8)) > 0) & (frame.valid > 0)
@@ -430,7 +430,7 @@ def test_seed_baseline_renders_the_same_scene() -> None:
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(int)
 
     def sample(xy: np.ndarray) -> np.ndarray:
-        px = (vehicle.bev.T_pix_from_world @ np.c_[xy, np.ones(len(xy))].T)[:2]
+        px = (vehicle.bev.T_pix_from_bev @ np.c_[xy, np.ones(len(xy))].T)[:2]
         return grey[np.rint(px[1]).astype(int), np.rint(px[0]).astype(int)]
 
     between = sample(near + 0.5 * scene.spacing_m)
@@ -463,7 +463,7 @@ def test_render_cli_writes_png_and_grid_json(tmp_path: Path) -> None:
     meta = json.loads(out.with_suffix(".json").read_text())
     grid = info["vehicle"].bev
     assert meta["frame"] == "bev" and meta["width"] == grid.width and meta["m_per_px"] == grid.m_per_px
-    np.testing.assert_allclose(meta["T_pix_from_world"], grid.T_pix_from_world)
+    np.testing.assert_allclose(meta["T_pix_from_bev"], grid.T_pix_from_bev)
     assert cv2.imread(str(out)).shape == (grid.height, grid.width, 3)
     bad = subprocess.run(
         [*args[:5], "--image", "cam9=x.png", *args[-12:]], capture_output=True, text=True, check=False

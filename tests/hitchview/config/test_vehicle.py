@@ -85,7 +85,7 @@ def test_sim_pinhole_has_150_degree_horizontal_fov() -> None:
 def test_bev_grid_maps_forward_up_and_right_right() -> None:
     bev = load_vehicle(LOADER).bev
     assert (bev.width, bev.height) == (1000, 1000)
-    T = bev.T_pix_from_world
+    T = bev.T_pix_from_bev
     forward = T @ [1.0, 0.0, 1.0] - T @ [0.0, 0.0, 1.0]
     right = T @ [0.0, -1.0, 1.0] - T @ [0.0, 0.0, 1.0]
     assert forward[1] < 0 and forward[0] == 0  # forward is image up

@@ -68,7 +68,7 @@ def test_a_shifted_bev_is_measured_as_its_shift_even_where_the_prediction_says_o
 
 def test_a_bev_on_a_wrong_plane_is_measured_with_the_displacement_it_has() -> None:
     truth, mask, marks = _parking_truth()
-    about_px = bench_quality.bev_px(SIM.bev.T_pix_from_world, np.array(ABOUT_M))
+    about_px = bench_quality.bev_px(SIM.bev.T_pix_from_bev, np.array(ABOUT_M))
     A = A_RENDERED_FROM_TRUE
     # rendered(q) = truth(about + A^-1 (q - about)): the mark at X is shown at about + A (X - about).
     A_inv = np.linalg.inv(A)
@@ -131,7 +131,7 @@ def test_landing_on_a_plane_below_a_raised_mark_pushes_it_away_from_the_camera()
     assert np.isnan(bench_quality.land_on_plane(camera.T_bev_from_camera[:3, 3], mark, high)).all()
 
     # The same through predict_marks, on a terrain at that height: landing and Jacobian.
-    T_pix_from_world = SIM.bev.T_pix_from_world
+    T_pix_from_bev = SIM.bev.T_pix_from_bev
     labels = np.full((SIM.bev.height, SIM.bev.width), 1, np.uint8)
     sees = np.ones((1, 1), bool)
 
@@ -139,24 +139,22 @@ def test_landing_on_a_plane_below_a_raised_mark_pushes_it_away_from_the_camera()
         return np.full(np.shape(x), mark_above_m)
 
     (prediction,) = bench_quality.predict_marks(
-        mark, [camera], sees, {"tractor": level}, labels, [], T_pix_from_world, raised
+        mark, [camera], sees, {"tractor": level}, labels, [], T_pix_from_bev, raised
     )[0]
     scale = height_m / (height_m - mark_above_m)
-    np.testing.assert_allclose(
-        prediction.landing_px, bench_quality.bev_px(T_pix_from_world, landed[:, :2])[0]
-    )
+    np.testing.assert_allclose(prediction.landing_px, bench_quality.bev_px(T_pix_from_bev, landed[:, :2])[0])
     np.testing.assert_allclose(prediction.jacobian_px, scale * np.eye(2), atol=1e-9)
     # Another camera's region at the landing point: not shown by this one; a blend zone with its
     # seam's cameras: shown; a blend zone of two others: not.
     assert bench_quality.predict_marks(
-        mark, [camera], sees, {"tractor": level}, labels * 2, [], T_pix_from_world, raised
+        mark, [camera], sees, {"tractor": level}, labels * 2, [], T_pix_from_bev, raised
     ) == [[]]
     band = np.full_like(labels, BAND_LABEL)
     ours = Seam(0, 1, np.zeros(2), np.array([1.0, 0.0]))
     theirs = Seam(2, 3, np.zeros(2), np.array([1.0, 0.0]))
     for seams, shown in (([ours], 1), ([theirs], 0)):
         result = bench_quality.predict_marks(
-            mark, [camera], sees, {"tractor": level}, band, seams, T_pix_from_world, raised
+            mark, [camera], sees, {"tractor": level}, band, seams, T_pix_from_bev, raised
         )
         assert len(result[0]) == shown
 
@@ -178,7 +176,7 @@ def test_end_to_end_flat_misplaces_trailer_marks_as_the_geometry_says_and_tilted
     world, pose, images = hill_table["world"], hill_table["pose"], hill_table["images"]
     truth, mask = ground_truth_bev(world, SIM, pose)  # type: ignore[arg-type]
     points = bench_quality.mark_points_in_bev(world, SIM, pose)  # type: ignore[arg-type]
-    marks = bench_quality.bev_px(SIM.bev.T_pix_from_world, points[:, :2])
+    marks = bench_quality.bev_px(SIM.bev.T_pix_from_bev, points[:, :2])
     keep = bench_quality.candidate_marks(mask, marks)
     points, marks = points[keep], marks[keep]
     cameras = bench_quality.view_cameras(SIM, pose)  # type: ignore[arg-type]
@@ -192,7 +190,7 @@ def test_end_to_end_flat_misplaces_trailer_marks_as_the_geometry_says_and_tilted
         frame = renderer.render(images, poses, mode)  # type: ignore[arg-type]
         planes = planes_for_mode(poses, mode, math.radians(renderer.settings.auto_tilt_threshold_deg))
         predictions = bench_quality.predict_marks(
-            points, cameras, sees, planes, frame.labels, frame.seams, SIM.bev.T_pix_from_world, height
+            points, cameras, sees, planes, frame.labels, frame.seams, SIM.bev.T_pix_from_bev, height
         )
         errors = bench_quality.mark_errors_cm(
             frame.image, frame.valid, truth, mask, marks, M_PER_PX, predictions

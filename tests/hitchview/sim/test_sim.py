@@ -96,7 +96,7 @@ def test_ground_truth_bev_matches_renderer_on_flat_world() -> None:
     # Near the vehicle the cameras resolve the ground well: compare there, on ground both cover.
     grid = SIM.bev
     rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
-    centre_c, centre_r = grid.T_pix_from_world[:2, 2]
+    centre_c, centre_r = grid.T_pix_from_bev[:2, 2]
     near = (np.abs(cols - centre_c) * grid.m_per_px < 3.5) & (
         np.abs(rows - centre_r - 110) * grid.m_per_px < 6.0
     )
@@ -293,7 +293,7 @@ def test_wheel_loader_ground_truth_bev_matches_renderer_on_flat_world() -> None:
     # compare there, blurred to the cameras' resolution, on ground both cover.
     grid = vehicle.bev
     rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
-    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_world)
+    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_bev)
     bev_xy = np.stack([cols, rows, np.ones_like(cols)], -1) @ T_bev_from_pix[:2].T
     cameras_xy = [(pose.T_bev_from(cam.body) @ cam.T_body_from_camera)[:2, 3] for cam in vehicle.cameras]
     near = np.min([np.hypot(*(bev_xy - xy).transpose(2, 0, 1)) for xy in cameras_xy], axis=0) < NEAR_CAMERA_M
