@@ -8,12 +8,14 @@ the run.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import resource
 import sys
 import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
 
 import cv2
 import numpy as np
@@ -40,15 +42,15 @@ HOST_REFERENCE_GRID_PX = 1000
 HOST_REFERENCE_REPEATS = 15
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("bev", help="BEV rendering speed against the seed's method")
-    parser.add_argument(
-        "--frames", type=int, default=DEFAULT_FRAMES, help="frames rendered (>= 100 for figures)"
-    )
-    parser.add_argument("--baseline-frames", type=int, default=DEFAULT_BASELINE_FRAMES)
-    parser.add_argument("--vehicle", default=str(WHEEL_LOADER), help="vehicle YAML")
-    parser.add_argument("--json", action="store_true", help="last line: one JSON object of figures")
-    parser.set_defaults(func=run)
+@dataclass(frozen=True)
+class BevBenchOptions:
+    """What `bench bev` runs: frames of the renderer and of the seed's method, on which vehicle."""
+
+    frames: int = DEFAULT_FRAMES
+    baseline_frames: int = DEFAULT_BASELINE_FRAMES
+    vehicle: Path = WHEEL_LOADER
+    # Print the figures as one JSON object on the last line of stdout, the rest on stderr.
+    json: bool = False
 
 
 def orientation(k: int, frames: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -99,9 +101,13 @@ def host_remap_ns_per_px(repeats: int = HOST_REFERENCE_REPEATS) -> float:
     return float(np.median(seconds)) * 1e9 / (n * n)
 
 
-def run(args: argparse.Namespace) -> int:
-    vehicle = load_vehicle(args.vehicle)
-    log = sys.stderr if args.json else sys.stdout
+def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO | None = None) -> dict:
+    """Runs the benchmark, prints its figures (to `out`, or to `err` with a JSON line on `out`;
+    sys.stdout and sys.stderr by default) and returns them."""
+    out = out or sys.stdout
+    err = err or sys.stderr
+    vehicle = load_vehicle(options.vehicle)
+    log = err if options.json else out
     print(f"bench bev: {vehicle.name}, {len(vehicle.cameras)} cameras, preparing inputs ...", file=log)
     bodies = true_body_transforms(vehicle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     scene = marker_grid(vehicle, 1.0, 0.2, 0.5)
@@ -113,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
     host_before_ns = host_remap_ns_per_px()
     renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))
     baseline = SeedBevRenderer(vehicle)
-    frames = max(args.frames, 1)
-    baseline_frames = max(args.baseline_frames, 1)
+    frames = max(options.frames, 1)
+    baseline_frames = max(options.baseline_frames, 1)
     schedule = baseline_schedule(frames, baseline_frames, BENCH_ROUNDS)
     times, cpu_times, base_times = [], [], []
     for k in range(frames):
@@ -152,6 +158,6 @@ def run(args: argparse.Namespace) -> int:
         f"(one thread, in cache; compare figures only between runs on hosts alike in this)",
         file=log,
     )
-    if args.json:
-        print(json.dumps(figures))
-    return 0
+    if options.json:
+        print(json.dumps(figures), file=out)
+    return figures

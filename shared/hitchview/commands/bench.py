@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from hitchview.commands import bench_bev
+
 # Each module exposes `register(subparsers)` adding one benchmark.
 BENCHES: tuple[str, ...] = (
-    "hitchview.bev.bench",
     "hitchview.fusion.bench",
     "hitchview.sim.bench_quality",
     "hitchview.sim.bench_render",
@@ -17,5 +18,6 @@ BENCHES: tuple[str, ...] = (
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("bench", help="run a benchmark and print its figures")
     benches = parser.add_subparsers(dest="bench", metavar="NAME", required=True)
+    bench_bev.register(benches)
     for module_name in BENCHES:
         importlib.import_module(module_name).register(benches)

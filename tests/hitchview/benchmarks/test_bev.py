@@ -8,7 +8,7 @@ import math
 import cv2
 import pytest
 
-from hitchview.bev.bench import baseline_schedule, host_remap_ns_per_px
+from hitchview.benchmarks.bev import baseline_schedule, host_remap_ns_per_px
 from hitchview.testing import run_command
 
 
