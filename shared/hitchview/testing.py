@@ -250,3 +250,46 @@ def write_candump(path: Path, messages: list[can.Message], channel: str) -> None
         for m in messages
     ]
     path.write_text("".join(lines))
+
+
+# --- ground-truth visibility -------------------------------------------------------------------------
+
+
+def ground_seen_by(
+    vehicle: VehicleConfig,
+    camera_ids: tuple[str, ...] | list[str],
+    bodies: dict[str, NDArray[np.float64]],
+    edge_margin_px: float = 0.0,
+) -> NDArray[np.bool_]:
+    """(H, W) bool over the vehicle's BEV grid: where one of the cameras sees the ground.
+
+    Each BEV pixel's point on each camera's own body plane (z_body = 0, straight below/above the
+    pixel's bev x, y) is projected through the camera's lens model (independently of the BEV
+    code): seen where it lies within the field of view (for a pinhole, in front) and at least
+    `edge_margin_px` inside the image. bodies: T_bev_from_body by body, as true_body_transforms.
+    """
+    grid = vehicle.bev
+    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_bev)
+    rows, cols = np.mgrid[0 : grid.height, 0 : grid.width].astype(np.float64)
+    x = T_bev_from_pix[0, 0] * cols + T_bev_from_pix[0, 1] * rows + T_bev_from_pix[0, 2]
+    y = T_bev_from_pix[1, 0] * cols + T_bev_from_pix[1, 1] * rows + T_bev_from_pix[1, 2]
+    seen = np.zeros((grid.height, grid.width), bool)
+    for camera_id in camera_ids:
+        cam = vehicle.camera(camera_id)
+        model = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
+        T_bev_from_body = bodies[cam.body]
+        n, o = T_bev_from_body[:3, 2], T_bev_from_body[:3, 3]
+        z = o[2] - (n[0] * (x - o[0]) + n[1] * (y - o[1])) / n[2]
+        T_camera_from_bev = np.linalg.inv(T_bev_from_body @ cam.T_body_from_camera)
+        points = np.stack([x, y, z], axis=-1) @ T_camera_from_bev[:3, :3].T + T_camera_from_bev[:3, 3]
+        pixels, valid = model.project(points)
+        m = edge_margin_px
+        with np.errstate(invalid="ignore"):
+            inside = (
+                (pixels[..., 0] >= m)
+                & (pixels[..., 0] <= cam.width - 1 - m)
+                & (pixels[..., 1] >= m)
+                & (pixels[..., 1] <= cam.height - 1 - m)
+            )
+        seen |= valid & inside
+    return seen

@@ -392,6 +392,19 @@ class PlaneTable:
     T_pix_from_body: NDArray[np.float64]
     image_size: tuple[int, int]
 
+    def scaled(self, scale: int) -> PlaneTable:
+        """The table for the camera's images decoded at 1/scale (CameraModel.scaled(1 / scale)).
+
+        A reduced image's pixel u' covers full-scale pixels [scale u', scale (u' + 1)), so
+        u' = (u + 0.5) / scale - 0.5; the sentinel stays far outside the image.
+        """
+        valid = self.map_px[..., :1] > SENTINEL_PX / 2
+        map_px = np.where(valid, (self.map_px + 0.5) / scale - 0.5, np.float32(SENTINEL_PX)).astype(
+            np.float32
+        )
+        w, h = self.image_size
+        return PlaneTable(map_px, self.T_pix_from_body, (-(-w // scale), -(-h // scale)))
+
     def affine_from_bev_pixels(
         self,
         T_bev_from_body: NDArray[np.float64],

@@ -16,13 +16,15 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from hitchview.adapters.images import DECODE_SCALES
 from hitchview.bev.lut import (
+    SENTINEL_PX,
     STRIP_MARGIN_PX,
     STRIP_ROWS_PX,
     CameraLut,
@@ -38,7 +40,16 @@ from hitchview.bev.lut import (
     strips_from_spans,
 )
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
-from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
+from hitchview.bev.seams import (
+    Seam,
+    band_polygon,
+    compute_seams,
+    default_ring,
+    everywhere_polygon,
+    ground_axis,
+    region_polygon,
+    two_camera_seam,
+)
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.geometry.camera import CameraModel, make_camera
@@ -46,6 +57,8 @@ from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import transform_points
 
 _T = TypeVar("_T")
+# A camera's frame in a render: used, too old (counts as missing), or absent / not a usable image.
+CameraStatus = Literal["present", "stale", "missing"]
 # A Roi and strips local to it.
 _Strips = tuple[Roi, list[tuple[slice, slice]]]
 
@@ -72,6 +85,24 @@ GAIN_LIMITS = (0.5, 2.0)
 GAIN_MIN_OVERLAP_PX = 50
 # Region and zone polygons are filled with vertices at 1/2^n pixel precision.
 POLYGON_SHIFT_BITS = 4
+# Fallback: where each camera sees is known on cells of this many BEV px (a divisor of STRIP_ROWS_PX).
+FALLBACK_CELL_PX = 8
+# A camera keeps a cell of its region to itself where it sees that cell and this many cells around
+# it (its view's edge, and the unseen strip its tables leave there, lie farther away); in the rest
+# of its region the best other camera that sees fills what it does not.
+FALLBACK_MARGIN_CELLS = 2
+# A camera whose view reaches a cell's neighbours but not its centre fills it only where no camera
+# sees the centre: its sampling density counts this much.
+REACH_WEIGHT = 1e-3
+# Tables of a standing camera span this many cells more fallback than a frame needs (as
+# REUSE_MARGIN_PX for its region).
+FALLBACK_REUSE_CELLS = 1
+# The outline of ground no camera sees (BGR), drawn with the vehicle's.
+UNSEEN_BGR = (0, 200, 255)
+UNSEEN_THICKNESS_PX = 1
+# The decode-scale rule samples the near field every this many BEV px.
+NEAR_FIELD_SAMPLE_PX = 4
+NS_PER_MS = 1_000_000
 # Feather weights stop short of 0 so that a pixel only one camera sees keeps that camera's colour
 # in full (blendLinear divides by the sum of the weights).
 FEATHER_FLOOR = 0.01
@@ -106,6 +137,13 @@ class BevSettings:
     # after the frame; None leaves it alone): nested thread pools compete for the cores (on 2 cores,
     # 2 workers with OpenCV at 1 thread render 10 % faster than 3 workers with OpenCV at 2).
     opencv_threads: int | None = 1
+    # A frame older than this behind the newest frame of a render counts as missing.
+    max_age_ms: float = 200.0
+    # Decode scales are chosen to sample the ground at least as finely as the BEV cell where a
+    # camera's region lies within this distance of the vehicle's outline.
+    near_field_m: float = 3.0
+    # None: each camera's decode scale by that rule; one of DECODE_SCALES forces it (1: full scale).
+    decode_scale: int | None = None
 
     def __post_init__(self) -> None:
         if self.plane_mode not in PLANE_MODES:
@@ -126,6 +164,14 @@ class BevSettings:
             raise ValueError("worker_threads: expected >= 1")
         if self.opencv_threads is not None and self.opencv_threads < 1:
             raise ValueError("opencv_threads: expected >= 1 or None")
+        if not self.max_age_ms > 0.0:
+            raise ValueError("max_age_ms: expected > 0")
+        if self.near_field_m < 0.0:
+            raise ValueError("near_field_m: expected >= 0")
+        if self.decode_scale is not None and self.decode_scale not in DECODE_SCALES:
+            raise ValueError(
+                f"decode_scale: expected None or one of {DECODE_SCALES}, got {self.decode_scale!r}"
+            )
         if not 0.0 < self.gain_smoothing <= 1.0:
             raise ValueError("gain_smoothing: expected a weight in (0, 1] for the newest gains")
 
@@ -135,9 +181,12 @@ class BevFrame:
     """One rendered BEV.
 
     image: (H, W, 3) uint8 BGR; valid: (H, W) uint8, 255 where some camera contributed;
-    labels: (H, W) uint8, 1 + index into `camera_ids` of the camera owning each pixel,
-    BAND_LABEL inside blend zones, 0 nowhere; missing: cameras without a usable image (their
-    region stays empty); gains: per camera (3,) BGR gains applied; planes: plane used per body.
+    labels: (H, W) uint8, 1 + index into `camera_ids` of the camera each pixel comes from (the
+    owner of its region, or the camera that filled what the owner does not see), BAND_LABEL inside
+    blend zones, 0 nowhere; missing: cameras whose frame was not used (absent, not an image of
+    the camera at one of DECODE_SCALES, or stale); status: per camera present / stale / missing;
+    scales: per camera used, the decode scale its frame came at; gains: per camera (3,) BGR gains
+    applied; planes: plane used per body. Regions and blend zones are those of the cameras present.
     """
 
     image: NDArray[np.uint8]
@@ -149,6 +198,8 @@ class BevFrame:
     planes: dict[str, GroundPlane]
     T_pix_from_bev: NDArray[np.float64]
     seams: list[Seam] = field(default_factory=list)
+    status: dict[str, CameraStatus] = field(default_factory=dict)
+    scales: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -156,16 +207,33 @@ class _CameraState:
     config: CameraConfig
     model: CameraModel
     plane_table: PlaneTable | None = None
+    # By decode scale: the camera model, and the plane table (scale 1: plane_table), made on first use.
+    models: dict[int, CameraModel] = field(default_factory=dict)
+    plane_tables: dict[int, PlaneTable] = field(default_factory=dict)
+    # (h, w) float32: image px per metre (full scale) the camera samples its own plane with, on
+    # plane-table nodes every `coverage_step` table px; 0 where it does not see.
+    coverage: NDArray[np.float32] | None = None
+    coverage_step: int = 1
     lut: CameraLut | None = None
-    # The camera pose and plane `lut` was computed for.
+    # The camera pose and plane `lut` was computed for, and the decode scale.
     lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    lut_scale: int = 1
     recomputed: int = 0
     # The last remap tables, one per row block of the grid (None where the camera has no strips),
     # the strips they cover, the pose and plane they were made for, and how many times they were made.
     maps: list[StripMaps | None] = field(default_factory=list)
     maps_strips: _Strips | None = None
     maps_source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    maps_scale: int = 1
     maps_built: int = 0
+
+
+@dataclass(frozen=True)
+class _CameraSet:
+    """The cameras present in a frame (indices) and their ring order; the full ring when none is."""
+
+    present: tuple[int, ...]
+    ring: tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -178,6 +246,8 @@ class _CameraWork:
     gain: NDArray[np.float64] | None
     parts: list[_Strips | None]
     build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
+    # Whether it fills, anywhere, what another camera's region owner does not see.
+    fallback: bool = False
 
 
 @dataclass(frozen=True)
@@ -215,13 +285,15 @@ class _Overlap:
 
 @dataclass
 class _FrameTargets:
-    """A frame's outputs that its row-block jobs fill (image, valid: each job only its own rows)
-    and the label images they read (regions, and each blend zone's number)."""
+    """A frame's outputs that its row-block jobs fill (image, valid, labels where a fallback
+    camera fills: each job only its own rows) and the label images they read (regions, each blend
+    zone's number, and 1 + the camera filling what a region's owner does not see, or None)."""
 
     image: NDArray[np.uint8]
     valid: NDArray[np.uint8]
     labels: NDArray[np.uint8]
     zone_ids: NDArray[np.uint8]
+    fallback_ids: NDArray[np.uint8] | None = None
 
 
 class BevRenderer(Closeable):
@@ -239,7 +311,22 @@ class BevRenderer(Closeable):
             )
             for cam in vehicle.cameras
         ]
+        for state in self._cameras:
+            state.models[1] = state.model
+            for scale in DECODE_SCALES[1:]:
+                state.models[scale] = state.model.scaled(1.0 / scale)
+        # Per camera: its decode scale for each frame size it accepts.
+        self._scale_of_size = [
+            {(m.height, m.width): scale for scale, m in sorted(s.models.items(), reverse=True)}
+            for s in self._cameras
+        ]
         self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
+        self._decode_scales: dict[str, int] | None = None
+        # How many times the decode scales and the camera sets' plans were worked out.
+        self.decode_scale_computations = 0
+        self.camera_sets_built = 0
+        self._camera_set: _CameraSet | None = None
+        self._cells = (-(-vehicle.bev.height // FALLBACK_CELL_PX), -(-vehicle.bev.width // FALLBACK_CELL_PX))
         self._gains = np.ones((len(self._cameras), 3))
         self._gains_estimated = False
         self._pool: ThreadPoolExecutor | None = None
@@ -267,9 +354,13 @@ class BevRenderer(Closeable):
     def _to_px(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return xy @ self.T_pix_from_bev[:2, :2].T + self.T_pix_from_bev[:2, 2]
 
-    def _plane_table(self, index: int) -> PlaneTable:
-        """The camera's fixed table on its own body's plane, computed on first use."""
+    def _plane_table(self, index: int, scale: int = 1) -> PlaneTable:
+        """The camera's fixed table on its own body's plane for images at 1/scale, made on first use."""
         state = self._cameras[index]
+        if scale != 1:
+            if scale not in state.plane_tables:
+                state.plane_tables[scale] = self._plane_table(index).scaled(scale)
+            return state.plane_tables[scale]
         if state.plane_table is None:
             state.plane_table = compute_plane_table(
                 state.model,
@@ -307,18 +398,19 @@ class BevRenderer(Closeable):
         )
 
     def _lut_for(
-        self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
+        self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi, scale: int
     ) -> CameraLut:
         state = self._cameras[index]
         threshold = math.radians(self.settings.recompute_threshold_deg)
         reusable = (
             state.lut is not None
+            and state.lut_scale == scale
             and state.lut.roi.contains(roi)
             and self._motion_rad(state.lut_source, T_bev_from_camera, plane) < threshold
         )
         if not reusable:
             state.lut = compute_lut(
-                state.model,
+                state.models[scale],
                 T_bev_from_camera,
                 plane,
                 self.T_pix_from_bev,
@@ -326,7 +418,7 @@ class BevRenderer(Closeable):
                 self.settings.lut_step_px,
                 self.settings.lut_tolerance_px,
             )
-            state.lut_source = (T_bev_from_camera.copy(), plane)
+            state.lut_source, state.lut_scale = (T_bev_from_camera.copy(), plane), scale
             state.recomputed += 1
         assert state.lut is not None
         return state.lut
@@ -335,6 +427,7 @@ class BevRenderer(Closeable):
         self,
         index: int,
         image: NDArray[np.uint8],
+        scale: int,
         needed: _Strips | None,
         widened: Callable[[], _Strips | None],
         T_bev_from_camera: NDArray[np.float64],
@@ -348,13 +441,14 @@ class BevRenderer(Closeable):
         reused while the camera moved less than the threshold and they span the needed strips.
         Also returns a job to run before the row blocks (a table off the camera's own plane is
         computed exactly, once for all blocks), or None. body_plane_px: per body on its own
-        plane, body_from_bev_pixels.
+        plane, body_from_bev_pixels. scale: the image's decode scale.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
         if needed is None:
             return None, None
-        motion_rad = self._motion_rad(state.maps_source, T_bev_from_camera, plane)
+        source = state.maps_source if state.maps_scale == scale else None
+        motion_rad = self._motion_rad(source, T_bev_from_camera, plane)
         threshold = math.radians(self.settings.recompute_threshold_deg)
         if (
             state.maps_strips is not None
@@ -372,29 +466,53 @@ class BevRenderer(Closeable):
         roi, strips = tiles
         state.maps = [None] * (len(self._row_bounds) - 1)
         state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
+        state.maps_scale = scale
         state.maps_built += 1
         parts = split_strips(roi, strips, self._row_bounds)
         if own_plane:
             # On its own body's plane a camera's view is fixed: its table only moves affinely.
-            table = self._plane_table(index)
+            table = self._plane_table(index, scale)
             A = table.affine_from_body(body_plane_px[plane.body])
             build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
             return _CameraWork(index, image, None, parts, build), None
         luts: list[CameraLut] = []
 
         def prepare() -> None:
-            luts.append(self._lut_for(index, T_bev_from_camera, plane, roi))
+            luts.append(self._lut_for(index, T_bev_from_camera, plane, roi, scale))
 
         def from_lut(part_roi: Roi, part_strips: list[tuple[slice, slice]]) -> StripMaps:
             return StripMaps.from_lut(luts[0], part_roi, part_strips)
 
         return _CameraWork(index, image, None, parts, from_lut), prepare
 
-    def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
-        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
+    def _widened_strips(
+        self, polys_px: list[NDArray[np.float64]], fallback_cells: NDArray[np.bool_] | None
+    ) -> _Strips | None:
+        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs, and
+        fallback cells (Hc, Wc) with FALLBACK_REUSE_CELLS more."""
         margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
         c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
-        return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
+        c0, c1 = c0[0], c1[0]
+        if fallback_cells is not None:
+            size = 2 * FALLBACK_REUSE_CELLS + 1
+            wider = cv2.dilate(fallback_cells.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+            c0, c1 = _union_spans(c0, c1, *self._cell_spans(wider))
+        return strips_from_spans(c0, c1, self.grid.height, STRIP_ROWS_PX)
+
+    def _cell_spans(self, cells: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Per strip of STRIP_ROWS_PX rows, the columns [c0, c1) (c1 <= c0: none) of cells (Hc, Wc)."""
+        per_strip = STRIP_ROWS_PX // FALLBACK_CELL_PX
+        Hc, Wc = cells.shape
+        bands = -(-self.grid.height // STRIP_ROWS_PX)
+        padded = np.zeros((bands * per_strip, Wc), bool)
+        padded[:Hc] = cells
+        any_in_band = padded.reshape(bands, per_strip, Wc).any(axis=1)
+        used = any_in_band.any(axis=1)
+        first = np.argmax(any_in_band, axis=1)
+        last = Wc - 1 - np.argmax(any_in_band[:, ::-1], axis=1)
+        c0 = np.where(used, np.maximum(first * FALLBACK_CELL_PX - STRIP_MARGIN_PX, 0), 0)
+        c1 = np.where(used, np.minimum((last + 1) * FALLBACK_CELL_PX + STRIP_MARGIN_PX, self.grid.width), 0)
+        return c0.astype(np.int64), c1.astype(np.int64)
 
     def _plan_zone(
         self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
@@ -444,35 +562,90 @@ class BevRenderer(Closeable):
         images: Mapping[str, NDArray[np.uint8] | None],
         poses: BodyPoses,
         plane_mode: PlaneMode | None = None,
+        stamps_ns: Mapping[str, int] | None = None,
     ) -> BevFrame:
-        """Render one BEV from BGR images by camera id (any subset; missing ones stay empty)."""
+        """Render one BEV from BGR images by camera id (any subset; missing ones stay empty).
+
+        A camera's image may come at any of DECODE_SCALES (e.g. decoded at the scale
+        `decode_scales` chose). stamps_ns: capture times by camera id; a frame more than
+        `max_age_ms` older than the newest one counts as missing (status "stale").
+        """
         limit = self.settings.opencv_threads if self.settings.worker_threads > 1 else None
         if limit is None:
-            return self._render(images, poses, plane_mode)
+            return self._render(images, poses, plane_mode, stamps_ns)
         with opencv_thread_limit(limit):
-            return self._render(images, poses, plane_mode)
+            return self._render(images, poses, plane_mode, stamps_ns)
+
+    def camera_status(
+        self, images: Mapping[str, NDArray[np.uint8] | None], stamps_ns: Mapping[str, int] | None = None
+    ) -> tuple[dict[str, CameraStatus], dict[int, int]]:
+        """Per camera id its status, and per camera index used, its image's decode scale."""
+        status: dict[str, CameraStatus] = {}
+        scales: dict[int, int] = {}
+        for i, state in enumerate(self._cameras):
+            image = images.get(state.config.id)
+            scale = None if image is None else self._scale_of_size[i].get(image.shape[:2])
+            if scale is None or image is None or image.ndim != 3 or image.shape[2] != 3:
+                status[state.config.id] = "missing"
+            else:
+                status[state.config.id] = "present"
+                scales[i] = scale
+        if stamps_ns:
+            stamped = [stamps_ns[self.camera_ids[i]] for i in scales if self.camera_ids[i] in stamps_ns]
+            newest = max(stamped, default=0)
+            max_age_ns = self.settings.max_age_ms * NS_PER_MS
+            for i in list(scales):
+                stamp = stamps_ns.get(self.camera_ids[i])
+                if stamp is not None and newest - stamp > max_age_ns:
+                    status[self.camera_ids[i]] = "stale"
+                    del scales[i]
+        return status, scales
+
+    def _camera_set_for(self, present: tuple[int, ...]) -> _CameraSet:
+        """The plan of a set of cameras: made when the set changes, kept while it stays."""
+        if self._camera_set is None or self._camera_set.present != present:
+            ring = tuple(i for i in self._ring if i in present) or tuple(self._ring)
+            self._camera_set = _CameraSet(present, ring)
+            self.camera_sets_built += 1
+        return self._camera_set
+
+    def _regions(
+        self, ring: tuple[int, ...], T_cams: list[NDArray[np.float64]]
+    ) -> tuple[list[Seam], dict[int, NDArray[np.float64]]]:
+        """The seams of a ring of cameras and each one's region polygon (bev xy)."""
+        positions, axes = _ground_layout(T_cams)
+        if len(ring) >= 3:
+            seams = compute_seams(ring, positions, axes)
+            return seams, {
+                seam.left_index: region_polygon(seams[k - 1], seam) for k, seam in enumerate(seams)
+            }
+        if len(ring) == 2:
+            seam, polygon_i, polygon_j = two_camera_seam(ring[0], ring[1], positions, axes)
+            return [seam], {ring[0]: polygon_i, ring[1]: polygon_j}
+        return [], {ring[0]: everywhere_polygon()} if ring else {}
 
     def _render(
         self,
         images: Mapping[str, NDArray[np.uint8] | None],
         poses: BodyPoses,
         plane_mode: PlaneMode | None,
+        stamps_ns: Mapping[str, int] | None,
     ) -> BevFrame:
         settings = self.settings
         mode = plane_mode or settings.plane_mode
         planes = planes_for_mode(poses, mode, math.radians(settings.auto_tilt_threshold_deg))
         H, W = self.grid.height, self.grid.width
         T_cams = self.camera_poses(poses)
-        seams = compute_seams(self._ring, *_ground_layout(T_cams))
         n_cams = len(self._cameras)
+        status, scales = self.camera_status(images, stamps_ns)
+        present = tuple(sorted(scales))
+        camera_set = self._camera_set_for(present)
+        seams, regions_xy = self._regions(camera_set.ring, T_cams)
 
         labels = np.zeros((H, W), np.uint8)
-        region_px: dict[int, NDArray[np.float64]] = {}
-        for k, seam in enumerate(seams):
-            before = seams[k - 1]
-            cam = seam.left_index
-            region_px[cam] = self._to_px(region_polygon(before, seam))
-            _fill_polygon(labels, region_px[cam], cam + 1)
+        region_px = {cam: self._to_px(poly) for cam, poly in regions_xy.items()}
+        for cam, poly in region_px.items():
+            _fill_polygon(labels, poly, cam + 1)
         # Blend-zone polygons, one per seam (None without blending), shared by labels and strips.
         band_px: list[NDArray[np.float64] | None] = [
             self._to_px(band_polygon(seam, settings.blend_width_m)) if settings.blend_width_m > 0.0 else None
@@ -485,13 +658,6 @@ class BevRenderer(Closeable):
                 _fill_polygon(labels, poly, BAND_LABEL)
                 _fill_polygon(zone_ids, poly, k + 1)
                 zone_polys[k] = poly
-        missing = [
-            s.config.id
-            for s in self._cameras
-            if (image := images.get(s.config.id)) is None
-            or image.shape[:2] != (s.model.height, s.model.width)
-        ]
-        present = [i for i, s in enumerate(self._cameras) if s.config.id not in missing]
         # Each camera works on its region and the blend zones beside it.
         camera_polys = [
             [region_px[i]]
@@ -513,58 +679,179 @@ class BevRenderer(Closeable):
             if (zone := self._plan_zone(k, seams[k], c0[len(present) + n], c1[len(present) + n])) is not None
         ]
         # Each body on its own plane: BEV pixels to body (x, y), shared by its cameras' tables.
-        body_plane_px = {
-            body: body_from_bev_pixels(poses.T_bev_from(body), plane, self.T_bev_from_pix)
-            for body, plane in planes.items()
-            if plane.body == body
+        own_body_px = {
+            body: body_from_bev_pixels(T, GroundPlane.of_body(T, body), self.T_bev_from_pix)
+            for body in ("tractor", "trailer")
+            if (T := poses.T_bev_from(body)) is not None
         }
+        body_plane_px = {body: own_body_px[body] for body, plane in planes.items() if plane.body == body}
+        fallback_cells, unseen_cells = self._plan_fallback(present, scales, region_px, own_body_px)
         cameras: list[_CameraWork] = []
         prepare: list[Callable[[], object]] = []
         for n, i in enumerate(present):
             image = images[self._cameras[i].config.id]
             assert image is not None
+            cells = fallback_cells == i + 1 if fallback_cells is not None else None
+            has_fallback = cells is not None and bool(cells.any())
+            if has_fallback:
+                assert cells is not None
+                c0[n], c1[n] = _union_spans(c0[n], c1[n], *self._cell_spans(cells))
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
-            widened = partial(self._widened_strips, camera_polys[n])
-            work, job = self._plan_camera(i, image, needed, widened, T_cams[i], planes, body_plane_px)
+            widened = partial(self._widened_strips, camera_polys[n], cells if has_fallback else None)
+            work, job = self._plan_camera(
+                i, image, scales[i], needed, widened, T_cams[i], planes, body_plane_px
+            )
             if work is not None:
-                cameras.append(work)
+                cameras.append(replace(work, fallback=has_fallback))
             if job is not None:
                 prepare.append(job)
         self._run(prepare)
+        fallback_ids = None
+        if fallback_cells is not None and any(cam.fallback for cam in cameras):
+            fine = cv2.resize(
+                fallback_cells,
+                (fallback_cells.shape[1] * FALLBACK_CELL_PX, fallback_cells.shape[0] * FALLBACK_CELL_PX),
+                interpolation=cv2.INTER_NEAREST,
+            )
+            fallback_ids = fine[:H, :W]
 
         ones = np.ones((n_cams, 3))
+        compose = partial(
+            self._compose, zones=zones, labels=labels, zone_ids=zone_ids, fallback_ids=fallback_ids
+        )
         if not settings.gain_compensation:
             gains = ones
-            targets, _ = self._compose(cameras, zones, labels, zone_ids, gains)
+            targets, _ = compose(cameras, gains=gains)
         elif self._gains_estimated:
             # Each camera's gains, estimated up to the frame before (and smoothed over time anyway),
             # are applied right after its remap, while its pixels are in cache.
             gains = self._gains.copy()
-            targets, overlaps = self._compose(cameras, zones, labels, zone_ids, gains)
+            targets, overlaps = compose(cameras, gains=gains)
             self._update_gains(overlaps, gains)
         else:
             # The first frame estimates its gains before it is composed with them; the second pass
             # reuses the remap tables the first one made.
-            _, overlaps = self._compose(cameras, zones, labels, zone_ids, ones)
+            _, overlaps = compose(cameras, gains=ones)
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
             kept = [replace(cam, build=None) for cam in cameras]
-            targets, _ = self._compose(kept, zones, labels, zone_ids, gains)
+            targets, _ = compose(kept, gains=gains)
 
         if settings.draw_vehicle:
+            self._draw_unseen(targets.image, unseen_cells)
             self._draw_vehicle(targets.image, poses)
         return BevFrame(
             image=targets.image,
             valid=targets.valid,
-            labels=labels,
+            labels=targets.labels,
             camera_ids=self.camera_ids,
-            missing=tuple(missing),
+            missing=tuple(cam_id for cam_id, st in status.items() if st != "present"),
             gains={self.camera_ids[i]: gains[i].copy() for i in range(n_cams)},
             planes=dict(planes),
             T_pix_from_bev=self.T_pix_from_bev,
             seams=seams,
+            status=status,
+            scales={self.camera_ids[i]: scale for i, scale in scales.items()},
         )
+
+    def _coverage(self, index: int) -> NDArray[np.float32]:
+        """The camera's sampling density on its own plane's table nodes (see _CameraState.coverage)."""
+        state = self._cameras[index]
+        if state.coverage is None:
+            table = self._plane_table(index)
+            step = max(FALLBACK_CELL_PX // (2 * self.settings.plane_table_scale), 1)
+            nodes = table.map_px[::step, ::step].astype(np.float64)
+            seen = (nodes[..., 0] > SENTINEL_PX / 2).astype(np.uint8)
+            density = np.zeros(seen.shape, np.float32)
+            if min(seen.shape) >= 2:
+                # The smaller singular value of d(u, v) / d(node column, row), per metre.
+                du_dr, du_dc = np.gradient(nodes[..., 0])
+                dv_dr, dv_dc = np.gradient(nodes[..., 1])
+                frob = du_dr**2 + du_dc**2 + dv_dr**2 + dv_dc**2
+                det = du_dc * dv_dr - du_dr * dv_dc
+                sigma_min = np.sqrt(
+                    np.maximum(0.5 * (frob - np.sqrt(np.maximum(frob**2 - 4.0 * det**2, 0.0))), 0.0)
+                )
+                node_m = step * self.grid.m_per_px * self.settings.plane_table_scale
+                # Differences reach the neighbours: a node counts where they all see.
+                inner = cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0
+                density = np.where(inner, sigma_min / node_m, 0.0).astype(np.float32)
+            state.coverage, state.coverage_step = density, step
+        return state.coverage
+
+    def _plan_fallback(
+        self,
+        present: tuple[int, ...],
+        scales: Mapping[int, int],
+        region_px: Mapping[int, NDArray[np.float64]],
+        own_body_px: Mapping[str, NDArray[np.float64]],
+    ) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8]]:
+        """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera that fills what the owner of the
+        cell's region does not see (0: none; None without cameras), and 255 where no camera sees.
+
+        Where each camera sees comes from its own plane's coverage, warped affinely like its
+        plane table (for a camera projected onto another body's plane, an approximation that the
+        margin absorbs); the pixels filled are those its own tables see and the owner's do not.
+        The best other camera is the one sampling the ground most finely there.
+        """
+        Hc, Wc = self._cells
+        if not present:
+            return None, np.full((Hc, Wc), 255, np.uint8)
+        F = FALLBACK_CELL_PX
+        # Cell (col, row) centre in BEV px.
+        T_px_from_cell = np.array([[F, 0.0, 0.5 * (F - 1)], [0.0, F, 0.5 * (F - 1)], [0.0, 0.0, 1.0]])
+        owner = np.zeros((Hc, Wc), np.uint8)
+        for i in present:
+            _fill_polygon(owner, (region_px[i] - 0.5 * (F - 1)) / F, i + 1)
+        full_size = 2 * FALLBACK_MARGIN_CELLS + 1
+        full_kernel = np.ones((full_size, full_size), np.uint8)
+        reach_kernel = np.ones((3, 3), np.uint8)
+        scores = np.zeros((len(present), Hc, Wc), np.float32)
+        needs = np.zeros((Hc, Wc), bool)
+        seen_any = np.zeros((Hc, Wc), np.uint8)
+        densities = []
+        for n, i in enumerate(present):
+            state = self._cameras[i]
+            density = self._coverage(i)
+            table = self._plane_table(i)
+            A = table.affine_from_body(own_body_px[state.config.body])
+            M = (A @ T_px_from_cell) / state.coverage_step
+            in_cells = cv2.warpAffine(
+                density,
+                M,
+                (Wc, Hc),
+                flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0.0,
+            )
+            densities.append(in_cells)
+            seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)
+            cv2.bitwise_or(seen_any, seen, dst=seen_any)
+            mine = owner == i + 1
+            needs |= mine & (cv2.erode(seen, full_kernel, borderValue=0) == 0)
+        # Cells in no region (the polygon through the seams' start points, under the vehicle).
+        needs |= owner == 0
+        for n, i in enumerate(present):
+            # A camera that sees the cell itself beats one whose view only reaches a neighbour.
+            reach = cv2.dilate(densities[n], reach_kernel) * REACH_WEIGHT
+            score = np.where(densities[n] > 0.0, densities[n], reach) / scales[i]
+            score[owner == i + 1] = 0.0
+            scores[n] = score
+        best = scores.argmax(axis=0)
+        best_score = np.take_along_axis(scores, best[None], axis=0)[0]
+        ids = np.array(present, np.uint8)[best] + 1
+        fallback = np.where(needs & (best_score > 0.0), ids, 0).astype(np.uint8)
+        return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)
+
+    def _draw_unseen(self, image: NDArray[np.uint8], unseen_cells: NDArray[np.uint8]) -> None:
+        """Outline the ground no camera sees (traced on the fallback cells)."""
+        contours, _ = cv2.findContours(unseen_cells, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
+            return
+        F = FALLBACK_CELL_PX
+        scaled = [np.round(c.astype(np.float64) * F + 0.5 * (F - 1)).astype(np.int32) for c in contours]
+        cv2.polylines(image, scaled, isClosed=True, color=UNSEEN_BGR, thickness=UNSEEN_THICKNESS_PX)
 
     def _compose(
         self,
@@ -572,11 +859,14 @@ class BevRenderer(Closeable):
         zones: list[_ZoneWork],
         labels: NDArray[np.uint8],
         zone_ids: NDArray[np.uint8],
+        fallback_ids: NDArray[np.uint8] | None,
         gains: NDArray[np.float64],
     ) -> tuple[_FrameTargets, list[_Overlap]]:
         """The frame's image and validity, and the blend zones' gain statistics, by row blocks."""
         H, W = self.grid.height, self.grid.width
-        targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
+        targets = _FrameTargets(
+            np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids, fallback_ids
+        )
         work = [
             replace(cam, gain=None if (gains[cam.index] == 1.0).all() else np.diag(gains[cam.index]))
             for cam in cameras
@@ -588,7 +878,8 @@ class BevRenderer(Closeable):
     def _compose_block(
         self, b: int, cameras: list[_CameraWork], zones: list[_ZoneWork], targets: _FrameTargets
     ) -> list[_Overlap]:
-        """Row block b: each camera's strips remapped, its own region copied, then the blend zones."""
+        """Row block b: each camera's strips remapped, its own region copied, then the blend zones,
+        then what no region owner saw from the cameras filling in for them."""
         remapped: dict[int, _Remapped] = {}
         for cam in cameras:
             part = cam.parts[b]
@@ -617,6 +908,18 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
+        if targets.fallback_ids is not None:
+            for cam in cameras:
+                got = remapped.get(cam.index)
+                if not cam.fallback or got is None:
+                    continue
+                rows, cols = got.roi.slices
+                fill = cv2.compare(targets.fallback_ids[rows, cols], cam.index + 1, cv2.CMP_EQ)
+                cv2.bitwise_and(fill, got.valid, dst=fill)
+                cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
+                cv2.copyTo(got.image, fill, targets.image[rows, cols])
+                cv2.bitwise_or(targets.valid[rows, cols], fill, dst=targets.valid[rows, cols])
+                targets.labels[rows, cols][fill > 0] = cam.index + 1
         return overlaps
 
     def _update_gains(self, overlaps: list[_Overlap], applied: NDArray[np.float64]) -> None:
@@ -691,6 +994,17 @@ def _ground_layout(
     positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
     axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
     return positions, axes
+
+
+def _union_spans(
+    c0: NDArray[np.int64], c1: NDArray[np.int64], d0: NDArray[np.int64], d1: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Per strip, the column span [c0, c1) covering both spans (an empty one, end <= start, adds none)."""
+    has_c, has_d = c1 > c0, d1 > d0
+    both = has_c & has_d
+    lo = np.where(both, np.minimum(c0, d0), np.where(has_c, c0, d0))
+    hi = np.where(both, np.maximum(c1, d1), np.where(has_c, c1, d1))
+    return lo, hi
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
