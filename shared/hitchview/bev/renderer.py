@@ -811,7 +811,7 @@ class BevRenderer(Closeable):
         needs = np.zeros((Hc, Wc), bool)
         seen_any = np.zeros((Hc, Wc), np.uint8)
         densities = []
-        for n, i in enumerate(present):
+        for i in present:
             state = self._cameras[i]
             density = self._coverage(i)
             table = self._plane_table(i)
