@@ -124,13 +124,15 @@ def strips_from_spans(
     if used.size == 0:
         return None
     r0s = used * rows_px
-    return _bounded(np.stack([r0s, np.minimum(r0s + rows_px, height), c0[used], c1[used]], axis=1).tolist())
+    return bounded_strips(
+        np.stack([r0s, np.minimum(r0s + rows_px, height), c0[used], c1[used]], axis=1).tolist()
+    )
 
 
-def _bounded(spans: list[list[int]]) -> tuple[Roi, list[tuple[slice, slice]]]:
+def bounded_strips(spans: list[list[int]]) -> tuple[Roi, list[tuple[slice, slice]]]:
     """The bounding Roi of grid spans [row0, row1, col0, col1] (in row order), and the spans as
     slices local to it."""
-    r_lo, r_hi = spans[0][0], spans[-1][1]
+    r_lo, r_hi = min(s[0] for s in spans), max(s[1] for s in spans)
     c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
     local = [(slice(a - r_lo, z - r_lo), slice(c - c_lo, d - c_lo)) for a, z, c, d in spans]
     return Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo), local
@@ -150,23 +152,27 @@ def split_strips(
         blocks[bisect.bisect_right(row_bounds, r0) - 1].append(
             [r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop]
         )
-    return [_bounded(spans) if spans else None for spans in blocks]
+    return [bounded_strips(spans) if spans else None for spans in blocks]
 
 
 def strips_cover(
     roi: Roi, strips: list[tuple[slice, slice]], other_roi: Roi, other_strips: list[tuple[slice, slice]]
 ) -> bool:
-    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local).
+    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local; a row
+    band may hold several strips).
 
     Strips start on fixed rows, so a seam that moved by a fraction of a pixel gives the same
     strips or narrower ones: tables made for the first stay usable.
     """
-    spans = {
-        (roi.row0 + r.start, roi.row0 + r.stop): (roi.col0 + c.start, roi.col0 + c.stop) for r, c in strips
-    }
+    spans: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for r, c in strips:
+        spans.setdefault((roi.row0 + r.start, roi.row0 + r.stop), []).append(
+            (roi.col0 + c.start, roi.col0 + c.stop)
+        )
     for r, c in other_strips:
-        span = spans.get((other_roi.row0 + r.start, other_roi.row0 + r.stop))
-        if span is None or not span[0] <= other_roi.col0 + c.start or not other_roi.col0 + c.stop <= span[1]:
+        c0, c1 = other_roi.col0 + c.start, other_roi.col0 + c.stop
+        candidates = spans.get((other_roi.row0 + r.start, other_roi.row0 + r.stop), [])
+        if not any(a <= c0 and c1 <= z for a, z in candidates):
             return False
     return True
 
@@ -439,49 +445,71 @@ class PlaneTable:
         roi: Roi,
         strips: list[tuple[slice, slice]],
         map_step_px: int = 1,
+        per_strip: bool = False,
     ) -> StripMaps:
         """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map.
 
         The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
         samples every map_step_px-th pixel and cv2.resize interpolates the rest: the table is
-        smooth, and a resize costs a fraction of a warp.
+        smooth, and a resize costs a fraction of a warp. per_strip: warp each strip on its own
+        (the same values) instead of the whole roi, for strips scattered over a large roi.
         """
         w, h = self.image_size
-        step = map_step_px
-        A = A_plane_from_bev_px.copy()
-        if step == 1:
-            A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)
-            map_px = self._warp(A, (roi.width, roi.height))
+        if per_strip:
+            tables = [
+                self._table_over(
+                    A_plane_from_bev_px,
+                    Roi(
+                        roi.col0 + cols.start,
+                        roi.row0 + rows.start,
+                        cols.stop - cols.start,
+                        rows.stop - rows.start,
+                    ),
+                    map_step_px,
+                )
+                for rows, cols in strips
+            ]
         else:
-            # Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
-            # cv2.resize by `step` puts its samples: any roi gets the same table values, so that
-            # how the grid is cut into rois never changes the picture. The roi's first and last
-            # pixels lie between nodes (cv2.resize clamps beyond its outermost ones).
-            j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
-            i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
-            j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
-            i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
-            A[:, 2] += A[:, :2] @ ((j0 + 0.5) * step - 0.5, (i0 + 0.5) * step - 0.5)
-            A[:, :2] *= step
-            # One warp and one resize over the whole roi: per-strip calls would cost more in
-            # overhead than the pixels between the strips.
-            nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
-            fine = cv2.resize(
-                nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR
-            )
-            # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
-            c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
-            map_px = fine[r : r + roi.height, c : c + roi.width]
+            whole = self._table_over(A_plane_from_bev_px, roi, map_step_px)
+            tables = [whole[rows, cols] for rows, cols in strips]
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
-        for rows, cols in strips:
+        for (rows, cols), map_px in zip(strips, tables, strict=True):
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)
+            map1, map2 = cv2.convertMaps(map_px, None, cv2.CV_16SC2)
             # map1 holds each sample point's pixel cell; bilinear interpolation reads the cell's
             # corner pixels, all inside the image for cells [0, w - 1) x [0, h - 1).
             cv2.inRange(map1, (0, 0), (w - 2, h - 2), dst=valid[rows, cols])
             maps.append((map1, map2))
         return StripMaps(roi, strips, maps, valid)
+
+    def _table_over(
+        self, A_plane_from_bev_px: NDArray[np.float64], roi: Roi, step: int
+    ) -> NDArray[np.float32]:
+        """(roi.height, roi.width, 2) remap table over `roi`, warped on every step-th pixel."""
+        A = A_plane_from_bev_px.copy()
+        if step == 1:
+            A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)
+            return self._warp(A, (roi.width, roi.height))
+        # Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
+        # cv2.resize by `step` puts its samples: any roi gets the same table values, so that
+        # how the grid is cut into rois never changes the picture. The roi's first and last
+        # pixels lie between nodes (cv2.resize clamps beyond its outermost ones).
+        j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
+        i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
+        j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
+        i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
+        A[:, 2] += A[:, :2] @ ((j0 + 0.5) * step - 0.5, (i0 + 0.5) * step - 0.5)
+        A[:, :2] *= step
+        # One warp and one resize over the whole roi: per-strip calls would cost more in
+        # overhead than the pixels between the strips.
+        nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
+        fine = cv2.resize(
+            nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR
+        )
+        # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
+        c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
+        return fine[r : r + roi.height, c : c + roi.width]
 
 
 def body_from_bev_pixels(

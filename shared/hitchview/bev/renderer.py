@@ -32,6 +32,7 @@ from hitchview.bev.lut import (
     Roi,
     StripMaps,
     body_from_bev_pixels,
+    bounded_strips,
     compute_lut,
     compute_plane_table,
     polygon_spans,
@@ -94,6 +95,8 @@ FALLBACK_MARGIN_CELLS = 2
 # A camera whose view reaches a cell's neighbours but not its centre fills it only where no camera
 # sees the centre: its sampling density counts this much.
 REACH_WEIGHT = 1e-3
+# Runs of fallback cells in a row band closer than this many cells are remapped as one strip.
+FALLBACK_GAP_CELLS = 4
 # Tables of a standing camera span this many cells more fallback than a frame needs (as
 # REUSE_MARGIN_PX for its region).
 FALLBACK_REUSE_CELLS = 1
@@ -219,13 +222,26 @@ class _CameraState:
     lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
     lut_scale: int = 1
     recomputed: int = 0
-    # The last remap tables, one per row block of the grid (None where the camera has no strips),
-    # the strips they cover, the pose and plane they were made for, and how many times they were made.
+    # Remap tables over the camera's region and blend zones, and over what it fills for others.
+    primary: _MapCache = field(default_factory=lambda: _MapCache())
+    fallback: _MapCache = field(default_factory=lambda: _MapCache())
+
+    @property
+    def maps_built(self) -> int:
+        return self.primary.built
+
+
+@dataclass
+class _MapCache:
+    """A camera's last remap tables, one per row block of the grid (None where it has no strips),
+    the strips they cover, the pose and plane and decode scale they were made for, and how many
+    times they were made."""
+
     maps: list[StripMaps | None] = field(default_factory=list)
-    maps_strips: _Strips | None = None
-    maps_source: tuple[NDArray[np.float64], GroundPlane] | None = None
-    maps_scale: int = 1
-    maps_built: int = 0
+    strips: _Strips | None = None
+    source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    scale: int = 1
+    built: int = 0
 
 
 @dataclass(frozen=True)
@@ -246,7 +262,9 @@ class _CameraWork:
     gain: NDArray[np.float64] | None
     parts: list[_Strips | None]
     build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
-    # Whether it fills, anywhere, what another camera's region owner does not see.
+    # Where its tables are kept; whether it fills what other cameras' regions' owners do not see
+    # (else: its own region and blend zones).
+    cache: _MapCache
     fallback: bool = False
 
 
@@ -428,91 +446,130 @@ class BevRenderer(Closeable):
         index: int,
         image: NDArray[np.uint8],
         scale: int,
-        needed: _Strips | None,
-        widened: Callable[[], _Strips | None],
+        requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]],
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
         body_plane_px: Mapping[str, NDArray[np.float64]],
-    ) -> tuple[_CameraWork | None, Callable[[], object] | None]:
-        """The camera's work over the strips covering its polygons (its region and blend zones).
+    ) -> tuple[list[_CameraWork], Callable[[], object] | None]:
+        """The camera's work over the strips covering its polygons (its region and blend zones),
+        and over the cells it fills for other cameras.
 
-        needed: those strips; widened: makes them a little wider (REUSE_MARGIN_PX), as tables of
-        a standing camera are made, so that seams moving by less keep them. Kept tables are
-        reused while the camera moved less than the threshold and they span the needed strips.
-        Also returns a job to run before the row blocks (a table off the camera's own plane is
-        computed exactly, once for all blocks), or None. body_plane_px: per body on its own
-        plane, body_from_bev_pixels. scale: the image's decode scale.
+        requests: (fallback, needed, widened) per kind of work: the strips needed, and a function
+        making them a little wider (REUSE_MARGIN_PX), as tables of a standing camera are made,
+        so that seams moving by less keep them. Kept tables are reused while the camera moved
+        less than the threshold and they span the needed strips. Also returns a job to run
+        before the row blocks (a table off the camera's own plane is computed exactly, once for
+        all blocks and kinds of work), or None. body_plane_px: per body on its own plane,
+        body_from_bev_pixels. scale: the image's decode scale.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
-        if needed is None:
-            return None, None
-        source = state.maps_source if state.maps_scale == scale else None
-        motion_rad = self._motion_rad(source, T_bev_from_camera, plane)
-        threshold = math.radians(self.settings.recompute_threshold_deg)
-        if (
-            state.maps_strips is not None
-            and motion_rad < threshold
-            and strips_cover(*state.maps_strips, *needed)
-        ):
-            parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
-            return _CameraWork(index, image, None, parts, None), None
         own_plane = plane.body == state.config.body
-        tiles = needed
-        if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
-            # Unlike a moving one (whose tables, made quickly from its plane table, the next frame
-            # will not reuse), a standing camera's tables are made to last.
-            tiles = widened() or needed
-        roi, strips = tiles
-        state.maps = [None] * (len(self._row_bounds) - 1)
-        state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
-        state.maps_scale = scale
-        state.maps_built += 1
-        parts = split_strips(roi, strips, self._row_bounds)
+        threshold = math.radians(self.settings.recompute_threshold_deg)
+        works: list[_CameraWork] = []
+        rebuilt: list[tuple[bool, _MapCache, _Strips]] = []
+        for fallback, needed, widened in requests:
+            cache = state.fallback if fallback else state.primary
+            source = cache.source if cache.scale == scale else None
+            motion_rad = self._motion_rad(source, T_bev_from_camera, plane)
+            if cache.strips is not None and motion_rad < threshold and strips_cover(*cache.strips, *needed):
+                parts = [None if m is None else (m.roi, m.strips) for m in cache.maps]
+                works.append(_CameraWork(index, image, None, parts, None, cache, fallback))
+                continue
+            tiles = needed
+            if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
+                # Unlike a moving one (whose tables, made quickly from its plane table, the next
+                # frame will not reuse), a standing camera's tables are made to last.
+                tiles = widened() or needed
+            cache.maps = [None] * (len(self._row_bounds) - 1)
+            cache.strips, cache.source, cache.scale = tiles, (T_bev_from_camera.copy(), plane), scale
+            cache.built += 1
+            rebuilt.append((fallback, cache, tiles))
+        if not rebuilt:
+            return works, None
+        builds: dict[bool, Callable[[Roi, list[tuple[slice, slice]]], StripMaps]] = {}
+        prepare = None
         if own_plane:
             # On its own body's plane a camera's view is fixed: its table only moves affinely.
+            # Fallback strips lie scattered: each is warped on its own.
             table = self._plane_table(index, scale)
             A = table.affine_from_body(body_plane_px[plane.body])
-            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
-            return _CameraWork(index, image, None, parts, build), None
-        luts: list[CameraLut] = []
+            for fallback in (False, True):
+                builds[fallback] = partial(
+                    table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback
+                )
+        else:
+            luts: list[CameraLut] = []
+            rois = [tiles[0] for _, _, tiles in rebuilt]
+            roi = Roi(
+                min(r.col0 for r in rois),
+                min(r.row0 for r in rois),
+                max(r.col0 + r.width for r in rois) - min(r.col0 for r in rois),
+                max(r.row0 + r.height for r in rois) - min(r.row0 for r in rois),
+            )
 
-        def prepare() -> None:
-            luts.append(self._lut_for(index, T_bev_from_camera, plane, roi, scale))
+            def prepare() -> None:
+                luts.append(self._lut_for(index, T_bev_from_camera, plane, roi, scale))
 
-        def from_lut(part_roi: Roi, part_strips: list[tuple[slice, slice]]) -> StripMaps:
-            return StripMaps.from_lut(luts[0], part_roi, part_strips)
+            def from_lut(part_roi: Roi, part_strips: list[tuple[slice, slice]]) -> StripMaps:
+                return StripMaps.from_lut(luts[0], part_roi, part_strips)
 
-        return _CameraWork(index, image, None, parts, from_lut), prepare
+            builds = {False: from_lut, True: from_lut}
 
-    def _widened_strips(
-        self, polys_px: list[NDArray[np.float64]], fallback_cells: NDArray[np.bool_] | None
-    ) -> _Strips | None:
-        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs, and
-        fallback cells (Hc, Wc) with FALLBACK_REUSE_CELLS more."""
+        for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
+            parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
+            works.append(_CameraWork(index, image, None, parts, builds[fallback], cache, fallback))
+        return works, prepare
+
+    def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
+        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
         margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
         c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
-        c0, c1 = c0[0], c1[0]
-        if fallback_cells is not None:
-            size = 2 * FALLBACK_REUSE_CELLS + 1
-            wider = cv2.dilate(fallback_cells.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
-            c0, c1 = _union_spans(c0, c1, *self._cell_spans(wider))
-        return strips_from_spans(c0, c1, self.grid.height, STRIP_ROWS_PX)
+        return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
 
-    def _cell_spans(self, cells: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Per strip of STRIP_ROWS_PX rows, the columns [c0, c1) (c1 <= c0: none) of cells (Hc, Wc)."""
+    def _widened_cells(self, cells: NDArray[np.bool_]) -> _Strips | None:
+        """Strips covering fallback cells (Hc, Wc) with FALLBACK_REUSE_CELLS more around them."""
+        size = 2 * FALLBACK_REUSE_CELLS + 1
+        wider = cv2.dilate(cells.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+        return self._cell_strips(wider)
+
+    def _cell_strips(self, cells: NDArray[np.bool_]) -> _Strips | None:
+        """Strips over cells (Hc, Wc): per band of STRIP_ROWS_PX rows, one strip per run of cells
+        in it (runs less than FALLBACK_GAP_CELLS apart merged), spanning only the rows of the
+        band that the run's cells occupy (only whole cells are filled: no margin is needed)."""
         per_strip = STRIP_ROWS_PX // FALLBACK_CELL_PX
         Hc, Wc = cells.shape
-        bands = -(-self.grid.height // STRIP_ROWS_PX)
-        padded = np.zeros((bands * per_strip, Wc), bool)
-        padded[:Hc] = cells
-        any_in_band = padded.reshape(bands, per_strip, Wc).any(axis=1)
-        used = any_in_band.any(axis=1)
-        first = np.argmax(any_in_band, axis=1)
-        last = Wc - 1 - np.argmax(any_in_band[:, ::-1], axis=1)
-        c0 = np.where(used, np.maximum(first * FALLBACK_CELL_PX - STRIP_MARGIN_PX, 0), 0)
-        c1 = np.where(used, np.minimum((last + 1) * FALLBACK_CELL_PX + STRIP_MARGIN_PX, self.grid.width), 0)
-        return c0.astype(np.int64), c1.astype(np.int64)
+        H, W = self.grid.height, self.grid.width
+        bands = -(-H // STRIP_ROWS_PX)
+        padded = np.zeros((bands * per_strip, Wc + 2), bool)
+        padded[:Hc, 1:-1] = cells
+        by_band = padded.reshape(bands, per_strip, Wc + 2)
+        in_band = by_band.any(axis=1)
+        # Runs of cells: where a band switches on and off (columns of the unpadded cells).
+        band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
+        _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
+        if band_on.size == 0:
+            return None
+        # Merge runs of one band whose gap is short: a remap call costs more than a few pixels.
+        new_run = np.ones(band_on.size, bool)
+        new_run[1:] = (band_on[1:] != band_on[:-1]) | (start[1:] - stop[:-1] >= FALLBACK_GAP_CELLS)
+        firsts = np.nonzero(new_run)[0]
+        lasts = np.append(firsts[1:], band_on.size) - 1
+        spans = []
+        for band, c_start, c_stop in zip(
+            band_on[firsts].tolist(), start[firsts].tolist(), stop[lasts].tolist(), strict=True
+        ):
+            rows = np.flatnonzero(by_band[band, :, c_start + 1 : c_stop + 1].any(axis=1))
+            r0 = band * STRIP_ROWS_PX
+            spans.append(
+                [
+                    r0 + int(rows[0]) * FALLBACK_CELL_PX,
+                    min(r0 + (int(rows[-1]) + 1) * FALLBACK_CELL_PX, H),
+                    c_start * FALLBACK_CELL_PX,
+                    min(c_stop * FALLBACK_CELL_PX, W),
+                ]
+            )
+        return bounded_strips(spans)
 
     def _plan_zone(
         self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
@@ -691,18 +748,17 @@ class BevRenderer(Closeable):
         for n, i in enumerate(present):
             image = images[self._cameras[i].config.id]
             assert image is not None
-            cells = fallback_cells == i + 1 if fallback_cells is not None else None
-            has_fallback = cells is not None and bool(cells.any())
-            if has_fallback:
-                assert cells is not None
-                c0[n], c1[n] = _union_spans(c0[n], c1[n], *self._cell_spans(cells))
+            requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]] = []
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
-            widened = partial(self._widened_strips, camera_polys[n], cells if has_fallback else None)
-            work, job = self._plan_camera(
-                i, image, scales[i], needed, widened, T_cams[i], planes, body_plane_px
-            )
-            if work is not None:
-                cameras.append(replace(work, fallback=has_fallback))
+            if needed is not None:
+                requests.append((False, needed, partial(self._widened_strips, camera_polys[n])))
+            if fallback_cells is not None:
+                cells = fallback_cells == i + 1
+                fills = self._cell_strips(cells)
+                if fills is not None:
+                    requests.append((True, fills, partial(self._widened_cells, cells)))
+            works, job = self._plan_camera(i, image, scales[i], requests, T_cams[i], planes, body_plane_px)
+            cameras += works
             if job is not None:
                 prepare.append(job)
         self._run(prepare)
@@ -807,7 +863,6 @@ class BevRenderer(Closeable):
         full_size = 2 * FALLBACK_MARGIN_CELLS + 1
         full_kernel = np.ones((full_size, full_size), np.uint8)
         reach_kernel = np.ones((3, 3), np.uint8)
-        scores = np.zeros((len(present), Hc, Wc), np.float32)
         needs = np.zeros((Hc, Wc), bool)
         seen_any = np.zeros((Hc, Wc), np.uint8)
         densities = []
@@ -829,19 +884,23 @@ class BevRenderer(Closeable):
             seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)
             cv2.bitwise_or(seen_any, seen, dst=seen_any)
             mine = owner == i + 1
-            needs |= mine & (cv2.erode(seen, full_kernel, borderValue=0) == 0)
+            needs |= mine & (cv2.erode(seen, full_kernel) == 0)
         # Cells in no region (the polygon through the seams' start points, under the vehicle).
         needs |= owner == 0
+        # The best other camera for each cell that needs one (few): where it sees the cell itself
+        # its density counts, where its view only reaches a neighbour REACH_WEIGHT of that.
+        need_at = np.flatnonzero(needs)
+        owner_at = owner.reshape(-1)[need_at]
+        fallback = np.zeros(Hc * Wc, np.uint8)
+        best_score = np.zeros(need_at.size, np.float32)
         for n, i in enumerate(present):
-            # A camera that sees the cell itself beats one whose view only reaches a neighbour.
-            reach = cv2.dilate(densities[n], reach_kernel) * REACH_WEIGHT
-            score = np.where(densities[n] > 0.0, densities[n], reach) / scales[i]
-            score[owner == i + 1] = 0.0
-            scores[n] = score
-        best = scores.argmax(axis=0)
-        best_score = np.take_along_axis(scores, best[None], axis=0)[0]
-        ids = np.array(present, np.uint8)[best] + 1
-        fallback = np.where(needs & (best_score > 0.0), ids, 0).astype(np.uint8)
+            centre = densities[n].reshape(-1)[need_at]
+            reach = cv2.dilate(densities[n], reach_kernel).reshape(-1)[need_at] * REACH_WEIGHT
+            score = np.where(centre > 0.0, centre, reach) / scales[i]
+            better = (score > best_score) & (owner_at != i + 1)
+            best_score[better] = score[better]
+            fallback[need_at[better]] = i + 1
+        fallback = fallback.reshape(Hc, Wc)
         return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)
 
     def _draw_unseen(self, image: NDArray[np.uint8], unseen_cells: NDArray[np.uint8]) -> None:
@@ -882,24 +941,17 @@ class BevRenderer(Closeable):
         then what no region owner saw from the cameras filling in for them."""
         remapped: dict[int, _Remapped] = {}
         for cam in cameras:
-            part = cam.parts[b]
-            if part is None:
+            if cam.fallback:
                 continue
-            state = self._cameras[cam.index]
-            maps = state.maps[b]
-            if cam.build is not None:
-                maps = state.maps[b] = cam.build(*part)
-            assert maps is not None
-            image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
-            maps.remap(cam.image, image)
-            if cam.gain is not None:
-                cv2.transform(image, cam.gain, dst=image)
-            remapped[cam.index] = _Remapped(maps.roi, image, maps.valid)
-            rows, cols = maps.roi.slices
+            got = self._remap_part(b, cam)
+            if got is None:
+                continue
+            remapped[cam.index] = got
+            rows, cols = got.roi.slices
             # The camera's own region, where it sees.
             own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
-            cv2.bitwise_and(own, maps.valid, dst=own)
-            cv2.copyTo(image, own, targets.image[rows, cols])
+            cv2.bitwise_and(own, got.valid, dst=own)
+            cv2.copyTo(got.image, own, targets.image[rows, cols])
             cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
         overlaps = []
         for zone in zones:
@@ -908,19 +960,35 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
-        if targets.fallback_ids is not None:
-            for cam in cameras:
-                got = remapped.get(cam.index)
-                if not cam.fallback or got is None:
-                    continue
-                rows, cols = got.roi.slices
-                fill = cv2.compare(targets.fallback_ids[rows, cols], cam.index + 1, cv2.CMP_EQ)
-                cv2.bitwise_and(fill, got.valid, dst=fill)
-                cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
-                cv2.copyTo(got.image, fill, targets.image[rows, cols])
-                cv2.bitwise_or(targets.valid[rows, cols], fill, dst=targets.valid[rows, cols])
-                targets.labels[rows, cols][fill > 0] = cam.index + 1
+        if targets.fallback_ids is None:
+            return overlaps
+        for cam in cameras:
+            if not cam.fallback or (got := self._remap_part(b, cam)) is None:
+                continue
+            rows, cols = got.roi.slices
+            fill = cv2.compare(targets.fallback_ids[rows, cols], cam.index + 1, cv2.CMP_EQ)
+            cv2.bitwise_and(fill, got.valid, dst=fill)
+            cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
+            cv2.copyTo(got.image, fill, targets.image[rows, cols])
+            cv2.bitwise_or(targets.valid[rows, cols], fill, dst=targets.valid[rows, cols])
+            np.copyto(targets.labels[rows, cols], np.uint8(cam.index + 1), where=fill > 0)
         return overlaps
+
+    def _remap_part(self, b: int, cam: _CameraWork) -> _Remapped | None:
+        """The camera's strips in row block b remapped (tables made first where needed), gains
+        applied; None where it has none there."""
+        part = cam.parts[b]
+        if part is None:
+            return None
+        maps = cam.cache.maps[b]
+        if cam.build is not None:
+            maps = cam.cache.maps[b] = cam.build(*part)
+        assert maps is not None
+        image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
+        maps.remap(cam.image, image)
+        if cam.gain is not None:
+            cv2.transform(image, cam.gain, dst=image)
+        return _Remapped(maps.roi, image, maps.valid)
 
     def _update_gains(self, overlaps: list[_Overlap], applied: NDArray[np.float64]) -> None:
         """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time.
@@ -994,17 +1062,6 @@ def _ground_layout(
     positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
     axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
     return positions, axes
-
-
-def _union_spans(
-    c0: NDArray[np.int64], c1: NDArray[np.int64], d0: NDArray[np.int64], d1: NDArray[np.int64]
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Per strip, the column span [c0, c1) covering both spans (an empty one, end <= start, adds none)."""
-    has_c, has_d = c1 > c0, d1 > d0
-    both = has_c & has_d
-    lo = np.where(both, np.minimum(c0, d0), np.where(has_c, c0, d0))
-    hi = np.where(both, np.maximum(c1, d1), np.where(has_c, c1, d1))
-    return lo, hi
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
