@@ -31,6 +31,7 @@ from hitchview.bev.lut import (
     PlaneTable,
     Roi,
     StripMaps,
+    bev_xy_of_pixels,
     body_from_bev_pixels,
     bounded_strips,
     compute_lut,
@@ -55,7 +56,7 @@ from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
-from hitchview.geometry.transforms import transform_points
+from hitchview.geometry.transforms import invert, transform_points
 
 _T = TypeVar("_T")
 # A camera's frame in a render: used, too old (counts as missing), or absent / not a usable image.
@@ -340,6 +341,7 @@ class BevRenderer(Closeable):
         ]
         self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
         self._decode_scales: dict[str, int] | None = None
+        self.near_field_px_per_cell: dict[str, float] = {}
         # How many times the decode scales and the camera sets' plans were worked out.
         self.decode_scale_computations = 0
         self.camera_sets_built = 0
@@ -810,6 +812,80 @@ class BevRenderer(Closeable):
             status=status,
             scales={self.camera_ids[i]: scale for i, scale in scales.items()},
         )
+
+    @property
+    def decode_scales(self) -> dict[str, int]:
+        """Per camera id, the decode scale its frames need (worked out once, on first use).
+
+        The coarsest of DECODE_SCALES at which the image still samples the ground at least as
+        finely as the BEV cell (one image pixel per cell or more, in every direction) wherever
+        the camera's region lies within `near_field_m` of the vehicle's outline and the camera
+        sees; `decode_scale` set forces one. Worked out on each camera's own plane with the
+        vehicle straight and level, where every plane mode puts it on the same plane.
+        """
+        if self._decode_scales is None:
+            self._decode_scales, self.near_field_px_per_cell = self._choose_decode_scales()
+            self.decode_scale_computations += 1
+        return dict(self._decode_scales)
+
+    def _choose_decode_scales(self) -> tuple[dict[str, int], dict[str, float]]:
+        """Decode scales by camera id, and the finest-direction image px per BEV cell (full scale)
+        each camera's near field is sampled with at its coarsest (inf where it sees none of it)."""
+        straight = BodyPoses.from_relative(self.vehicle, (0.0, 0.0), np.eye(3))
+        T_cams = self.camera_poses(straight)
+        _, regions_xy = self._regions(tuple(self._ring), T_cams)
+        H, W = self.grid.height, self.grid.width
+        outline = np.zeros((H, W), np.uint8)
+        for body in ("tractor", "trailer"):
+            fp = getattr(self.vehicle.bodies, body).footprint
+            corners = np.array(
+                [
+                    [fp.x_max_m, fp.y_max_m, 0.0],
+                    [fp.x_max_m, fp.y_min_m, 0.0],
+                    [fp.x_min_m, fp.y_min_m, 0.0],
+                    [fp.x_min_m, fp.y_max_m, 0.0],
+                ]
+            )
+            _fill_polygon(
+                outline, self._to_px(transform_points(straight.T_bev_from(body), corners)[:, :2]), 255
+            )
+        # BEV px from the outline (0 on and inside it).
+        distance_px = cv2.distanceTransform(cv2.bitwise_not(outline), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        near = distance_px <= self.settings.near_field_m / self.grid.m_per_px
+        step = NEAR_FIELD_SAMPLE_PX
+        # One BEV cell along columns and rows, in bev metres.
+        cell_xy = self.T_bev_from_pix[:2, :2].T
+        scales: dict[str, int] = {}
+        px_per_cell: dict[str, float] = {}
+        for i, state in enumerate(self._cameras):
+            region = np.zeros((H, W), np.uint8)
+            _fill_polygon(region, self._to_px(regions_xy[i]), 255)
+            rows, cols = np.nonzero((region[::step, ::step] > 0) & near[::step, ::step])
+            xy = np.stack(bev_xy_of_pixels(self.T_bev_from_pix, cols * step, rows * step), axis=-1)
+            T_bev_from_body = straight.T_bev_from(state.config.body)
+            plane = GroundPlane.of_body(T_bev_from_body, state.config.body)
+            T_camera_from_bev = invert(T_cams[i])
+            projected = []
+            for offset in (np.zeros(2), cell_xy[0], cell_xy[1]):
+                p = xy + offset
+                points = np.column_stack([p, plane.height_at(p[:, 0], p[:, 1])])
+                pixels, ok = state.model.project(
+                    transform_points(T_camera_from_bev, points), inside_image_only=True
+                )
+                projected.append((pixels, ok))
+            seen = projected[0][1] & projected[1][1] & projected[2][1]
+            # d(u, v) / d(BEV column, row) per sample: the smaller singular value is the image
+            # pixels per cell along the direction the image samples most coarsely.
+            J = np.stack([projected[1][0] - projected[0][0], projected[2][0] - projected[0][0]], axis=-1)[
+                seen
+            ]
+            finest = float(np.linalg.svd(J, compute_uv=False)[:, -1].min()) if len(J) else math.inf
+            px_per_cell[state.config.id] = finest
+            if self.settings.decode_scale is not None:
+                scales[state.config.id] = self.settings.decode_scale
+            else:
+                scales[state.config.id] = max((s for s in DECODE_SCALES if s <= finest), default=1)
+        return scales, px_per_cell
 
     def _coverage(self, index: int) -> NDArray[np.float32]:
         """The camera's sampling density on its own plane's table nodes (see _CameraState.coverage)."""

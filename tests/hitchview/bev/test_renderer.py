@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hitchview import testing
+from hitchview.adapters.images import decode_image, encode_jpeg
 from hitchview.bev.baseline import SeedBevRenderer, homography_bev_from_image
 from hitchview.bev.lut import Roi, compute_lut
 from hitchview.bev.poses import BodyPoses, planes_for_mode
@@ -28,6 +29,9 @@ TRAILER_CAMERAS = ("cam3", "cam4", "cam5")
 # (vehicle, supersampling, marker radius m, median cm, p90 cm) from the issue's targets.
 TARGETS = {"wheel-loader": (1, 0.15, 1.0, 3.0), "sim": (2, 0.2, 3.0, 12.0)}
 MIN_FOUND_FRACTION = 0.85
+JPEG_QUALITY = 90
+# A near field this small lets the decode-scale rule choose 1/2 for most of the wheel loader's cameras.
+COARSE_NEAR_FIELD_M = 1.0
 
 
 @functools.cache
@@ -44,12 +48,20 @@ def scene_images(vehicle_name: str, case: str) -> tuple[dict, dict]:
     return casts, {"scene": scene, "vehicle": vehicle}
 
 
-def marker_errors(vehicle_name: str, case: str, mode: str) -> dict[str, np.ndarray]:
+def marker_errors(
+    vehicle_name: str, case: str, mode: str, settings: BevSettings | None = None, jpeg: bool = False
+) -> dict[str, np.ndarray]:
+    """Marker errors of a render; with jpeg, of the ray-cast frames JPEG-encoded (quality
+    JPEG_QUALITY) and decoded at the renderer's decode scales."""
     casts, info = scene_images(vehicle_name, case)
     vehicle, scene = info["vehicle"], info["scene"]
-    renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
+    renderer = BevRenderer(vehicle, settings or BevSettings(gain_compensation=False, draw_vehicle=False))
     poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG[case])
-    frame = renderer.render({k: v.image for k, v in casts.items()}, poses, mode)
+    images = {k: v.image for k, v in casts.items()}
+    if jpeg:
+        scales = renderer.decode_scales
+        images = {k: decode_image(encode_jpeg(v, JPEG_QUALITY), scales[k]) for k, v in images.items()}
+    frame = renderer.render(images, poses, mode)
     score = testing.score_markers(
         frame,
         scene,
@@ -67,6 +79,25 @@ def marker_errors(vehicle_name: str, case: str, mode: str) -> dict[str, np.ndarr
 def test_tilted_markers_land_where_they_must(vehicle_name: str, case: str) -> None:
     _, _, median_cm, p90_cm = TARGETS[vehicle_name]
     result = marker_errors(vehicle_name, case, "tilted")
+    matched = result["matched"]
+    assert matched.size >= 20, "too few visible markers for a meaningful test"
+    assert matched.mean() >= MIN_FOUND_FRACTION
+    errors = result["error_cm"][matched]
+    assert np.median(errors) <= median_cm
+    assert np.percentile(errors, 90) <= p90_cm
+
+
+@pytest.mark.parametrize("near_field_m", [BevSettings().near_field_m, COARSE_NEAR_FIELD_M])
+@pytest.mark.parametrize("case", list(testing.SEED_ORIENTATIONS_DEG))
+@pytest.mark.parametrize("vehicle_name", list(TARGETS))
+def test_tilted_markers_land_where_they_must_from_jpeg_at_the_chosen_decode_scales(
+    vehicle_name: str, case: str, near_field_m: float
+) -> None:
+    """The accuracy targets hold for JPEG frames decoded at the scales the rule chooses: by
+    default, and with a near field so small that it chooses coarser ones."""
+    _, _, median_cm, p90_cm = TARGETS[vehicle_name]
+    settings = BevSettings(gain_compensation=False, draw_vehicle=False, near_field_m=near_field_m)
+    result = marker_errors(vehicle_name, case, "tilted", settings, jpeg=True)
     matched = result["matched"]
     assert matched.size >= 20, "too few visible markers for a meaningful test"
     assert matched.mean() >= MIN_FOUND_FRACTION
@@ -165,19 +196,23 @@ def test_pixels_no_camera_sees_stay_black(vehicle_name: str, mode: str) -> None:
     assert np.median(frame.image[~unseen]) == 200
 
 
-def test_missing_and_wrong_size_cameras_render_empty_and_are_reported() -> None:
+def test_missing_and_wrong_size_cameras_are_reported_and_the_others_fill_their_ground() -> None:
     casts, info = scene_images("sim", "table_4_1_flat")
     vehicle = info["vehicle"]
     renderer = BevRenderer(vehicle)
     images = {k: v.image for k, v in casts.items()}
+    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_1_flat"])
+    everyone = renderer.render(images, poses)
     images["cam4"] = None
     images["cam2"] = np.zeros((10, 10, 3), np.uint8)
     del images["cam6"]
-    poses = BodyPoses.from_imu_rpy_deg(vehicle, *testing.SEED_ORIENTATIONS_DEG["table_4_1_flat"])
     frame = renderer.render(images, poses)
     assert set(frame.missing) == {"cam2", "cam4", "cam6"}
-    rear_region = frame.labels == frame.camera_ids.index("cam4") + 1
-    assert rear_region.sum() > 1000 and not frame.valid[rear_region].any()
+    assert {c for c, status in frame.status.items() if status == "missing"} == {"cam2", "cam4", "cam6"}
+    # cam4's ground (issue 11: it stayed black): the trailer's side cameras show what they see of it.
+    rear_region = everyone.labels == frame.camera_ids.index("cam4") + 1
+    assert rear_region.sum() > 1000 and frame.valid[rear_region].mean() > 0.05
+    assert not (frame.labels == frame.camera_ids.index("cam4") + 1).any()
     front_region = frame.labels == frame.camera_ids.index("cam1") + 1
     assert frame.valid[front_region].mean() > 0.5
     empty = renderer.render({}, poses)
@@ -381,8 +416,10 @@ def test_feather_blending_only_inside_blend_zones() -> None:
     assert len(set(np.unique(frame.image[inside][:, 0])) - levels) > 10  # mixtures
 
 
-def test_blend_zones_beside_a_missing_camera_show_the_other_camera_in_full() -> None:
-    vehicle = testing.load_shipped("sim")
+def test_blend_zones_adapt_to_a_missing_camera() -> None:
+    """Without the front camera the seams pair the cameras present: its neighbours blend (the
+    wheel loader's: their fisheyes see ahead)."""
+    vehicle = testing.load_shipped("wheel-loader")
     settings = BevSettings(gain_compensation=False, draw_vehicle=False)
     renderer = BevRenderer(vehicle, settings)
     images = {
@@ -391,20 +428,20 @@ def test_blend_zones_beside_a_missing_camera_show_the_other_camera_in_full() -> 
     }
     del images[vehicle.cameras[0].id]
     frame = renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, (0, 0, 0), (0, 0, 0)))
-    checked = 0
-    for seam in frame.seams:
-        if 0 not in (seam.left_index, seam.right_index):
-            continue
-        other = seam.right_index if seam.left_index == 0 else seam.left_index
-        poly = band_polygon(seam, settings.blend_width_m)
-        poly_px = poly @ frame.T_pix_from_bev[:2, :2].T + frame.T_pix_from_bev[:2, 2]
-        zone = np.zeros(frame.valid.shape, np.uint8)
-        cv2.fillConvexPoly(zone, np.round(poly_px).astype(np.int32), 255)
-        inside = (cv2.erode(zone, np.ones((5, 5), np.uint8)) > 0) & (frame.valid > 0)
-        assert inside.sum() > 500
-        assert np.abs(frame.image[inside].astype(int) - 40 * (other + 1)).max() <= 1
-        checked += 1
-    assert checked == 2
+    assert all(0 not in (seam.left_index, seam.right_index) for seam in frame.seams)
+    left, right = frame.camera_ids.index("cam6"), frame.camera_ids.index("cam2")
+    seam = next(s for s in frame.seams if (s.left_index, s.right_index) == (left, right))
+    poly = band_polygon(seam, settings.blend_width_m)
+    poly_px = poly @ frame.T_pix_from_bev[:2, :2].T + frame.T_pix_from_bev[:2, 2]
+    zone = np.zeros(frame.valid.shape, np.uint8)
+    cv2.fillConvexPoly(zone, np.round(poly_px).astype(np.int32), 255)
+    inside = (cv2.erode(zone, np.ones((5, 5), np.uint8)) > 0) & (frame.valid > 0)
+    assert inside.sum() > 500
+    # Pixels of the zone mix the two neighbours' levels (or show one where only it sees).
+    levels = frame.image[inside][:, 0].astype(int)
+    low, high = sorted((40 * (left + 1), 40 * (right + 1)))
+    assert levels.min() >= low - 1 and levels.max() <= high + 1
+    assert len(np.unique(levels)) > 10
 
 
 def test_settings_are_validated() -> None:
