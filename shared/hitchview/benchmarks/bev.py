@@ -1,40 +1,54 @@
 """`hitchview bench bev`: the renderer against the seed's method on the same inputs.
 
-Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, a new orientation every
-frame (articulation sweeping +-35 degrees, both bodies' roll and pitch changing), seams, blending
-and gain compensation on. The renderer's frames and the baseline's alternate in a few rounds over
-the run.
+Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, seams, blending and gain
+compensation on. The orientation sweep moves every body angle by a fixed step each frame (so every
+camera moves past the reuse threshold every frame, whatever the number of frames), the trailer
+tilting relative to the tractor. Measured in one run: each plane mode against the seed's method
+(their frames alternate in a few rounds), a floor (the same renderer at a constant pose, every table
+reused: what a rigid vehicle's surround view costs), and the frame cost with decoding six JPEG frames
+at full scale and at the decode scales the renderer chose.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import resource
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
+from hitchview.adapters.images import decode_image, encode_jpeg
 from hitchview.bev.baseline import SeedBevRenderer
-from hitchview.bev.poses import BodyPoses
+from hitchview.bev.poses import PLANE_MODES, BodyPoses, PlaneMode
 from hitchview.bev.renderer import BevRenderer, BevSettings, opencv_thread_limit
-from hitchview.config.vehicle import load_vehicle
+from hitchview.config.vehicle import VehicleConfig, load_vehicle
 from hitchview.testing import WHEEL_LOADER, marker_grid, raycast_plane_image, true_body_transforms
 
 DEFAULT_FRAMES = 120
 DEFAULT_BASELINE_FRAMES = 20
-ARTICULATION_AMPLITUDE_DEG = 35.0
+# The sweep: each angle moves by its step (deg per frame) back and forth within its amplitude
+# (a whole number of steps, so that no frame repeats a pose at the turns). The trailer's roll and
+# pitch differ from the tractor's: it tilts relative to it.
+ARTICULATION_STEP_DEG, ARTICULATION_AMPLITUDE_DEG = 0.5, 35.0
+TRACTOR_ROLL_STEP_DEG, TRACTOR_PITCH_STEP_DEG = 0.1, 0.075
+TRAILER_ROLL_STEP_DEG, TRAILER_PITCH_STEP_DEG = 0.125, 0.1
 ROLL_AMPLITUDE_DEG = 4.0
 PITCH_AMPLITUDE_DEG = 3.0
 # The renderer's and the baseline's frames alternate in this many rounds.
 BENCH_ROUNDS = 4
 # Per-camera brightness differences so that gain compensation has work to do.
 CAMERA_BRIGHTNESS = (1.0, 0.9, 1.12, 0.95, 1.05, 0.88)
+JPEG_QUALITY = 90
+# Frames of the decoding measurement: this fraction of --frames, at each decode setting.
+DECODE_FRAMES_FRACTION = 0.25
+MS_PER_S = 1000.0
 # The host's speed at the renderer's core operation, printed beside the figures: the same code's fps
 # has differed twofold between hosts of one 2-core machine kind, and within minutes on one host.
 HOST_REFERENCE_SOURCE_PX = (480, 640)
@@ -44,23 +58,38 @@ HOST_REFERENCE_REPEATS = 15
 
 @dataclass(frozen=True)
 class BevBenchOptions:
-    """What `bench bev` runs: frames of the renderer and of the seed's method, on which vehicle."""
+    """What `bench bev` runs: frames per plane mode, frames of the seed's method (spread over the
+    modes), which vehicle, and which plane mode gives the headline figures."""
 
     frames: int = DEFAULT_FRAMES
     baseline_frames: int = DEFAULT_BASELINE_FRAMES
     vehicle: Path = WHEEL_LOADER
+    plane: PlaneMode = "tilted"
     # Print the figures as one JSON object on the last line of stdout, the rest on stderr.
     json: bool = False
 
+    def __post_init__(self) -> None:
+        if self.plane not in PLANE_MODES:
+            raise ValueError(f"plane: expected one of {PLANE_MODES}, got {self.plane!r}")
 
-def orientation(k: int, frames: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """World roll/pitch/yaw (deg) of tractor and trailer at frame k: all changing every frame."""
-    phase = 2.0 * math.pi * k / frames
-    tractor = (ROLL_AMPLITUDE_DEG * math.sin(3 * phase), PITCH_AMPLITUDE_DEG * math.cos(2 * phase), 0.0)
+
+def _triangle(k: int, step_deg: float, amplitude_deg: float) -> float:
+    """0 at k = 0, then +-step_deg per frame, back and forth within +-amplitude_deg."""
+    period = 4.0 * amplitude_deg
+    return amplitude_deg - abs((k * step_deg + amplitude_deg) % period - 0.5 * period)
+
+
+def orientation(k: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """World roll/pitch/yaw (deg) of tractor and trailer at frame k: every angle moves each frame."""
+    tractor = (
+        _triangle(k, TRACTOR_ROLL_STEP_DEG, ROLL_AMPLITUDE_DEG),
+        _triangle(k, TRACTOR_PITCH_STEP_DEG, PITCH_AMPLITUDE_DEG),
+        0.0,
+    )
     trailer = (
-        -ROLL_AMPLITUDE_DEG * math.sin(2 * phase),
-        PITCH_AMPLITUDE_DEG * math.sin(3 * phase),
-        ARTICULATION_AMPLITUDE_DEG * math.sin(phase),
+        -_triangle(k, TRAILER_ROLL_STEP_DEG, ROLL_AMPLITUDE_DEG),
+        _triangle(k, TRAILER_PITCH_STEP_DEG, PITCH_AMPLITUDE_DEG),
+        _triangle(k, ARTICULATION_STEP_DEG, ARTICULATION_AMPLITUDE_DEG),
     )
     return tractor, trailer
 
@@ -101,6 +130,54 @@ def host_remap_ns_per_px(repeats: int = HOST_REFERENCE_REPEATS) -> float:
     return float(np.median(seconds)) * 1e9 / (n * n)
 
 
+def _tables_built(renderer: BevRenderer) -> list[int]:
+    """How many times each camera's remap tables (its region's and its fallback's) were made."""
+    return [s.primary.built + s.fallback.built for s in renderer._cameras]
+
+
+def _reused(before: list[int], after: list[int], renderer: BevRenderer) -> int:
+    """Tables of a frame that were kept, not made: cameras that have tables and made none."""
+    had = [s.primary.strips is not None or s.fallback.strips is not None for s in renderer._cameras]
+    return sum(1 for b, a, h in zip(before, after, had, strict=True) if h and a == b)
+
+
+@dataclass
+class _Timed:
+    seconds: list[float]
+    cpu_seconds: list[float]
+
+    @property
+    def median_ms(self) -> float:
+        return MS_PER_S * float(np.median(self.seconds))
+
+    @property
+    def p90_ms(self) -> float:
+        return MS_PER_S * float(np.percentile(self.seconds, 90))
+
+    @property
+    def fps(self) -> float:
+        return MS_PER_S / self.median_ms
+
+
+def _timed(work: Callable[[], Any], into: _Timed) -> None:
+    t0, c0 = time.perf_counter(), time.process_time()
+    work()
+    into.seconds.append(time.perf_counter() - t0)
+    into.cpu_seconds.append(time.process_time() - c0)
+
+
+def _bench_images(vehicle: VehicleConfig) -> dict[str, NDArray[np.uint8]]:
+    """Ray-cast frames of a marker field on level ground, each camera a little brighter or darker."""
+    bodies = true_body_transforms(vehicle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    scene = marker_grid(vehicle, 1.0, 0.2, 0.5)
+    images = {}
+    for k, cam in enumerate(vehicle.cameras):
+        gain = CAMERA_BRIGHTNESS[k % len(CAMERA_BRIGHTNESS)]
+        image = raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample=1).image
+        images[cam.id] = np.clip(image.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    return images
+
+
 def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO | None = None) -> dict:
     """Runs the benchmark, prints its figures (to `out`, or to `err` with a JSON line on `out`;
     sys.stdout and sys.stderr by default) and returns them."""
@@ -109,55 +186,117 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     vehicle = load_vehicle(options.vehicle)
     log = err if options.json else out
     print(f"bench bev: {vehicle.name}, {len(vehicle.cameras)} cameras, preparing inputs ...", file=log)
-    bodies = true_body_transforms(vehicle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    scene = marker_grid(vehicle, 1.0, 0.2, 0.5)
-    images = {}
-    for k, cam in enumerate(vehicle.cameras):
-        gain = CAMERA_BRIGHTNESS[k % len(CAMERA_BRIGHTNESS)]
-        image = raycast_plane_image(vehicle, cam.id, bodies[cam.body], scene, supersample=1).image
-        images[cam.id] = np.clip(image.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    images = _bench_images(vehicle)
+    jpegs = {cam_id: encode_jpeg(image, JPEG_QUALITY) for cam_id, image in images.items()}
     host_before_ns = host_remap_ns_per_px()
-    renderer = BevRenderer(vehicle, BevSettings(plane_mode="tilted", gain_compensation=True))
-    baseline = SeedBevRenderer(vehicle)
     frames = max(options.frames, 1)
-    baseline_frames = max(options.baseline_frames, 1)
-    schedule = baseline_schedule(frames, baseline_frames, BENCH_ROUNDS)
-    times, cpu_times, base_times = [], [], []
-    for k in range(frames):
-        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k, frames))
-        t0, c0 = time.perf_counter(), time.process_time()
+    modes = [options.plane, *(m for m in PLANE_MODES if m != options.plane)]
+    # The seed's frames, spread over the modes, alternate with the renderer's within each.
+    baseline = SeedBevRenderer(vehicle)
+    base = _Timed([], [])
+    timed: dict[str, _Timed] = {}
+    reused = 0
+    k = 0
+    for n, mode in enumerate(modes):
+        share = (n + 1) * options.baseline_frames // len(modes) - n * options.baseline_frames // len(modes)
+        schedule = baseline_schedule(frames, max(share, 1), BENCH_ROUNDS)
+        timed[mode] = _Timed([], [])
+        with BevRenderer(vehicle, BevSettings(plane_mode=mode)) as renderer:
+            # One frame before the sweep makes the one-off tables (plane tables, views).
+            renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k - 1)))
+            for f in range(frames):
+                poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
+                k += 1
+                before = _tables_built(renderer)
+                _timed(lambda poses=poses: renderer.render(images, poses), timed[mode])
+                reused += _reused(before, _tables_built(renderer), renderer)
+                for _ in range(schedule[f]):
+                    _timed(lambda poses=poses, mode=mode: baseline.render(images, poses, mode), base)
+    headline = timed[options.plane]
+    # The floor: the same renderer at one pose, every table reused.
+    floor = _Timed([], [])
+    floor_reused = 0
+    with BevRenderer(vehicle, BevSettings(plane_mode=options.plane)) as renderer:
+        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(0))
         renderer.render(images, poses)
-        times.append(time.perf_counter() - t0)
-        cpu_times.append(time.process_time() - c0)
-        for _ in range(schedule[k]):
-            t0 = time.perf_counter()
-            baseline.render(images, poses)
-            base_times.append(time.perf_counter() - t0)
-    renderer.close()
+        for _ in range(frames):
+            before = _tables_built(renderer)
+            _timed(lambda: renderer.render(images, poses), floor)
+            floor_reused += _reused(before, _tables_built(renderer), renderer)
+    # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render.
+    decode_frames = max(round(frames * DECODE_FRAMES_FRACTION), 1)
+    with_full, with_scaled, decode_full, decode_scaled = (_Timed([], []) for _ in range(4))
+    with BevRenderer(vehicle, BevSettings(plane_mode=options.plane)) as renderer:
+        scales = renderer.decode_scales
+        renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k - 1)))
+        for f in range(2 * decode_frames):
+            poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
+            k += 1
+            scaled = f % 2 == 1
+            by_camera = {cam_id: scales[cam_id] if scaled else 1 for cam_id in jpegs}
+            decode_times = decode_scaled if scaled else decode_full
+
+            def decode_and_render(
+                by_camera: dict[str, int] = by_camera, poses: BodyPoses = poses, into: _Timed = decode_times
+            ) -> None:
+                t0 = time.perf_counter()
+                decoded = {cam_id: decode_image(data, by_camera[cam_id]) for cam_id, data in jpegs.items()}
+                into.seconds.append(time.perf_counter() - t0)
+                renderer.render(decoded, poses)
+
+            _timed(decode_and_render, with_scaled if scaled else with_full)
     host_after_ns = host_remap_ns_per_px()
-    fps = 1.0 / float(np.median(times))
-    baseline_fps = 1.0 / float(np.median(base_times))
+    baseline_fps = MS_PER_S / base.median_ms
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     cam0 = vehicle.cameras[0]
     figures = {
-        "fps": round(fps, 1),
+        "fps": round(headline.fps, 1),
         "baseline_fps": round(baseline_fps, 2),
-        "ratio": round(fps / baseline_fps, 1),
+        "ratio": round(headline.fps / baseline_fps, 1),
+        "median_ms": round(headline.median_ms, 2),
+        "p90_ms": round(headline.p90_ms, 2),
+        "reused_tables": reused,
+        "floor_fps": round(floor.fps, 1),
+        "efficiency": round(headline.fps / floor.fps, 2),
+        "modes": {
+            mode: {"fps": round(timed[mode].fps, 1), "ratio": round(timed[mode].fps / baseline_fps, 1)}
+            for mode in PLANE_MODES
+        },
+        "decode": {
+            "full_ms": round(with_full.median_ms, 2),
+            "scaled_ms": round(with_scaled.median_ms, 2),
+            "scale_by_camera": scales,
+            "fps_with_decode": round(with_scaled.fps, 1),
+        },
         "frames": frames,
         "bev_px": [vehicle.bev.width, vehicle.bev.height],
         "inputs": f"{len(images)}x{cam0.width}x{cam0.height} {cam0.model}",
         "peak_rss_mb": round(peak_rss_mb, 1),
     }
-    print(
-        f"renderer: median {1000 * np.median(times):.1f} ms/frame ({fps:.1f} fps, p90 "
-        f"{1000 * np.percentile(times, 90):.1f} ms, CPU {1000 * np.median(cpu_times):.1f} ms on "
-        f"{renderer.settings.worker_threads} worker threads) over {frames} frames\n"
-        f"seed's method: median {1000 * np.median(base_times):.1f} ms/frame ({baseline_fps:.2f} fps) "
-        f"over {len(base_times)} frames\nratio {fps / baseline_fps:.1f}x, peak RSS {peak_rss_mb:.0f} MB\n"
+    jpeg_kb = sum(len(data) for data in jpegs.values()) / len(jpegs) / 1024.0
+    lines = [
+        f"renderer ({mode}): median {timed[mode].median_ms:.1f} ms/frame ({timed[mode].fps:.1f} fps, p90 "
+        f"{timed[mode].p90_ms:.1f} ms, CPU {MS_PER_S * np.median(timed[mode].cpu_seconds):.1f} ms on "
+        f"{BevSettings().worker_threads} worker threads) over {frames} frames, ratio "
+        f"{timed[mode].fps / baseline_fps:.1f}x"
+        for mode in modes
+    ]
+    lines += [
+        f"seed's method: median {base.median_ms:.1f} ms/frame ({baseline_fps:.2f} fps) over "
+        f"{len(base.seconds)} frames",
+        f"tables reused on the sweep: {reused} (of {len(modes) * frames} frames x "
+        f"{len(vehicle.cameras)} cameras)",
+        f"floor ({options.plane}, constant pose): median {floor.median_ms:.1f} ms/frame "
+        f"({floor.fps:.1f} fps), {floor_reused} tables reused; efficiency {headline.fps / floor.fps:.2f}",
+        f"decode six JPEG q{JPEG_QUALITY} frames ({jpeg_kb:.0f} kB each): full scale "
+        f"{decode_full.median_ms:.1f} ms, at scales {scales} {decode_scaled.median_ms:.1f} ms; "
+        f"with the render {with_full.median_ms:.1f} / {with_scaled.median_ms:.1f} ms over "
+        f"{decode_frames} frames each",
+        f"peak RSS {peak_rss_mb:.0f} MB",
         f"host: bilinear remap {host_before_ns:.2f} ns/px before, {host_after_ns:.2f} ns/px after "
         f"(one thread, in cache; compare figures only between runs on hosts alike in this)",
-        file=log,
-    )
+    ]
+    print("\n".join(lines), file=log)
     if options.json:
         print(json.dumps(figures), file=out)
     return figures

@@ -158,21 +158,25 @@ def split_strips(
 def strips_cover(
     roi: Roi, strips: list[tuple[slice, slice]], other_roi: Roi, other_strips: list[tuple[slice, slice]]
 ) -> bool:
-    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local; a row
-    band may hold several strips).
+    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local; a band
+    of STRIP_ROWS_PX rows may hold several strips, each within the band).
 
     Strips start on fixed rows, so a seam that moved by a fraction of a pixel gives the same
     strips or narrower ones: tables made for the first stay usable.
     """
-    spans: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    # Kept strips by the band of STRIP_ROWS_PX rows they lie in (strips never cross bands).
+    kept: dict[int, list[tuple[int, int, int, int]]] = {}
     for r, c in strips:
-        spans.setdefault((roi.row0 + r.start, roi.row0 + r.stop), []).append(
-            (roi.col0 + c.start, roi.col0 + c.stop)
+        r0 = roi.row0 + r.start
+        kept.setdefault(r0 // STRIP_ROWS_PX, []).append(
+            (r0, roi.row0 + r.stop, roi.col0 + c.start, roi.col0 + c.stop)
         )
     for r, c in other_strips:
+        r0, r1 = other_roi.row0 + r.start, other_roi.row0 + r.stop
         c0, c1 = other_roi.col0 + c.start, other_roi.col0 + c.stop
-        candidates = spans.get((other_roi.row0 + r.start, other_roi.row0 + r.stop), [])
-        if not any(a <= c0 and c1 <= z for a, z in candidates):
+        if not any(
+            a <= r0 and r1 <= z and b <= c0 and c1 <= y for a, z, b, y in kept.get(r0 // STRIP_ROWS_PX, [])
+        ):
             return False
     return True
 

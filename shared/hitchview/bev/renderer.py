@@ -243,6 +243,10 @@ class _MapCache:
     source: tuple[NDArray[np.float64], GroundPlane] | None = None
     scale: int = 1
     built: int = 0
+    # Off its own body's plane: the exact table the maps come from, its pose and plane, and scale.
+    lut: CameraLut | None = None
+    lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    lut_scale: int = 1
 
 
 @dataclass(frozen=True)
@@ -418,18 +422,27 @@ class BevRenderer(Closeable):
         )
 
     def _lut_for(
-        self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi, scale: int
+        self,
+        index: int,
+        T_bev_from_camera: NDArray[np.float64],
+        plane: GroundPlane,
+        roi: Roi,
+        scale: int,
+        fallback: bool = False,
     ) -> CameraLut:
+        """The camera's exact table on `plane` over roi, kept while it moves less than the threshold
+        (one for its region and blend zones, one for what it fills for others)."""
         state = self._cameras[index]
+        holder: _CameraState | _MapCache = state.fallback if fallback else state
         threshold = math.radians(self.settings.recompute_threshold_deg)
         reusable = (
-            state.lut is not None
-            and state.lut_scale == scale
-            and state.lut.roi.contains(roi)
-            and self._motion_rad(state.lut_source, T_bev_from_camera, plane) < threshold
+            holder.lut is not None
+            and holder.lut_scale == scale
+            and holder.lut.roi.contains(roi)
+            and self._motion_rad(holder.lut_source, T_bev_from_camera, plane) < threshold
         )
         if not reusable:
-            state.lut = compute_lut(
+            holder.lut = compute_lut(
                 state.models[scale],
                 T_bev_from_camera,
                 plane,
@@ -438,10 +451,11 @@ class BevRenderer(Closeable):
                 self.settings.lut_step_px,
                 self.settings.lut_tolerance_px,
             )
-            state.lut_source, state.lut_scale = (T_bev_from_camera.copy(), plane), scale
-            state.recomputed += 1
-        assert state.lut is not None
-        return state.lut
+            holder.lut_source, holder.lut_scale = (T_bev_from_camera.copy(), plane), scale
+            if not fallback:
+                state.recomputed += 1
+        assert holder.lut is not None
+        return holder.lut
 
     def _plan_camera(
         self,
@@ -501,27 +515,35 @@ class BevRenderer(Closeable):
                     table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback
                 )
         else:
-            luts: list[CameraLut] = []
-            rois = [tiles[0] for _, _, tiles in rebuilt]
-            roi = Roi(
-                min(r.col0 for r in rois),
-                min(r.row0 for r in rois),
-                max(r.col0 + r.width for r in rois) - min(r.col0 for r in rois),
-                max(r.row0 + r.height for r in rois) - min(r.row0 for r in rois),
-            )
+            # One exact table per kind of work, computed before the row blocks, once for all.
+            luts: dict[bool, CameraLut] = {}
+            jobs = []
+            for fallback, _, (tiles_roi, _) in rebuilt:
+                jobs.append(
+                    partial(self._lut_into, luts, index, T_bev_from_camera, plane, tiles_roi, scale, fallback)
+                )
+                builds[fallback] = partial(_strips_from_lut, luts, fallback)
 
             def prepare() -> None:
-                luts.append(self._lut_for(index, T_bev_from_camera, plane, roi, scale))
-
-            def from_lut(part_roi: Roi, part_strips: list[tuple[slice, slice]]) -> StripMaps:
-                return StripMaps.from_lut(luts[0], part_roi, part_strips)
-
-            builds = {False: from_lut, True: from_lut}
+                for job in jobs:
+                    job()
 
         for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
             works.append(_CameraWork(index, image, None, parts, builds[fallback], cache, fallback))
         return works, prepare
+
+    def _lut_into(
+        self,
+        luts: dict[bool, CameraLut],
+        index: int,
+        T_bev_from_camera: NDArray[np.float64],
+        plane: GroundPlane,
+        roi: Roi,
+        scale: int,
+        fallback: bool,
+    ) -> None:
+        luts[fallback] = self._lut_for(index, T_bev_from_camera, plane, roi, scale, fallback)
 
     def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
         """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
@@ -744,7 +766,13 @@ class BevRenderer(Closeable):
             if (T := poses.T_bev_from(body)) is not None
         }
         body_plane_px = {body: own_body_px[body] for body, plane in planes.items() if plane.body == body}
-        fallback_cells, unseen_cells = self._plan_fallback(present, scales, region_px, own_body_px)
+        # Only cameras on their own body's plane fill in for others: an exact table off it, made
+        # per frame over scattered cells, costs more than the fill is worth (measured: flat mode
+        # +50 %); such cameras' own regions are filled like any other.
+        fills_in = {
+            i for i in present if planes[self._cameras[i].config.body].body == self._cameras[i].config.body
+        }
+        fallback_cells, unseen_cells = self._plan_fallback(present, fills_in, scales, region_px, own_body_px)
         cameras: list[_CameraWork] = []
         prepare: list[Callable[[], object]] = []
         for n, i in enumerate(present):
@@ -915,12 +943,14 @@ class BevRenderer(Closeable):
     def _plan_fallback(
         self,
         present: tuple[int, ...],
+        fills_in: set[int],
         scales: Mapping[int, int],
         region_px: Mapping[int, NDArray[np.float64]],
         own_body_px: Mapping[str, NDArray[np.float64]],
     ) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8]]:
-        """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera that fills what the owner of the
-        cell's region does not see (0: none; None without cameras), and 255 where no camera sees.
+        """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera (of `fills_in`) that fills what the
+        owner of the cell's region does not see (0: none; None without cameras), and 255 where no
+        camera sees.
 
         Where each camera sees comes from its own plane's coverage, warped affinely like its
         plane table (for a camera projected onto another body's plane, an approximation that the
@@ -970,6 +1000,8 @@ class BevRenderer(Closeable):
         fallback = np.zeros(Hc * Wc, np.uint8)
         best_score = np.zeros(need_at.size, np.float32)
         for n, i in enumerate(present):
+            if i not in fills_in:
+                continue
             centre = densities[n].reshape(-1)[need_at]
             reach = cv2.dilate(densities[n], reach_kernel).reshape(-1)[need_at] * REACH_WEIGHT
             score = np.where(centre > 0.0, centre, reach) / scales[i]
@@ -1138,6 +1170,13 @@ def _ground_layout(
     positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
     axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
     return positions, axes
+
+
+def _strips_from_lut(
+    luts: Mapping[bool, CameraLut], fallback: bool, roi: Roi, strips: list[tuple[slice, slice]]
+) -> StripMaps:
+    """A row block's remap tables from the frame's exact table of that kind of work."""
+    return StripMaps.from_lut(luts[fallback], roi, strips)
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:

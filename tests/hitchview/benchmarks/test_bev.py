@@ -6,9 +6,18 @@ import json
 import math
 
 import cv2
+import numpy as np
 import pytest
 
-from hitchview.benchmarks.bev import baseline_schedule, host_remap_ns_per_px
+from hitchview.benchmarks.bev import (
+    ARTICULATION_STEP_DEG,
+    BevBenchOptions,
+    baseline_schedule,
+    host_remap_ns_per_px,
+    orientation,
+)
+from hitchview.bev.poses import PLANE_MODES
+from hitchview.bev.renderer import BevSettings
 from hitchview.testing import run_command
 
 
@@ -27,16 +36,64 @@ def test_baseline_frames_come_in_rounds(frames: int, baseline_frames: int, round
 
 
 def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFixture[str]) -> None:
-    assert run_command(["bench", "bev", "--json", "--frames", "6", "--baseline-frames", "2"]) == 0
+    assert run_command(["bench", "bev", "--json", "--frames", "6", "--baseline-frames", "3"]) == 0
     captured = capsys.readouterr()
     figures = json.loads(captured.out.strip().splitlines()[-1])
-    assert set(figures) == {"fps", "baseline_fps", "ratio", "frames", "bev_px", "inputs", "peak_rss_mb"}
+    assert set(figures) == {
+        "fps",
+        "baseline_fps",
+        "ratio",
+        "median_ms",
+        "p90_ms",
+        "reused_tables",
+        "floor_fps",
+        "efficiency",
+        "modes",
+        "decode",
+        "frames",
+        "bev_px",
+        "inputs",
+        "peak_rss_mb",
+    }
     assert figures["frames"] == 6 and figures["bev_px"] == [1000, 1000]
     assert figures["inputs"] == "6x1920x1080 fisheye"
     assert figures["fps"] > 0 and figures["baseline_fps"] > 0
     assert figures["ratio"] == pytest.approx(figures["fps"] / figures["baseline_fps"], abs=0.11)
-    assert "over 2 frames" in captured.err
+    # A new pose every frame: no table is reused; the floor reuses them all.
+    assert figures["reused_tables"] == 0
+    assert figures["efficiency"] == pytest.approx(figures["fps"] / figures["floor_fps"], abs=0.011)
+    assert figures["p90_ms"] >= figures["median_ms"] > 0
+    assert set(figures["modes"]) == set(PLANE_MODES)
+    assert figures["modes"]["tilted"]["fps"] == figures["fps"]
+    for mode in figures["modes"].values():
+        assert set(mode) == {"fps", "ratio"} and mode["fps"] > 0
+    decode = figures["decode"]
+    assert set(decode) == {"full_ms", "scaled_ms", "scale_by_camera", "fps_with_decode"}
+    assert set(decode["scale_by_camera"]) == {f"cam{k}" for k in range(1, 7)}
+    assert decode["fps_with_decode"] == pytest.approx(1000.0 / decode["scaled_ms"], rel=0.01)
+    assert "over 3 frames" in captured.err and f"{6 * 6} tables reused" in captured.err
     assert "host: bilinear remap" in captured.err
+
+
+def test_the_sweep_moves_every_angle_by_a_fixed_step_whatever_the_frames() -> None:
+    threshold_deg = BevSettings().recompute_threshold_deg
+    previous = orientation(0)
+    assert previous == ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    for k in range(1, 400):
+        now = orientation(k)
+        steps = np.abs(np.subtract(now, previous))
+        # Every angle but the tractor's yaw (the bev frame's) moves, by at least the reuse threshold.
+        moving = np.delete(steps.ravel(), 2)
+        assert (moving > threshold_deg).all()
+        assert steps[1][2] == pytest.approx(ARTICULATION_STEP_DEG)
+        # The trailer tilts relative to the tractor.
+        assert k < 2 or now[0][:2] != now[1][:2]
+        previous = now
+
+
+def test_bench_options_are_validated() -> None:
+    with pytest.raises(ValueError, match="plane"):
+        BevBenchOptions(plane="curved")  # type: ignore[arg-type]
 
 
 def test_host_reference_is_a_time_per_pixel_and_leaves_opencv_threads_alone() -> None:
