@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cv2
 
+from hitchview.adapters.images import DECODE_SCALES, decode_image
 from hitchview.bev.poses import PLANE_MODES, BodyPoses
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.config.vehicle import load_vehicle
@@ -18,7 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "render",
         help="render one BEV image from camera images and IMU orientations",
-        description="Writes BEV.png and, beside it, BEV.json with the grid's frame and T_pix_from_bev.",
+        description=(
+            "Writes BEV.png and, beside it, BEV.json with the grid's frame, T_pix_from_bev and each "
+            "camera's status. Images: JPEG or PNG, at the camera's size or 1/2, 1/4, 1/8 of it."
+        ),
     )
     parser.add_argument("config", help="vehicle YAML file")
     parser.add_argument(
@@ -67,14 +71,21 @@ def run(args: argparse.Namespace) -> int:
     )
     frames = {}
     for cam_id, path in parse_images(args.image, renderer.camera_ids).items():
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise HitchviewError(f"--image {cam_id}={path}: cannot read the image file")
-        cam = vehicle.camera(cam_id)
-        if image.shape[:2] != (cam.height, cam.width):
+        try:
+            image = decode_image(path.read_bytes())
+        except OSError as exc:
+            raise HitchviewError(f"--image {cam_id}={path}: cannot read the file ({exc.strerror})") from None
+        except ValueError:
             raise HitchviewError(
-                f"--image {cam_id}={path}: image is {image.shape[1]}x{image.shape[0]}, "
-                f"expected {cam.width}x{cam.height} as in {args.config}"
+                f"--image {cam_id}={path}: not an image file (expected JPEG or PNG)"
+            ) from None
+        status, _ = renderer.camera_status({cam_id: image})
+        if status[cam_id] != "present":
+            cam = vehicle.camera(cam_id)
+            sizes = ", ".join(f"{-(-cam.width // s)}x{-(-cam.height // s)}" for s in DECODE_SCALES)
+            raise HitchviewError(
+                f"--image {cam_id}={path}: image is {image.shape[1]}x{image.shape[0]}, expected "
+                f"{cam.width}x{cam.height} as in {args.config} or 1/2, 1/4, 1/8 of it ({sizes})"
             )
         frames[cam_id] = image
     poses = BodyPoses.from_imu_rpy_deg(vehicle, tuple(args.tractor_rpy), tuple(args.trailer_rpy))
@@ -93,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
         "plane": args.plane,
         "cameras": sorted(frames),
         "missing": list(frame.missing),
+        "status": frame.status,
+        "scales": frame.scales,
     }
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     print(f"wrote {out} and {out.with_suffix('.json')} ({len(frames)} cameras, plane {args.plane})")

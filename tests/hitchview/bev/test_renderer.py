@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 
 from hitchview import testing
-from hitchview.adapters.images import decode_image, encode_jpeg
+from hitchview.adapters.images import decode_image, encode_jpeg, encode_png
 from hitchview.bev.baseline import SeedBevRenderer, homography_bev_from_image
 from hitchview.bev.lut import Roi, compute_lut
 from hitchview.bev.poses import BodyPoses, planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
 from hitchview.bev.seams import band_polygon
+from hitchview.errors import HitchviewError
 from hitchview.geometry.camera import make_camera
 
 # A marker counts as visible when its owning camera shows it on at least this many pixels.
@@ -506,3 +507,23 @@ def test_render_cli_writes_png_and_grid_json(tmp_path: Path) -> None:
         [*args[:5], "--image", "cam9=x.png", *args[-12:]], capture_output=True, text=True, check=False
     )
     assert bad.returncode != 0 and "cam9" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_render_cli_takes_jpeg_and_png_at_any_decode_scale(tmp_path: Path) -> None:
+    casts, _ = scene_images("sim", "table_4_1_flat")
+    args = ["render", str(testing.SIM_VEHICLE)]
+    (tmp_path / "cam1.jpg").write_bytes(encode_jpeg(casts["cam1"].image, JPEG_QUALITY))
+    half = cv2.resize(casts["cam2"].image, (240, 240), interpolation=cv2.INTER_AREA)
+    (tmp_path / "cam2.png").write_bytes(encode_png(half))
+    args += ["--image", f"cam1={tmp_path / 'cam1.jpg'}", "--image", f"cam2={tmp_path / 'cam2.png'}"]
+    out = tmp_path / "bev.png"
+    poses = ["--tractor-rpy", "0", "0", "0", "--trailer-rpy", "0", "0", "0"]
+    assert testing.run_command([*args, *poses, "--out", str(out)]) == 0
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["scales"] == {"cam1": 1, "cam2": 2}
+    assert meta["status"]["cam1"] == "present" and meta["status"]["cam4"] == "missing"
+    (tmp_path / "odd.png").write_bytes(encode_png(np.zeros((100, 100, 3), np.uint8)))
+    (tmp_path / "junk.jpg").write_bytes(b"not an image")
+    for bad, expected in (("odd.png", "expected 480x480"), ("junk.jpg", "not an image file")):
+        with pytest.raises(HitchviewError, match=expected):
+            testing.run_command([*args[:2], "--image", f"cam1={tmp_path / bad}", *poses, "--out", str(out)])
