@@ -378,6 +378,9 @@ def _all_corners(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
 PLANE_TABLE_SEARCH_STEP_M = 0.25
 # Margin (m) kept around what the coarse search found, so the table's edge never cuts a view.
 PLANE_TABLE_MARGIN_M = 0.5
+# A perspective table warp is valid only where its w exceeds this (rays that meet the camera's own
+# plane in front of it).
+PERSPECTIVE_MIN_W = 1e-9
 # Plane-table value where the camera does not see: so far outside the image that a bilinear mix
 # with even the smallest weight OpenCV's fixed-point interpolation uses (1/1024) stays outside.
 SENTINEL_PX = -1.0e7
@@ -431,17 +434,54 @@ class PlaneTable:
         A[:, 2] += self.T_pix_from_body[:2, 2]
         return A
 
-    def _warp(self, A: NDArray[np.float64], size: tuple[int, int]) -> NDArray[np.float32]:
-        """The table warped through A (2, 3: output pixel -> table pixel) to `size` (w, h), the
-        sentinel beyond it."""
-        return cv2.warpAffine(
-            self.map_px,
-            A,
-            size,
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=(SENTINEL_PX, SENTINEL_PX),
+    def perspective_from_bev_pixels(
+        self,
+        T_bev_from_body: NDArray[np.float64],
+        T_bev_from_camera: NDArray[np.float64],
+        plane: GroundPlane,
+        T_bev_from_pix: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """(3, 3): plane-grid (column, row, w) of BEV pixel (c, r, 1) projected onto `plane` (another
+        body's), for the camera at T_bev_from_camera on this table's body at T_bev_from_body.
+
+        The camera sees the point X of `plane` below a BEV pixel along the ray from its centre C
+        that meets its own body's plane at Y = C + t (X - C): the same image pixel, so its fixed
+        table applies at Y. X is affine in the pixel, and Y a perspective map of X: plane to plane
+        through a point. w > 0 exactly where t > 0 (Y in front of the camera along the ray).
+        """
+        cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+        X = points_on_plane(T_bev_from_pix, cols, rows, plane)
+        C = T_bev_from_camera[:3, 3]
+        # X - C = M (c, r, 1).
+        M = np.column_stack([X[1] - X[0], X[2] - X[0], X[0] - C])
+        R, origin = T_bev_from_body[:3, :3], T_bev_from_body[:3, 3]
+        normal = R[:, 2]
+        height_m = float(normal @ (C - origin))
+        # t = -height / (n . (X - C)); Y - origin = ((C - origin) n^T M - height M) p / (n^T M p).
+        numerator = R.T @ (np.outer(C - origin, normal @ M) - height_m * M)
+        denominator = normal @ M
+        top = self.T_pix_from_body[:2, :2] @ numerator[:2] + np.outer(
+            self.T_pix_from_body[:2, 2], denominator
         )
+        # n^T M p < 0 where t > 0 (the camera is above its plane): flipped so that w > 0 there.
+        return -np.vstack([top, denominator])
+
+    def _warp(self, A: NDArray[np.float64], size: tuple[int, int]) -> NDArray[np.float32]:
+        """The table warped through A (2x3 affine or 3x3 perspective: output pixel -> table pixel)
+        to `size` (w, h), the sentinel beyond it and, for a perspective, where w <= 0."""
+        border = (SENTINEL_PX, SENTINEL_PX)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        if A.shape[0] == 2:
+            return cv2.warpAffine(
+                self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+            )
+        out = cv2.warpPerspective(
+            self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+        )
+        cols, rows = np.arange(size[0], dtype=np.float64), np.arange(size[1], dtype=np.float64)
+        w = A[2, 0] * cols[None, :] + A[2, 1] * rows[:, None] + A[2, 2]
+        out[w <= PERSPECTIVE_MIN_W] = SENTINEL_PX
+        return out
 
     def strip_maps(
         self,
@@ -451,7 +491,8 @@ class PlaneTable:
         map_step_px: int = 1,
         per_strip: bool = False,
     ) -> StripMaps:
-        """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map.
+        """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map
+        (or, for a camera projected onto another body's plane, the perspective one).
 
         The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
         samples every map_step_px-th pixel and cv2.resize interpolates the rest: the table is
@@ -490,7 +531,8 @@ class PlaneTable:
     def _table_over(
         self, A_plane_from_bev_px: NDArray[np.float64], roi: Roi, step: int
     ) -> NDArray[np.float32]:
-        """(roi.height, roi.width, 2) remap table over `roi`, warped on every step-th pixel."""
+        """(roi.height, roi.width, 2) remap table over `roi`, warped on every step-th pixel
+        (A: 2x3 affine or 3x3 perspective, BEV pixel -> table pixel)."""
         A = A_plane_from_bev_px.copy()
         if step == 1:
             A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)

@@ -24,17 +24,16 @@ from numpy.typing import NDArray
 
 from hitchview.adapters.images import DECODE_SCALES
 from hitchview.bev.lut import (
+    PERSPECTIVE_MIN_W,
     SENTINEL_PX,
     STRIP_MARGIN_PX,
     STRIP_ROWS_PX,
-    CameraLut,
     PlaneTable,
     Roi,
     StripMaps,
     bev_xy_of_pixels,
     body_from_bev_pixels,
     bounded_strips,
-    compute_lut,
     compute_plane_table,
     polygon_spans,
     split_strips,
@@ -59,6 +58,7 @@ from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import invert, transform_points
 
 _T = TypeVar("_T")
+BODIES = ("tractor", "trailer")
 # A camera's frame in a render: used, too old (counts as missing), or absent / not a usable image.
 CameraStatus = Literal["present", "stale", "missing"]
 # A Roi and strips local to it.
@@ -218,10 +218,7 @@ class _CameraState:
     # plane-table nodes every `coverage_step` table px; 0 where it does not see.
     coverage: NDArray[np.float32] | None = None
     coverage_step: int = 1
-    lut: CameraLut | None = None
-    # The camera pose and plane `lut` was computed for, and the decode scale.
-    lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
-    lut_scale: int = 1
+    # How many times its tables were remade off its own body's plane (projected onto another's).
     recomputed: int = 0
     # Remap tables over the camera's region and blend zones, and over what it fills for others.
     primary: _MapCache = field(default_factory=lambda: _MapCache())
@@ -243,10 +240,6 @@ class _MapCache:
     source: tuple[NDArray[np.float64], GroundPlane] | None = None
     scale: int = 1
     built: int = 0
-    # Off its own body's plane: the exact table the maps come from, its pose and plane, and scale.
-    lut: CameraLut | None = None
-    lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
-    lut_scale: int = 1
 
 
 @dataclass(frozen=True)
@@ -421,42 +414,6 @@ class BevRenderer(Closeable):
             shift_m / RECOMPUTE_LEVER_M,
         )
 
-    def _lut_for(
-        self,
-        index: int,
-        T_bev_from_camera: NDArray[np.float64],
-        plane: GroundPlane,
-        roi: Roi,
-        scale: int,
-        fallback: bool = False,
-    ) -> CameraLut:
-        """The camera's exact table on `plane` over roi, kept while it moves less than the threshold
-        (one for its region and blend zones, one for what it fills for others)."""
-        state = self._cameras[index]
-        holder: _CameraState | _MapCache = state.fallback if fallback else state
-        threshold = math.radians(self.settings.recompute_threshold_deg)
-        reusable = (
-            holder.lut is not None
-            and holder.lut_scale == scale
-            and holder.lut.roi.contains(roi)
-            and self._motion_rad(holder.lut_source, T_bev_from_camera, plane) < threshold
-        )
-        if not reusable:
-            holder.lut = compute_lut(
-                state.models[scale],
-                T_bev_from_camera,
-                plane,
-                self.T_pix_from_bev,
-                roi,
-                self.settings.lut_step_px,
-                self.settings.lut_tolerance_px,
-            )
-            holder.lut_source, holder.lut_scale = (T_bev_from_camera.copy(), plane), scale
-            if not fallback:
-                state.recomputed += 1
-        assert holder.lut is not None
-        return holder.lut
-
     def _plan_camera(
         self,
         index: int,
@@ -465,8 +422,9 @@ class BevRenderer(Closeable):
         requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]],
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
+        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
         body_plane_px: Mapping[str, NDArray[np.float64]],
-    ) -> tuple[list[_CameraWork], Callable[[], object] | None]:
+    ) -> list[_CameraWork]:
         """The camera's work over the strips covering its polygons (its region and blend zones),
         and over the cells it fills for other cameras.
 
@@ -502,48 +460,42 @@ class BevRenderer(Closeable):
             cache.built += 1
             rebuilt.append((fallback, cache, tiles))
         if not rebuilt:
-            return works, None
-        builds: dict[bool, Callable[[Roi, list[tuple[slice, slice]]], StripMaps]] = {}
-        prepare = None
-        if own_plane:
-            # On its own body's plane a camera's view is fixed: its table only moves affinely.
-            # Fallback strips lie scattered: each is warped on its own.
-            table = self._plane_table(index, scale)
-            A = table.affine_from_body(body_plane_px[plane.body])
-            for fallback in (False, True):
-                builds[fallback] = partial(
-                    table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback
-                )
-        else:
-            # One exact table per kind of work, computed before the row blocks, once for all.
-            luts: dict[bool, CameraLut] = {}
-            jobs = []
-            for fallback, _, (tiles_roi, _) in rebuilt:
-                jobs.append(
-                    partial(self._lut_into, luts, index, T_bev_from_camera, plane, tiles_roi, scale, fallback)
-                )
-                builds[fallback] = partial(_strips_from_lut, luts, fallback)
-
-            def prepare() -> None:
-                for job in jobs:
-                    job()
-
+            return works
+        # A camera's view of its own body's plane is fixed: its table moves affinely on that
+        # plane, and perspectively onto another body's (plane to plane through its centre).
+        # Fallback strips lie scattered: each is warped on its own.
+        table = self._plane_table(index, scale)
+        A = self._table_from_bev_px(index, T_bev_from_camera, plane, T_bev_from_bodies, body_plane_px)
+        if not own_plane:
+            state.recomputed += 1
+        builds = {
+            fallback: partial(table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback)
+            for fallback in (False, True)
+        }
         for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
             works.append(_CameraWork(index, image, None, parts, builds[fallback], cache, fallback))
-        return works, prepare
+        return works
 
-    def _lut_into(
+    def _table_from_bev_px(
         self,
-        luts: dict[bool, CameraLut],
         index: int,
         T_bev_from_camera: NDArray[np.float64],
         plane: GroundPlane,
-        roi: Roi,
-        scale: int,
-        fallback: bool,
-    ) -> None:
-        luts[fallback] = self._lut_for(index, T_bev_from_camera, plane, roi, scale, fallback)
+        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
+        body_plane_px: Mapping[str, NDArray[np.float64]],
+    ) -> NDArray[np.float64]:
+        """BEV pixel -> the camera's plane-table pixel: (2, 3) affine on its own body's plane
+        (body_plane_px: body_from_bev_pixels per body on its own plane), (3, 3) perspective on
+        another body's."""
+        state = self._cameras[index]
+        table = self._plane_table(index)
+        body = state.config.body
+        if plane.body == body:
+            return table.affine_from_body(body_plane_px[body])
+        return table.perspective_from_bev_pixels(
+            T_bev_from_bodies[body], T_bev_from_camera, plane, self.T_bev_from_pix
+        )
 
     def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
         """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
@@ -760,21 +712,15 @@ class BevRenderer(Closeable):
             if (zone := self._plan_zone(k, seams[k], c0[len(present) + n], c1[len(present) + n])) is not None
         ]
         # Each body on its own plane: BEV pixels to body (x, y), shared by its cameras' tables.
-        own_body_px = {
-            body: body_from_bev_pixels(T, GroundPlane.of_body(T, body), self.T_bev_from_pix)
-            for body in ("tractor", "trailer")
-            if (T := poses.T_bev_from(body)) is not None
-        }
-        body_plane_px = {body: own_body_px[body] for body, plane in planes.items() if plane.body == body}
-        # Only cameras on their own body's plane fill in for others: an exact table off it, made
-        # per frame over scattered cells, costs more than the fill is worth (measured: flat mode
-        # +50 %); such cameras' own regions are filled like any other.
-        fills_in = {
-            i for i in present if planes[self._cameras[i].config.body].body == self._cameras[i].config.body
-        }
-        fallback_cells, unseen_cells = self._plan_fallback(present, fills_in, scales, region_px, own_body_px)
+        T_bev_from_bodies = {body: poses.T_bev_from(body) for body in BODIES}
+        own_body_px = {}
+        for body, T_bev_from_body in T_bev_from_bodies.items():
+            own_plane = GroundPlane.of_body(T_bev_from_body, body)
+            own_body_px[body] = body_from_bev_pixels(T_bev_from_body, own_plane, self.T_bev_from_pix)
+        fallback_cells, unseen_cells = self._plan_fallback(
+            present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
+        )
         cameras: list[_CameraWork] = []
-        prepare: list[Callable[[], object]] = []
         for n, i in enumerate(present):
             image = images[self._cameras[i].config.id]
             assert image is not None
@@ -787,11 +733,9 @@ class BevRenderer(Closeable):
                 fills = self._cell_strips(cells)
                 if fills is not None:
                     requests.append((True, fills, partial(self._widened_cells, cells)))
-            works, job = self._plan_camera(i, image, scales[i], requests, T_cams[i], planes, body_plane_px)
-            cameras += works
-            if job is not None:
-                prepare.append(job)
-        self._run(prepare)
+            cameras += self._plan_camera(
+                i, image, scales[i], requests, T_cams[i], planes, T_bev_from_bodies, own_body_px
+            )
         fallback_ids = None
         if fallback_cells is not None and any(cam.fallback for cam in cameras):
             fine = cv2.resize(
@@ -943,18 +887,18 @@ class BevRenderer(Closeable):
     def _plan_fallback(
         self,
         present: tuple[int, ...],
-        fills_in: set[int],
         scales: Mapping[int, int],
         region_px: Mapping[int, NDArray[np.float64]],
+        T_cams: list[NDArray[np.float64]],
+        planes: Mapping[str, GroundPlane],
+        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
         own_body_px: Mapping[str, NDArray[np.float64]],
     ) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8]]:
-        """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera (of `fills_in`) that fills what the
-        owner of the cell's region does not see (0: none; None without cameras), and 255 where no
-        camera sees.
+        """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera that fills what the owner of the
+        cell's region does not see (0: none; None without cameras), and 255 where no camera sees.
 
-        Where each camera sees comes from its own plane's coverage, warped affinely like its
-        plane table (for a camera projected onto another body's plane, an approximation that the
-        margin absorbs); the pixels filled are those its own tables see and the owner's do not.
+        Where each camera sees comes from its view of its own plane, warped (on the cells) as its
+        plane table is; the pixels filled are those its own tables see and the owner's do not.
         The best other camera is the one sampling the ground most finely there.
         """
         Hc, Wc = self._cells
@@ -975,17 +919,19 @@ class BevRenderer(Closeable):
         for i in present:
             state = self._cameras[i]
             density = self._coverage(i)
-            table = self._plane_table(i)
-            A = table.affine_from_body(own_body_px[state.config.body])
-            M = (A @ T_px_from_cell) / state.coverage_step
-            in_cells = cv2.warpAffine(
-                density,
-                M,
-                (Wc, Hc),
-                flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=0.0,
+            A = self._table_from_bev_px(
+                i, T_cams[i], planes[state.config.body], T_bev_from_bodies, own_body_px
             )
+            M = A @ T_px_from_cell
+            # Table px to coverage nodes (w, for a perspective, untouched).
+            M[:2] /= state.coverage_step
+            flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+            if M.shape[0] == 2:
+                in_cells = cv2.warpAffine(density, M, (Wc, Hc), flags=flags, borderValue=0.0)
+            else:
+                in_cells = cv2.warpPerspective(density, M, (Wc, Hc), flags=flags, borderValue=0.0)
+                w = M[2, 0] * np.arange(Wc)[None, :] + M[2, 1] * np.arange(Hc)[:, None] + M[2, 2]
+                in_cells[w <= PERSPECTIVE_MIN_W] = 0.0
             densities.append(in_cells)
             seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)
             cv2.bitwise_or(seen_any, seen, dst=seen_any)
@@ -1000,8 +946,6 @@ class BevRenderer(Closeable):
         fallback = np.zeros(Hc * Wc, np.uint8)
         best_score = np.zeros(need_at.size, np.float32)
         for n, i in enumerate(present):
-            if i not in fills_in:
-                continue
             centre = densities[n].reshape(-1)[need_at]
             reach = cv2.dilate(densities[n], reach_kernel).reshape(-1)[need_at] * REACH_WEIGHT
             score = np.where(centre > 0.0, centre, reach) / scales[i]
@@ -1170,13 +1114,6 @@ def _ground_layout(
     positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
     axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
     return positions, axes
-
-
-def _strips_from_lut(
-    luts: Mapping[bool, CameraLut], fallback: bool, roi: Roi, strips: list[tuple[slice, slice]]
-) -> StripMaps:
-    """A row block's remap tables from the frame's exact table of that kind of work."""
-    return StripMaps.from_lut(luts[fallback], roi, strips)
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
