@@ -463,18 +463,14 @@ class BevRenderer(Closeable):
             return works
         # A camera's view of its own body's plane is fixed: its table moves affinely on that
         # plane, and perspectively onto another body's (plane to plane through its centre).
-        # Fallback strips lie scattered: each is warped on its own.
         table = self._plane_table(index, scale)
         A = self._table_from_bev_px(index, T_bev_from_camera, plane, T_bev_from_bodies, body_plane_px)
         if not own_plane:
             state.recomputed += 1
-        builds = {
-            fallback: partial(table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback)
-            for fallback in (False, True)
-        }
+        build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
         for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
-            works.append(_CameraWork(index, image, None, parts, builds[fallback], cache, fallback))
+            works.append(_CameraWork(index, image, None, parts, build, cache, fallback))
         return works
 
     def _table_from_bev_px(
