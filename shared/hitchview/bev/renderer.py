@@ -431,10 +431,9 @@ class BevRenderer(Closeable):
         requests: (fallback, needed, widened) per kind of work: the strips needed, and a function
         making them a little wider (REUSE_MARGIN_PX), as tables of a standing camera are made,
         so that seams moving by less keep them. Kept tables are reused while the camera moved
-        less than the threshold and they span the needed strips. Also returns a job to run
-        before the row blocks (a table off the camera's own plane is computed exactly, once for
-        all blocks and kinds of work), or None. body_plane_px: per body on its own plane,
-        body_from_bev_pixels. scale: the image's decode scale.
+        less than the threshold and they span the needed strips. T_bev_from_bodies: per body;
+        body_plane_px: per body on its own plane, body_from_bev_pixels; scale: the image's
+        decode scale.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
