@@ -48,6 +48,8 @@ CAMERA_BRIGHTNESS = (1.0, 0.9, 1.12, 0.95, 1.05, 0.88)
 JPEG_QUALITY = 90
 # Frames of the decoding measurement: this fraction of --frames, at each decode setting.
 DECODE_FRAMES_FRACTION = 0.25
+# Every camera decoded at this scale too, reported on stderr beside the chosen scales.
+COMPARISON_SCALE = 2
 MS_PER_S = 1000.0
 # The host's speed at the renderer's core operation, printed beside the figures: the same code's fps
 # has differed twofold between hosts of one 2-core machine kind, and within minutes on one host.
@@ -223,18 +225,25 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
             before = _tables_built(renderer)
             _timed(lambda: renderer.render(images, poses), floor)
             floor_reused += _reused(before, _tables_built(renderer), renderer)
-    # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render.
+    # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render;
+    # on stderr only, for comparison, everything at COMPARISON_SCALE whatever the rule says.
     decode_frames = max(round(frames * DECODE_FRAMES_FRACTION), 1)
-    with_full, with_scaled, decode_full, decode_scaled = (_Timed([], []) for _ in range(4))
+    settings_cycle = ("full", "chosen", "comparison")
+    with_decode = {name: _Timed([], []) for name in settings_cycle}
+    decode_only = {name: _Timed([], []) for name in settings_cycle}
     with BevRenderer(vehicle, BevSettings(plane_mode=options.plane)) as renderer:
         scales = renderer.decode_scales
+        scale_sets = {
+            "full": dict.fromkeys(jpegs, 1),
+            "chosen": scales,
+            "comparison": dict.fromkeys(jpegs, COMPARISON_SCALE),
+        }
         renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k - 1)))
-        for f in range(2 * decode_frames):
+        for f in range(len(settings_cycle) * decode_frames):
             poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
             k += 1
-            scaled = f % 2 == 1
-            by_camera = {cam_id: scales[cam_id] if scaled else 1 for cam_id in jpegs}
-            decode_times = decode_scaled if scaled else decode_full
+            name = settings_cycle[f % len(settings_cycle)]
+            by_camera, decode_times = scale_sets[name], decode_only[name]
 
             def decode_and_render(
                 by_camera: dict[str, int] = by_camera, poses: BodyPoses = poses, into: _Timed = decode_times
@@ -244,7 +253,9 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
                 into.seconds.append(time.perf_counter() - t0)
                 renderer.render(decoded, poses)
 
-            _timed(decode_and_render, with_scaled if scaled else with_full)
+            _timed(decode_and_render, with_decode[name])
+    with_full, with_scaled = with_decode["full"], with_decode["chosen"]
+    decode_full, decode_scaled = decode_only["full"], decode_only["chosen"]
     host_after_ns = host_remap_ns_per_px()
     baseline_fps = MS_PER_S / base.median_ms
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -291,7 +302,9 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
         f"decode six JPEG q{JPEG_QUALITY} frames ({jpeg_kb:.0f} kB each): full scale "
         f"{decode_full.median_ms:.1f} ms, at scales {scales} {decode_scaled.median_ms:.1f} ms; "
         f"with the render {with_full.median_ms:.1f} / {with_scaled.median_ms:.1f} ms over "
-        f"{decode_frames} frames each",
+        f"{decode_frames} frames each; for comparison, all at 1/{COMPARISON_SCALE}: decode "
+        f"{decode_only['comparison'].median_ms:.1f} ms, with the render "
+        f"{with_decode['comparison'].median_ms:.1f} ms",
         f"peak RSS {peak_rss_mb:.0f} MB",
         f"host: bilinear remap {host_before_ns:.2f} ns/px before, {host_after_ns:.2f} ns/px after "
         f"(one thread, in cache; compare figures only between runs on hosts alike in this)",
