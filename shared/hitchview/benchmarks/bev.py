@@ -4,9 +4,9 @@ Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, seams, ble
 compensation on. The orientation sweep moves every body angle by a fixed step each frame (so every
 camera moves past the reuse threshold every frame, whatever the number of frames), the trailer
 tilting relative to the tractor. Measured in one run: each plane mode against the seed's method
-(their frames alternate in a few rounds), a floor (the same renderer at a constant pose, every table
-reused: what a rigid vehicle's surround view costs), and the frame cost with decoding six JPEG frames
-at full scale and at the decode scales the renderer chose.
+(their frames alternate in a few rounds), a floor (the same renderer holding poses of the sweep
+still, every table reused: what a rigid vehicle's surround view costs), and the frame cost with
+decoding six JPEG frames at full scale and at the decode scales the renderer chose.
 """
 
 from __future__ import annotations
@@ -41,6 +41,8 @@ TRACTOR_ROLL_STEP_DEG, TRACTOR_PITCH_STEP_DEG = 0.1, 0.075
 TRAILER_ROLL_STEP_DEG, TRAILER_PITCH_STEP_DEG = 0.125, 0.1
 ROLL_AMPLITUDE_DEG = 4.0
 PITCH_AMPLITUDE_DEG = 3.0
+# The floor holds this many poses of the sweep, each for an equal share of the frames.
+FLOOR_POSES = 4
 # The renderer's and the baseline's frames alternate in this many rounds.
 BENCH_ROUNDS = 4
 # Per-camera brightness differences so that gain compensation has work to do.
@@ -60,8 +62,8 @@ HOST_REFERENCE_REPEATS = 15
 
 @dataclass(frozen=True)
 class BevBenchOptions:
-    """What `bench bev` runs: frames per plane mode, frames of the seed's method (spread over the
-    modes), which vehicle, and which plane mode gives the headline figures."""
+    """What `bench bev` runs: frames of the renderer and of the seed's method per plane mode,
+    which vehicle, and which plane mode gives the headline figures."""
 
     frames: int = DEFAULT_FRAMES
     baseline_frames: int = DEFAULT_BASELINE_FRAMES
@@ -193,15 +195,16 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     host_before_ns = host_remap_ns_per_px()
     frames = max(options.frames, 1)
     modes = [options.plane, *(m for m in PLANE_MODES if m != options.plane)]
-    # The seed's frames, spread over the modes, alternate with the renderer's within each.
+    # The seed's method in each mode too.
     baseline = SeedBevRenderer(vehicle)
     base = _Timed([], [])
     timed: dict[str, _Timed] = {}
     reused = 0
     k = 0
-    for n, mode in enumerate(modes):
-        share = (n + 1) * options.baseline_frames // len(modes) - n * options.baseline_frames // len(modes)
-        schedule = baseline_schedule(frames, max(share, 1), BENCH_ROUNDS)
+    for mode in modes:
+        # The seed's frames alternate with the renderer's in BENCH_ROUNDS rounds in every mode,
+        # each round long enough to reach the steady state (short rounds run cold: measured).
+        schedule = baseline_schedule(frames, max(options.baseline_frames, 1), BENCH_ROUNDS)
         timed[mode] = _Timed([], [])
         with BevRenderer(vehicle, BevSettings(plane_mode=mode)) as renderer:
             # One frame before the sweep makes the one-off tables (plane tables, views).
@@ -215,16 +218,20 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
                 for _ in range(schedule[f]):
                     _timed(lambda poses=poses, mode=mode: baseline.render(images, poses, mode), base)
     headline = timed[options.plane]
-    # The floor: the same renderer at one pose, every table reused.
+    # The floor: the same renderer holding each of FLOOR_POSES poses of the sweep still for a
+    # share of the frames (the first frame at a pose makes its tables and is not timed), so that
+    # it renders what the sweep renders with every table reused.
     floor = _Timed([], [])
     floor_reused = 0
+    held = max(frames // FLOOR_POSES, 1)
     with BevRenderer(vehicle, BevSettings(plane_mode=options.plane)) as renderer:
-        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(0))
-        renderer.render(images, poses)
-        for _ in range(frames):
-            before = _tables_built(renderer)
-            _timed(lambda: renderer.render(images, poses), floor)
-            floor_reused += _reused(before, _tables_built(renderer), renderer)
+        for n in range(min(FLOOR_POSES, frames)):
+            poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(n * frames // FLOOR_POSES))
+            renderer.render(images, poses)
+            for _ in range(held):
+                before = _tables_built(renderer)
+                _timed(lambda poses=poses: renderer.render(images, poses), floor)
+                floor_reused += _reused(before, _tables_built(renderer), renderer)
     # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render;
     # on stderr only, for comparison, everything at COMPARISON_SCALE whatever the rule says.
     decode_frames = max(round(frames * DECODE_FRAMES_FRACTION), 1)
@@ -297,7 +304,7 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
         f"{len(base.seconds)} frames",
         f"tables reused on the sweep: {reused} (of {len(modes) * frames} frames x "
         f"{len(vehicle.cameras)} cameras)",
-        f"floor ({options.plane}, constant pose): median {floor.median_ms:.1f} ms/frame "
+        f"floor ({options.plane}, {FLOOR_POSES} poses held): median {floor.median_ms:.1f} ms/frame "
         f"({floor.fps:.1f} fps), {floor_reused} tables reused; efficiency {headline.fps / floor.fps:.2f}",
         f"decode six JPEG q{JPEG_QUALITY} frames ({jpeg_kb:.0f} kB each): full scale "
         f"{decode_full.median_ms:.1f} ms, at scales {scales} {decode_scaled.median_ms:.1f} ms; "

@@ -20,7 +20,10 @@ def register(benches: argparse._SubParsersAction) -> None:
         help="frames rendered per plane mode (>= 100 for figures)",
     )
     parser.add_argument(
-        "--baseline-frames", type=int, default=DEFAULT_BASELINE_FRAMES, help="seed's method frames, all modes"
+        "--baseline-frames",
+        type=int,
+        default=DEFAULT_BASELINE_FRAMES,
+        help="seed's method frames per plane mode",
     )
     parser.add_argument(
         "--plane",
