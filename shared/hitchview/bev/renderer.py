@@ -309,6 +309,7 @@ class _FrameTargets:
     valid: NDArray[np.uint8]
     labels: NDArray[np.uint8]
     zone_ids: NDArray[np.uint8]
+    # Per FALLBACK_CELL_PX cell (Hc, Wc), not per pixel: blocks expand their own rows.
     fallback_ids: NDArray[np.uint8] | None = None
 
 
@@ -526,20 +527,25 @@ class BevRenderer(Closeable):
         new_run[1:] = (band_on[1:] != band_on[:-1]) | (start[1:] - stop[:-1] >= FALLBACK_GAP_CELLS)
         firsts = np.nonzero(new_run)[0]
         lasts = np.append(firsts[1:], band_on.size) - 1
-        spans = []
-        for band, c_start, c_stop in zip(
-            band_on[firsts].tolist(), start[firsts].tolist(), stop[lasts].tolist(), strict=True
-        ):
-            rows = np.flatnonzero(by_band[band, :, c_start + 1 : c_stop + 1].any(axis=1))
-            r0 = band * STRIP_ROWS_PX
-            spans.append(
-                [
-                    r0 + int(rows[0]) * FALLBACK_CELL_PX,
-                    min(r0 + (int(rows[-1]) + 1) * FALLBACK_CELL_PX, H),
-                    c_start * FALLBACK_CELL_PX,
-                    min(c_stop * FALLBACK_CELL_PX, W),
-                ]
-            )
+        band, c_start, c_stop = band_on[firsts], start[firsts], stop[lasts]
+        # The rows of its band each run's cells occupy: cells per cell row, counted along columns.
+        counts = np.concatenate(
+            [np.zeros((bands, per_strip, 1), np.int32), np.cumsum(by_band, axis=2, dtype=np.int32)], axis=2
+        )
+        # Padded column c + 1 holds cell column c: run [c_start, c_stop) is padded [c_start + 1, c_stop + 1).
+        rows_used = (counts[band, :, c_stop + 1] - counts[band, :, c_start + 1]) > 0
+        first_row = np.argmax(rows_used, axis=1)
+        last_row = per_strip - 1 - np.argmax(rows_used[:, ::-1], axis=1)
+        r0 = band * STRIP_ROWS_PX
+        spans = np.stack(
+            [
+                r0 + first_row * FALLBACK_CELL_PX,
+                np.minimum(r0 + (last_row + 1) * FALLBACK_CELL_PX, H),
+                c_start * FALLBACK_CELL_PX,
+                np.minimum(c_stop * FALLBACK_CELL_PX, W),
+            ],
+            axis=1,
+        ).tolist()
         return bounded_strips(spans)
 
     def _plan_zone(
@@ -731,14 +737,7 @@ class BevRenderer(Closeable):
             cameras += self._plan_camera(
                 i, image, scales[i], requests, T_cams[i], planes, T_bev_from_bodies, own_body_px
             )
-        fallback_ids = None
-        if fallback_cells is not None and any(cam.fallback for cam in cameras):
-            fine = cv2.resize(
-                fallback_cells,
-                (fallback_cells.shape[1] * FALLBACK_CELL_PX, fallback_cells.shape[0] * FALLBACK_CELL_PX),
-                interpolation=cv2.INTER_NEAREST,
-            )
-            fallback_ids = fine[:H, :W]
+        fallback_ids = fallback_cells if any(cam.fallback for cam in cameras) else None
 
         ones = np.ones((n_cams, 3))
         compose = partial(
@@ -1013,7 +1012,7 @@ class BevRenderer(Closeable):
             if not cam.fallback or (got := self._remap_part(b, cam)) is None:
                 continue
             rows, cols = got.roi.slices
-            fill = cv2.compare(targets.fallback_ids[rows, cols], cam.index + 1, cv2.CMP_EQ)
+            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)
             cv2.bitwise_and(fill, got.valid, dst=fill)
             cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
             cv2.copyTo(got.image, fill, targets.image[rows, cols])
@@ -1109,6 +1108,18 @@ def _ground_layout(
     positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
     axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
     return positions, axes
+
+
+def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
+    """(roi.height, roi.width): the value of the FALLBACK_CELL_PX cell (of cells (Hc, Wc)) each
+    BEV pixel of roi lies in."""
+    F = FALLBACK_CELL_PX
+    i0, j0 = roi.row0 // F, roi.col0 // F
+    i1, j1 = -(-(roi.row0 + roi.height) // F), -(-(roi.col0 + roi.width) // F)
+    block = cells[i0:i1, j0:j1]
+    fine = cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST)
+    r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
+    return fine[r : r + roi.height, c : c + roi.width]
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
