@@ -98,9 +98,6 @@ FALLBACK_MARGIN_CELLS = 2
 REACH_WEIGHT = 1e-3
 # Runs of fallback cells in a row band closer than this many cells are remapped as one strip.
 FALLBACK_GAP_CELLS = 4
-# Tables of a standing camera span this many cells more fallback than a frame needs (as
-# REUSE_MARGIN_PX for its region).
-FALLBACK_REUSE_CELLS = 1
 # The outline of ground no camera sees (BGR), drawn with the vehicle's.
 UNSEEN_BGR = (0, 200, 255)
 UNSEEN_THICKNESS_PX = 1
@@ -499,12 +496,6 @@ class BevRenderer(Closeable):
         c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
         return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
 
-    def _widened_cells(self, cells: NDArray[np.bool_]) -> _Strips | None:
-        """Strips covering fallback cells (Hc, Wc) with FALLBACK_REUSE_CELLS more around them."""
-        size = 2 * FALLBACK_REUSE_CELLS + 1
-        wider = cv2.dilate(cells.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
-        return self._cell_strips(wider)
-
     def _cell_strips(self, cells: NDArray[np.bool_]) -> _Strips | None:
         """Strips over cells (Hc, Wc): per band of STRIP_ROWS_PX rows, one strip per run of cells
         in it (runs less than FALLBACK_GAP_CELLS apart merged), spanning only the rows of the
@@ -729,11 +720,11 @@ class BevRenderer(Closeable):
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
             if needed is not None:
                 requests.append((False, needed, partial(self._widened_strips, camera_polys[n])))
-            if fallback_cells is not None:
-                cells = fallback_cells == i + 1
-                fills = self._cell_strips(cells)
-                if fills is not None:
-                    requests.append((True, fills, partial(self._widened_cells, cells)))
+            cells = fallback_cells == i + 1 if fallback_cells is not None else None
+            if cells is not None and (fills := self._cell_strips(cells)) is not None:
+                # Not widened: at a constant pose the cells repeat exactly and the tables are
+                # kept; cameras that move change their cells with the seams anyway.
+                requests.append((True, fills, lambda: None))
             cameras += self._plan_camera(
                 i, image, scales[i], requests, T_cams[i], planes, T_bev_from_bodies, own_body_px
             )
