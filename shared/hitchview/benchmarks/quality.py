@@ -94,7 +94,7 @@ def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, M
     raycaster = VehicleRaycaster(world, vehicle)
     renderer = BevRenderer(vehicle, BevSettings(gain_compensation=False, draw_vehicle=False))
     auto_threshold_rad = math.radians(renderer.settings.auto_tilt_threshold_deg)
-    T_pix_from_world = vehicle.bev.T_pix_from_world
+    T_pix_from_bev = vehicle.bev.T_pix_from_bev
     per_mode: dict[PlaneMode, list[Scores]] = {mode: [] for mode in PLANE_MODES}
     for site in MOMENTS[world_name]:
         pose = pose_on_terrain(world, vehicle, start_state(vehicle, world.sites[site]))
@@ -102,7 +102,7 @@ def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, M
         truth, mask = ground_truth_bev(world, vehicle, pose)
         # The candidates: the same marks in every mode.
         points_in_bev = mark_points_in_bev(world, vehicle, pose)
-        marks_px = bev_px(T_pix_from_world, points_in_bev[:, :2])
+        marks_px = bev_px(T_pix_from_bev, points_in_bev[:, :2])
         keep = candidate_marks(mask, marks_px)
         points_in_bev, marks_px = points_in_bev[keep], marks_px[keep]
         cameras = view_cameras(vehicle, pose)
@@ -121,7 +121,7 @@ def run_world(world_name: str, vehicle: VehicleConfig, seed: int) -> dict[str, M
                 planes,
                 frame.labels,
                 frame.seams,
-                T_pix_from_world,
+                T_pix_from_bev,
                 height_in_bev,
             )
             per_mode[mode].append(

@@ -124,13 +124,15 @@ def strips_from_spans(
     if used.size == 0:
         return None
     r0s = used * rows_px
-    return _bounded(np.stack([r0s, np.minimum(r0s + rows_px, height), c0[used], c1[used]], axis=1).tolist())
+    return bounded_strips(
+        np.stack([r0s, np.minimum(r0s + rows_px, height), c0[used], c1[used]], axis=1).tolist()
+    )
 
 
-def _bounded(spans: list[list[int]]) -> tuple[Roi, list[tuple[slice, slice]]]:
+def bounded_strips(spans: list[list[int]]) -> tuple[Roi, list[tuple[slice, slice]]]:
     """The bounding Roi of grid spans [row0, row1, col0, col1] (in row order), and the spans as
     slices local to it."""
-    r_lo, r_hi = spans[0][0], spans[-1][1]
+    r_lo, r_hi = min(s[0] for s in spans), max(s[1] for s in spans)
     c_lo, c_hi = min(s[2] for s in spans), max(s[3] for s in spans)
     local = [(slice(a - r_lo, z - r_lo), slice(c - c_lo, d - c_lo)) for a, z, c, d in spans]
     return Roi(c_lo, r_lo, c_hi - c_lo, r_hi - r_lo), local
@@ -150,23 +152,31 @@ def split_strips(
         blocks[bisect.bisect_right(row_bounds, r0) - 1].append(
             [r0, roi.row0 + rows.stop, roi.col0 + cols.start, roi.col0 + cols.stop]
         )
-    return [_bounded(spans) if spans else None for spans in blocks]
+    return [bounded_strips(spans) if spans else None for spans in blocks]
 
 
 def strips_cover(
     roi: Roi, strips: list[tuple[slice, slice]], other_roi: Roi, other_strips: list[tuple[slice, slice]]
 ) -> bool:
-    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local).
+    """Whether (roi, strips) span every strip of (other_roi, other_strips) (all roi-local; a band
+    of STRIP_ROWS_PX rows may hold several strips, each within the band).
 
     Strips start on fixed rows, so a seam that moved by a fraction of a pixel gives the same
     strips or narrower ones: tables made for the first stay usable.
     """
-    spans = {
-        (roi.row0 + r.start, roi.row0 + r.stop): (roi.col0 + c.start, roi.col0 + c.stop) for r, c in strips
-    }
+    # Kept strips by the band of STRIP_ROWS_PX rows they lie in (strips never cross bands).
+    kept: dict[int, list[tuple[int, int, int, int]]] = {}
+    for r, c in strips:
+        r0 = roi.row0 + r.start
+        kept.setdefault(r0 // STRIP_ROWS_PX, []).append(
+            (r0, roi.row0 + r.stop, roi.col0 + c.start, roi.col0 + c.stop)
+        )
     for r, c in other_strips:
-        span = spans.get((other_roi.row0 + r.start, other_roi.row0 + r.stop))
-        if span is None or not span[0] <= other_roi.col0 + c.start or not other_roi.col0 + c.stop <= span[1]:
+        r0, r1 = other_roi.row0 + r.start, other_roi.row0 + r.stop
+        c0, c1 = other_roi.col0 + c.start, other_roi.col0 + c.stop
+        if not any(
+            a <= r0 and r1 <= z and b <= c0 and c1 <= y for a, z, b, y in kept.get(r0 // STRIP_ROWS_PX, [])
+        ):
             return False
     return True
 
@@ -252,19 +262,19 @@ def table_validity(
 
 
 def bev_xy_of_pixels(
-    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray
+    T_bev_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """bev-frame x, y (metres) of BEV pixel coordinates (broadcastable arrays of columns and rows)."""
-    x = T_world_from_pix[0, 0] * cols + T_world_from_pix[0, 1] * rows + T_world_from_pix[0, 2]
-    y = T_world_from_pix[1, 0] * cols + T_world_from_pix[1, 1] * rows + T_world_from_pix[1, 2]
+    x = T_bev_from_pix[0, 0] * cols + T_bev_from_pix[0, 1] * rows + T_bev_from_pix[0, 2]
+    y = T_bev_from_pix[1, 0] * cols + T_bev_from_pix[1, 1] * rows + T_bev_from_pix[1, 2]
     return x, y
 
 
 def points_on_plane(
-    T_world_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
+    T_bev_from_pix: NDArray[np.float64], cols: NDArray, rows: NDArray, plane: GroundPlane
 ) -> NDArray[np.float64]:
     """(..., 3) bev-frame points on `plane` straight below/above BEV pixel coordinates (cols, rows)."""
-    x, y = bev_xy_of_pixels(T_world_from_pix, cols, rows)
+    x, y = bev_xy_of_pixels(T_bev_from_pix, cols, rows)
     return np.stack([x, y, plane.height_at(x, y)], axis=-1)
 
 
@@ -287,7 +297,7 @@ def compute_lut(
     camera: CameraModel,
     T_bev_from_camera: NDArray[np.float64],
     plane: GroundPlane,
-    T_pix_from_world: NDArray[np.float64],
+    T_pix_from_bev: NDArray[np.float64],
     roi: Roi,
     step_px: int,
     tolerance_px: float = DEFAULT_LUT_TOLERANCE_PX,
@@ -310,11 +320,11 @@ def compute_lut(
             roi, np.full((h, w, 2), -1.0, np.float32), np.full((h, w), np.pi, np.float32), 0.0, size
         )
     T_camera_from_bev = invert(T_bev_from_camera)
-    T_world_from_pix = np.linalg.inv(T_pix_from_world)
+    T_bev_from_pix = np.linalg.inv(T_pix_from_bev)
 
     def exact(cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
         """Exact table values at full-grid BEV pixel coordinates (broadcastable arrays)."""
-        points = transform_points(T_camera_from_bev, points_on_plane(T_world_from_pix, cols, rows, plane))
+        points = transform_points(T_camera_from_bev, points_on_plane(T_bev_from_pix, cols, rows, plane))
         return project_clamped(camera, points)
 
     if step_px == 1:
@@ -368,6 +378,9 @@ def _all_corners(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
 PLANE_TABLE_SEARCH_STEP_M = 0.25
 # Margin (m) kept around what the coarse search found, so the table's edge never cuts a view.
 PLANE_TABLE_MARGIN_M = 0.5
+# A perspective table warp is valid only where its w exceeds this (rays that meet the camera's own
+# plane in front of it).
+PERSPECTIVE_MIN_W = 1e-9
 # Plane-table value where the camera does not see: so far outside the image that a bilinear mix
 # with even the smallest weight OpenCV's fixed-point interpolation uses (1/1024) stays outside.
 SENTINEL_PX = -1.0e7
@@ -392,14 +405,27 @@ class PlaneTable:
     T_pix_from_body: NDArray[np.float64]
     image_size: tuple[int, int]
 
+    def scaled(self, scale: int) -> PlaneTable:
+        """The table for the camera's images decoded at 1/scale (CameraModel.scaled(1 / scale)).
+
+        A reduced image's pixel u' covers full-scale pixels [scale u', scale (u' + 1)), so
+        u' = (u + 0.5) / scale - 0.5; the sentinel stays far outside the image.
+        """
+        valid = self.map_px[..., :1] > SENTINEL_PX / 2
+        map_px = np.where(valid, (self.map_px + 0.5) / scale - 0.5, np.float32(SENTINEL_PX)).astype(
+            np.float32
+        )
+        w, h = self.image_size
+        return PlaneTable(map_px, self.T_pix_from_body, (-(-w // scale), -(-h // scale)))
+
     def affine_from_bev_pixels(
         self,
         T_bev_from_body: NDArray[np.float64],
         own_plane: GroundPlane,
-        T_world_from_pix: NDArray[np.float64],
+        T_bev_from_pix: NDArray[np.float64],
     ) -> NDArray[np.float64]:
         """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), with the body at T_bev_from_body."""
-        return self.affine_from_body(body_from_bev_pixels(T_bev_from_body, own_plane, T_world_from_pix))
+        return self.affine_from_body(body_from_bev_pixels(T_bev_from_body, own_plane, T_bev_from_pix))
 
     def affine_from_body(self, A_body_from_bev_px: NDArray[np.float64]) -> NDArray[np.float64]:
         """(2, 3): plane-grid (column, row) of BEV pixel (c, r, 1), from body_from_bev_pixels."""
@@ -408,17 +434,54 @@ class PlaneTable:
         A[:, 2] += self.T_pix_from_body[:2, 2]
         return A
 
-    def _warp(self, A: NDArray[np.float64], size: tuple[int, int]) -> NDArray[np.float32]:
-        """The table warped through A (2, 3: output pixel -> table pixel) to `size` (w, h), the
-        sentinel beyond it."""
-        return cv2.warpAffine(
-            self.map_px,
-            A,
-            size,
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=(SENTINEL_PX, SENTINEL_PX),
+    def perspective_from_bev_pixels(
+        self,
+        T_bev_from_body: NDArray[np.float64],
+        T_bev_from_camera: NDArray[np.float64],
+        plane: GroundPlane,
+        T_bev_from_pix: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """(3, 3): plane-grid (column, row, w) of BEV pixel (c, r, 1) projected onto `plane` (another
+        body's), for the camera at T_bev_from_camera on this table's body at T_bev_from_body.
+
+        The camera sees the point X of `plane` below a BEV pixel along the ray from its centre C
+        that meets its own body's plane at Y = C + t (X - C): the same image pixel, so its fixed
+        table applies at Y. X is affine in the pixel, and Y a perspective map of X: plane to plane
+        through a point. w > 0 exactly where t > 0 (Y in front of the camera along the ray).
+        """
+        cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+        X = points_on_plane(T_bev_from_pix, cols, rows, plane)
+        C = T_bev_from_camera[:3, 3]
+        # X - C = M (c, r, 1).
+        M = np.column_stack([X[1] - X[0], X[2] - X[0], X[0] - C])
+        R, origin = T_bev_from_body[:3, :3], T_bev_from_body[:3, 3]
+        normal = R[:, 2]
+        height_m = float(normal @ (C - origin))
+        # t = -height / (n . (X - C)); Y - origin = ((C - origin) n^T M - height M) p / (n^T M p).
+        numerator = R.T @ (np.outer(C - origin, normal @ M) - height_m * M)
+        denominator = normal @ M
+        top = self.T_pix_from_body[:2, :2] @ numerator[:2] + np.outer(
+            self.T_pix_from_body[:2, 2], denominator
         )
+        # n^T M p < 0 where t > 0 (the camera is above its plane): flipped so that w > 0 there.
+        return -np.vstack([top, denominator])
+
+    def _warp(self, A: NDArray[np.float64], size: tuple[int, int]) -> NDArray[np.float32]:
+        """The table warped through A (2x3 affine or 3x3 perspective: output pixel -> table pixel)
+        to `size` (w, h), the sentinel beyond it and, for a perspective, where w <= 0."""
+        border = (SENTINEL_PX, SENTINEL_PX)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        if A.shape[0] == 2:
+            return cv2.warpAffine(
+                self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+            )
+        out = cv2.warpPerspective(
+            self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+        )
+        cols, rows = np.arange(size[0], dtype=np.float64), np.arange(size[1], dtype=np.float64)
+        w = A[2, 0] * cols[None, :] + A[2, 1] * rows[:, None] + A[2, 2]
+        out[w <= PERSPECTIVE_MIN_W] = SENTINEL_PX
+        return out
 
     def strip_maps(
         self,
@@ -427,38 +490,15 @@ class PlaneTable:
         strips: list[tuple[slice, slice]],
         map_step_px: int = 1,
     ) -> StripMaps:
-        """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map.
+        """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map
+        (or, for a camera projected onto another body's plane, the perspective one).
 
         The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
         samples every map_step_px-th pixel and cv2.resize interpolates the rest: the table is
         smooth, and a resize costs a fraction of a warp.
         """
         w, h = self.image_size
-        step = map_step_px
-        A = A_plane_from_bev_px.copy()
-        if step == 1:
-            A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)
-            map_px = self._warp(A, (roi.width, roi.height))
-        else:
-            # Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
-            # cv2.resize by `step` puts its samples: any roi gets the same table values, so that
-            # how the grid is cut into rois never changes the picture. The roi's first and last
-            # pixels lie between nodes (cv2.resize clamps beyond its outermost ones).
-            j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
-            i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
-            j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
-            i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
-            A[:, 2] += A[:, :2] @ ((j0 + 0.5) * step - 0.5, (i0 + 0.5) * step - 0.5)
-            A[:, :2] *= step
-            # One warp and one resize over the whole roi: per-strip calls would cost more in
-            # overhead than the pixels between the strips.
-            nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
-            fine = cv2.resize(
-                nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR
-            )
-            # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
-            c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
-            map_px = fine[r : r + roi.height, c : c + roi.width]
+        map_px = self._table_over(A_plane_from_bev_px, roi, map_step_px)
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
         for rows, cols in strips:
@@ -470,9 +510,38 @@ class PlaneTable:
             maps.append((map1, map2))
         return StripMaps(roi, strips, maps, valid)
 
+    def _table_over(
+        self, A_plane_from_bev_px: NDArray[np.float64], roi: Roi, step: int
+    ) -> NDArray[np.float32]:
+        """(roi.height, roi.width, 2) remap table over `roi`, warped on every step-th pixel
+        (A: 2x3 affine or 3x3 perspective, BEV pixel -> table pixel)."""
+        A = A_plane_from_bev_px.copy()
+        if step == 1:
+            A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)
+            return self._warp(A, (roi.width, roi.height))
+        # Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
+        # cv2.resize by `step` puts its samples: any roi gets the same table values, so that
+        # how the grid is cut into rois never changes the picture. The roi's first and last
+        # pixels lie between nodes (cv2.resize clamps beyond its outermost ones).
+        j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
+        i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
+        j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
+        i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
+        A[:, 2] += A[:, :2] @ ((j0 + 0.5) * step - 0.5, (i0 + 0.5) * step - 0.5)
+        A[:, :2] *= step
+        # One warp and one resize over the whole roi: per-strip calls would cost more in
+        # overhead than the pixels between the strips.
+        nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
+        fine = cv2.resize(
+            nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR
+        )
+        # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
+        c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
+        return fine[r : r + roi.height, c : c + roi.width]
+
 
 def body_from_bev_pixels(
-    T_bev_from_body: NDArray[np.float64], own_plane: GroundPlane, T_world_from_pix: NDArray[np.float64]
+    T_bev_from_body: NDArray[np.float64], own_plane: GroundPlane, T_bev_from_pix: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """(2, 3): body (x, y) metres of the point on the body's own plane below BEV pixel (c, r, 1).
 
@@ -481,7 +550,7 @@ def body_from_bev_pixels(
     cameras' plane tables (PlaneTable.affine_from_body).
     """
     cols, rows = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-    points_in_bev = points_on_plane(T_world_from_pix, cols, rows, own_plane)
+    points_in_bev = points_on_plane(T_bev_from_pix, cols, rows, own_plane)
     xy = transform_points(invert(T_bev_from_body), points_in_bev)[:, :2]
     return np.column_stack([xy[1] - xy[0], xy[2] - xy[0], xy[0]])
 
@@ -506,7 +575,7 @@ def compute_plane_table(
         camera,
         T_body_from_camera,
         own_plane,
-        search.T_pix_from_world,
+        search.T_pix_from_bev,
         Roi(0, 0, search.width, search.height),
         1,
     )
@@ -522,13 +591,13 @@ def compute_plane_table(
         camera,
         T_body_from_camera,
         own_plane,
-        table.T_pix_from_world,
+        table.T_pix_from_bev,
         Roi(0, 0, table.width, table.height),
         step_px,
         tolerance_px,
     )
     map_px = np.where(lut.valid()[..., None] > 0, lut.map_px, np.float32(SENTINEL_PX)).astype(np.float32)
-    return PlaneTable(map_px, table.T_pix_from_world, (camera.width, camera.height))
+    return PlaneTable(map_px, table.T_pix_from_bev, (camera.width, camera.height))
 
 
 def _grid(forward_m: tuple[float, float], left_m: tuple[float, float], m_per_px: float) -> BevGridConfig:

@@ -16,21 +16,24 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from hitchview.adapters.images import DECODE_SCALES
 from hitchview.bev.lut import (
+    PERSPECTIVE_MIN_W,
+    SENTINEL_PX,
     STRIP_MARGIN_PX,
     STRIP_ROWS_PX,
-    CameraLut,
     PlaneTable,
     Roi,
     StripMaps,
+    bev_xy_of_pixels,
     body_from_bev_pixels,
-    compute_lut,
+    bounded_strips,
     compute_plane_table,
     polygon_spans,
     split_strips,
@@ -38,14 +41,26 @@ from hitchview.bev.lut import (
     strips_from_spans,
 )
 from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
-from hitchview.bev.seams import Seam, band_polygon, compute_seams, default_ring, ground_axis, region_polygon
+from hitchview.bev.seams import (
+    Seam,
+    band_polygon,
+    compute_seams,
+    default_ring,
+    everywhere_polygon,
+    ground_axis,
+    region_polygon,
+    two_camera_seam,
+)
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
-from hitchview.geometry.transforms import transform_points
+from hitchview.geometry.transforms import invert, transform_points
 
 _T = TypeVar("_T")
+BODIES = ("tractor", "trailer")
+# A camera's frame in a render: used, too old (counts as missing), or absent / not a usable image.
+CameraStatus = Literal["present", "stale", "missing"]
 # A Roi and strips local to it.
 _Strips = tuple[Roi, list[tuple[slice, slice]]]
 
@@ -72,6 +87,23 @@ GAIN_LIMITS = (0.5, 2.0)
 GAIN_MIN_OVERLAP_PX = 50
 # Region and zone polygons are filled with vertices at 1/2^n pixel precision.
 POLYGON_SHIFT_BITS = 4
+# Fallback: where each camera sees is known on cells of this many BEV px (a divisor of STRIP_ROWS_PX).
+FALLBACK_CELL_PX = 8
+# A camera keeps a cell of its region to itself where it sees that cell and this many cells around
+# it (its view's edge, and the unseen strip its tables leave there, lie farther away); in the rest
+# of its region the best other camera that sees fills what it does not.
+FALLBACK_MARGIN_CELLS = 2
+# A camera whose view reaches a cell's neighbours but not its centre fills it only where no camera
+# sees the centre: its sampling density counts this much.
+REACH_WEIGHT = 1e-3
+# Runs of fallback cells in a row band closer than this many cells are remapped as one strip.
+FALLBACK_GAP_CELLS = 4
+# The outline of ground no camera sees (BGR), drawn with the vehicle's.
+UNSEEN_BGR = (0, 200, 255)
+UNSEEN_THICKNESS_PX = 1
+# The decode-scale rule samples the near field every this many BEV px.
+NEAR_FIELD_SAMPLE_PX = 4
+NS_PER_MS = 1_000_000
 # Feather weights stop short of 0 so that a pixel only one camera sees keeps that camera's colour
 # in full (blendLinear divides by the sum of the weights).
 FEATHER_FLOOR = 0.01
@@ -106,6 +138,13 @@ class BevSettings:
     # after the frame; None leaves it alone): nested thread pools compete for the cores (on 2 cores,
     # 2 workers with OpenCV at 1 thread render 10 % faster than 3 workers with OpenCV at 2).
     opencv_threads: int | None = 1
+    # A frame older than this behind the newest frame of a render counts as missing.
+    max_age_ms: float = 200.0
+    # Decode scales are chosen to sample the ground at least as finely as the BEV cell where a
+    # camera's region lies within this distance of the vehicle's outline.
+    near_field_m: float = 3.0
+    # None: each camera's decode scale by that rule; one of DECODE_SCALES forces it (1: full scale).
+    decode_scale: int | None = None
 
     def __post_init__(self) -> None:
         if self.plane_mode not in PLANE_MODES:
@@ -126,6 +165,14 @@ class BevSettings:
             raise ValueError("worker_threads: expected >= 1")
         if self.opencv_threads is not None and self.opencv_threads < 1:
             raise ValueError("opencv_threads: expected >= 1 or None")
+        if not self.max_age_ms > 0.0:
+            raise ValueError("max_age_ms: expected > 0")
+        if self.near_field_m < 0.0:
+            raise ValueError("near_field_m: expected >= 0")
+        if self.decode_scale is not None and self.decode_scale not in DECODE_SCALES:
+            raise ValueError(
+                f"decode_scale: expected None or one of {DECODE_SCALES}, got {self.decode_scale!r}"
+            )
         if not 0.0 < self.gain_smoothing <= 1.0:
             raise ValueError("gain_smoothing: expected a weight in (0, 1] for the newest gains")
 
@@ -135,9 +182,12 @@ class BevFrame:
     """One rendered BEV.
 
     image: (H, W, 3) uint8 BGR; valid: (H, W) uint8, 255 where some camera contributed;
-    labels: (H, W) uint8, 1 + index into `camera_ids` of the camera owning each pixel,
-    BAND_LABEL inside blend zones, 0 nowhere; missing: cameras without a usable image (their
-    region stays empty); gains: per camera (3,) BGR gains applied; planes: plane used per body.
+    labels: (H, W) uint8, 1 + index into `camera_ids` of the camera each pixel comes from (the
+    owner of its region, or the camera that filled what the owner does not see), BAND_LABEL inside
+    blend zones, 0 nowhere; missing: cameras whose frame was not used (absent, not an image of
+    the camera at one of DECODE_SCALES, or stale); status: per camera present / stale / missing;
+    scales: per camera used, the decode scale its frame came at; gains: per camera (3,) BGR gains
+    applied; planes: plane used per body. Regions and blend zones are those of the cameras present.
     """
 
     image: NDArray[np.uint8]
@@ -147,8 +197,10 @@ class BevFrame:
     missing: tuple[str, ...]
     gains: dict[str, NDArray[np.float64]]
     planes: dict[str, GroundPlane]
-    T_pix_from_world: NDArray[np.float64]
+    T_pix_from_bev: NDArray[np.float64]
     seams: list[Seam] = field(default_factory=list)
+    status: dict[str, CameraStatus] = field(default_factory=dict)
+    scales: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -156,16 +208,43 @@ class _CameraState:
     config: CameraConfig
     model: CameraModel
     plane_table: PlaneTable | None = None
-    lut: CameraLut | None = None
-    # The camera pose and plane `lut` was computed for.
-    lut_source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    # By decode scale: the camera model, and the plane table (scale 1: plane_table), made on first use.
+    models: dict[int, CameraModel] = field(default_factory=dict)
+    plane_tables: dict[int, PlaneTable] = field(default_factory=dict)
+    # (h, w) float32: image px per metre (full scale) the camera samples its own plane with, on
+    # plane-table nodes every `coverage_step` table px; 0 where it does not see.
+    coverage: NDArray[np.float32] | None = None
+    coverage_step: int = 1
+    # How many times its tables were remade off its own body's plane (projected onto another's).
     recomputed: int = 0
-    # The last remap tables, one per row block of the grid (None where the camera has no strips),
-    # the strips they cover, the pose and plane they were made for, and how many times they were made.
+    # Remap tables over the camera's region and blend zones, and over what it fills for others.
+    primary: _MapCache = field(default_factory=lambda: _MapCache())
+    fallback: _MapCache = field(default_factory=lambda: _MapCache())
+
+    @property
+    def maps_built(self) -> int:
+        return self.primary.built
+
+
+@dataclass
+class _MapCache:
+    """A camera's last remap tables, one per row block of the grid (None where it has no strips),
+    the strips they cover, the pose and plane and decode scale they were made for, and how many
+    times they were made."""
+
     maps: list[StripMaps | None] = field(default_factory=list)
-    maps_strips: _Strips | None = None
-    maps_source: tuple[NDArray[np.float64], GroundPlane] | None = None
-    maps_built: int = 0
+    strips: _Strips | None = None
+    source: tuple[NDArray[np.float64], GroundPlane] | None = None
+    scale: int = 1
+    built: int = 0
+
+
+@dataclass(frozen=True)
+class _CameraSet:
+    """The cameras present in a frame (indices) and their ring order; the full ring when none is."""
+
+    present: tuple[int, ...]
+    ring: tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -178,6 +257,10 @@ class _CameraWork:
     gain: NDArray[np.float64] | None
     parts: list[_Strips | None]
     build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
+    # Where its tables are kept; whether it fills what other cameras' regions' owners do not see
+    # (else: its own region and blend zones).
+    cache: _MapCache
+    fallback: bool = False
 
 
 @dataclass(frozen=True)
@@ -215,13 +298,16 @@ class _Overlap:
 
 @dataclass
 class _FrameTargets:
-    """A frame's outputs that its row-block jobs fill (image, valid: each job only its own rows)
-    and the label images they read (regions, and each blend zone's number)."""
+    """A frame's outputs that its row-block jobs fill (image, valid, labels where a fallback
+    camera fills: each job only its own rows) and the label images they read (regions, each blend
+    zone's number, and 1 + the camera filling what a region's owner does not see, or None)."""
 
     image: NDArray[np.uint8]
     valid: NDArray[np.uint8]
     labels: NDArray[np.uint8]
     zone_ids: NDArray[np.uint8]
+    # Per FALLBACK_CELL_PX cell (Hc, Wc), not per pixel: blocks expand their own rows.
+    fallback_ids: NDArray[np.uint8] | None = None
 
 
 class BevRenderer(Closeable):
@@ -231,15 +317,31 @@ class BevRenderer(Closeable):
         self.vehicle = vehicle
         self.settings = settings or BevSettings()
         self.grid = vehicle.bev
-        self.T_pix_from_world = vehicle.bev.T_pix_from_world
-        self.T_world_from_pix = np.linalg.inv(self.T_pix_from_world)
+        self.T_pix_from_bev = vehicle.bev.T_pix_from_bev
+        self.T_bev_from_pix = np.linalg.inv(self.T_pix_from_bev)
         self._cameras = [
             _CameraState(
                 cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
             )
             for cam in vehicle.cameras
         ]
+        for state in self._cameras:
+            state.models[1] = state.model
+            for scale in DECODE_SCALES[1:]:
+                state.models[scale] = state.model.scaled(1.0 / scale)
+        # Per camera: its decode scale for each frame size it accepts.
+        self._scale_of_size = [
+            {(m.height, m.width): scale for scale, m in sorted(s.models.items(), reverse=True)}
+            for s in self._cameras
+        ]
         self.camera_ids = tuple(cam.id for cam in vehicle.cameras)
+        self._decode_scales: dict[str, int] | None = None
+        self.near_field_px_per_cell: dict[str, float] = {}
+        # How many times the decode scales and the camera sets' plans were worked out.
+        self.decode_scale_computations = 0
+        self.camera_sets_built = 0
+        self._camera_set: _CameraSet | None = None
+        self._cells = (-(-vehicle.bev.height // FALLBACK_CELL_PX), -(-vehicle.bev.width // FALLBACK_CELL_PX))
         self._gains = np.ones((len(self._cameras), 3))
         self._gains_estimated = False
         self._pool: ThreadPoolExecutor | None = None
@@ -265,11 +367,15 @@ class BevRenderer(Closeable):
         return [poses.T_bev_from(s.config.body) @ s.config.T_body_from_camera for s in self._cameras]
 
     def _to_px(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
-        return xy @ self.T_pix_from_world[:2, :2].T + self.T_pix_from_world[:2, 2]
+        return xy @ self.T_pix_from_bev[:2, :2].T + self.T_pix_from_bev[:2, 2]
 
-    def _plane_table(self, index: int) -> PlaneTable:
-        """The camera's fixed table on its own body's plane, computed on first use."""
+    def _plane_table(self, index: int, scale: int = 1) -> PlaneTable:
+        """The camera's fixed table on its own body's plane for images at 1/scale, made on first use."""
         state = self._cameras[index]
+        if scale != 1:
+            if scale not in state.plane_tables:
+                state.plane_tables[scale] = self._plane_table(index).scaled(scale)
+            return state.plane_tables[scale]
         if state.plane_table is None:
             state.plane_table = compute_plane_table(
                 state.model,
@@ -306,95 +412,132 @@ class BevRenderer(Closeable):
             shift_m / RECOMPUTE_LEVER_M,
         )
 
-    def _lut_for(
-        self, index: int, T_bev_from_camera: NDArray[np.float64], plane: GroundPlane, roi: Roi
-    ) -> CameraLut:
-        state = self._cameras[index]
-        threshold = math.radians(self.settings.recompute_threshold_deg)
-        reusable = (
-            state.lut is not None
-            and state.lut.roi.contains(roi)
-            and self._motion_rad(state.lut_source, T_bev_from_camera, plane) < threshold
-        )
-        if not reusable:
-            state.lut = compute_lut(
-                state.model,
-                T_bev_from_camera,
-                plane,
-                self.T_pix_from_world,
-                roi,
-                self.settings.lut_step_px,
-                self.settings.lut_tolerance_px,
-            )
-            state.lut_source = (T_bev_from_camera.copy(), plane)
-            state.recomputed += 1
-        assert state.lut is not None
-        return state.lut
-
     def _plan_camera(
         self,
         index: int,
         image: NDArray[np.uint8],
-        needed: _Strips | None,
-        widened: Callable[[], _Strips | None],
+        scale: int,
+        requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]],
         T_bev_from_camera: NDArray[np.float64],
         planes: Mapping[str, GroundPlane],
+        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
         body_plane_px: Mapping[str, NDArray[np.float64]],
-    ) -> tuple[_CameraWork | None, Callable[[], object] | None]:
-        """The camera's work over the strips covering its polygons (its region and blend zones).
+    ) -> list[_CameraWork]:
+        """The camera's work over the strips covering its polygons (its region and blend zones),
+        and over the cells it fills for other cameras.
 
-        needed: those strips; widened: makes them a little wider (REUSE_MARGIN_PX), as tables of
-        a standing camera are made, so that seams moving by less keep them. Kept tables are
-        reused while the camera moved less than the threshold and they span the needed strips.
-        Also returns a job to run before the row blocks (a table off the camera's own plane is
-        computed exactly, once for all blocks), or None. body_plane_px: per body on its own
-        plane, body_from_bev_pixels.
+        requests: (fallback, needed, widened) per kind of work: the strips needed, and a function
+        making them a little wider (REUSE_MARGIN_PX), as tables of a standing camera are made,
+        so that seams moving by less keep them. Kept tables are reused while the camera moved
+        less than the threshold and they span the needed strips. T_bev_from_bodies: per body;
+        body_plane_px: per body on its own plane, body_from_bev_pixels; scale: the image's
+        decode scale.
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
-        if needed is None:
-            return None, None
-        motion_rad = self._motion_rad(state.maps_source, T_bev_from_camera, plane)
-        threshold = math.radians(self.settings.recompute_threshold_deg)
-        if (
-            state.maps_strips is not None
-            and motion_rad < threshold
-            and strips_cover(*state.maps_strips, *needed)
-        ):
-            parts = [None if m is None else (m.roi, m.strips) for m in state.maps]
-            return _CameraWork(index, image, None, parts, None), None
         own_plane = plane.body == state.config.body
-        tiles = needed
-        if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
-            # Unlike a moving one (whose tables, made quickly from its plane table, the next frame
-            # will not reuse), a standing camera's tables are made to last.
-            tiles = widened() or needed
-        roi, strips = tiles
-        state.maps = [None] * (len(self._row_bounds) - 1)
-        state.maps_strips, state.maps_source = tiles, (T_bev_from_camera.copy(), plane)
-        state.maps_built += 1
-        parts = split_strips(roi, strips, self._row_bounds)
-        if own_plane:
-            # On its own body's plane a camera's view is fixed: its table only moves affinely.
-            table = self._plane_table(index)
-            A = table.affine_from_body(body_plane_px[plane.body])
-            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
-            return _CameraWork(index, image, None, parts, build), None
-        luts: list[CameraLut] = []
+        threshold = math.radians(self.settings.recompute_threshold_deg)
+        works: list[_CameraWork] = []
+        rebuilt: list[tuple[bool, _MapCache, _Strips]] = []
+        for fallback, needed, widened in requests:
+            cache = state.fallback if fallback else state.primary
+            source = cache.source if cache.scale == scale else None
+            motion_rad = self._motion_rad(source, T_bev_from_camera, plane)
+            if cache.strips is not None and motion_rad < threshold and strips_cover(*cache.strips, *needed):
+                parts = [None if m is None else (m.roi, m.strips) for m in cache.maps]
+                works.append(_CameraWork(index, image, None, parts, None, cache, fallback))
+                continue
+            tiles = needed
+            if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
+                # Unlike a moving one (whose tables, made quickly from its plane table, the next
+                # frame will not reuse), a standing camera's tables are made to last.
+                tiles = widened() or needed
+            cache.maps = [None] * (len(self._row_bounds) - 1)
+            cache.strips, cache.source, cache.scale = tiles, (T_bev_from_camera.copy(), plane), scale
+            cache.built += 1
+            rebuilt.append((fallback, cache, tiles))
+        if not rebuilt:
+            return works
+        # A camera's view of its own body's plane is fixed: its table moves affinely on that
+        # plane, and perspectively onto another body's (plane to plane through its centre).
+        table = self._plane_table(index, scale)
+        A = self._table_from_bev_px(index, T_bev_from_camera, plane, T_bev_from_bodies, body_plane_px)
+        if not own_plane:
+            state.recomputed += 1
+        build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
+        for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
+            parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
+            works.append(_CameraWork(index, image, None, parts, build, cache, fallback))
+        return works
 
-        def prepare() -> None:
-            luts.append(self._lut_for(index, T_bev_from_camera, plane, roi))
-
-        def from_lut(part_roi: Roi, part_strips: list[tuple[slice, slice]]) -> StripMaps:
-            return StripMaps.from_lut(luts[0], part_roi, part_strips)
-
-        return _CameraWork(index, image, None, parts, from_lut), prepare
+    def _table_from_bev_px(
+        self,
+        index: int,
+        T_bev_from_camera: NDArray[np.float64],
+        plane: GroundPlane,
+        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
+        body_plane_px: Mapping[str, NDArray[np.float64]],
+    ) -> NDArray[np.float64]:
+        """BEV pixel -> the camera's plane-table pixel: (2, 3) affine on its own body's plane
+        (body_plane_px: body_from_bev_pixels per body on its own plane), (3, 3) perspective on
+        another body's."""
+        state = self._cameras[index]
+        table = self._plane_table(index)
+        body = state.config.body
+        if plane.body == body:
+            return table.affine_from_body(body_plane_px[body])
+        return table.perspective_from_bev_pixels(
+            T_bev_from_bodies[body], T_bev_from_camera, plane, self.T_bev_from_pix
+        )
 
     def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
         """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
         margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
         c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
         return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
+
+    def _cell_strips(self, cells: NDArray[np.bool_]) -> _Strips | None:
+        """Strips over cells (Hc, Wc): per band of STRIP_ROWS_PX rows, one strip per run of cells
+        in it (runs less than FALLBACK_GAP_CELLS apart merged), spanning only the rows of the
+        band that the run's cells occupy (only whole cells are filled: no margin is needed)."""
+        per_strip = STRIP_ROWS_PX // FALLBACK_CELL_PX
+        Hc, Wc = cells.shape
+        H, W = self.grid.height, self.grid.width
+        bands = -(-H // STRIP_ROWS_PX)
+        padded = np.zeros((bands * per_strip, Wc + 2), bool)
+        padded[:Hc, 1:-1] = cells
+        by_band = padded.reshape(bands, per_strip, Wc + 2)
+        in_band = by_band.any(axis=1)
+        # Runs of cells: where a band switches on and off (columns of the unpadded cells).
+        band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
+        _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
+        if band_on.size == 0:
+            return None
+        # Merge runs of one band whose gap is short: a remap call costs more than a few pixels.
+        new_run = np.ones(band_on.size, bool)
+        new_run[1:] = (band_on[1:] != band_on[:-1]) | (start[1:] - stop[:-1] >= FALLBACK_GAP_CELLS)
+        firsts = np.nonzero(new_run)[0]
+        lasts = np.append(firsts[1:], band_on.size) - 1
+        band, c_start, c_stop = band_on[firsts], start[firsts], stop[lasts]
+        # The rows of its band each run's cells occupy: cells per cell row, counted along columns.
+        counts = np.concatenate(
+            [np.zeros((bands, per_strip, 1), np.int32), np.cumsum(by_band, axis=2, dtype=np.int32)], axis=2
+        )
+        # Padded column c + 1 holds cell column c: run [c_start, c_stop) is padded [c_start + 1, c_stop + 1).
+        rows_used = (counts[band, :, c_stop + 1] - counts[band, :, c_start + 1]) > 0
+        first_row = np.argmax(rows_used, axis=1)
+        last_row = per_strip - 1 - np.argmax(rows_used[:, ::-1], axis=1)
+        r0 = band * STRIP_ROWS_PX
+        spans = np.stack(
+            [
+                r0 + first_row * FALLBACK_CELL_PX,
+                np.minimum(r0 + (last_row + 1) * FALLBACK_CELL_PX, H),
+                c_start * FALLBACK_CELL_PX,
+                np.minimum(c_stop * FALLBACK_CELL_PX, W),
+            ],
+            axis=1,
+        ).tolist()
+        return bounded_strips(spans)
 
     def _plan_zone(
         self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
@@ -420,7 +563,7 @@ class BevRenderer(Closeable):
         ]
         # The left camera's weight: the signed distance from the seam over the zone's width, 0.5 on
         # the seam, affine in the pixel's (col, row).
-        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_world_from_pix
+        n, T = seam.normal_xy / self.settings.blend_width_m, self.T_bev_from_pix
         ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
         return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
@@ -444,35 +587,90 @@ class BevRenderer(Closeable):
         images: Mapping[str, NDArray[np.uint8] | None],
         poses: BodyPoses,
         plane_mode: PlaneMode | None = None,
+        stamps_ns: Mapping[str, int] | None = None,
     ) -> BevFrame:
-        """Render one BEV from BGR images by camera id (any subset; missing ones stay empty)."""
+        """Render one BEV from BGR images by camera id (any subset; missing ones stay empty).
+
+        A camera's image may come at any of DECODE_SCALES (e.g. decoded at the scale
+        `decode_scales` chose). stamps_ns: capture times by camera id; a frame more than
+        `max_age_ms` older than the newest one counts as missing (status "stale").
+        """
         limit = self.settings.opencv_threads if self.settings.worker_threads > 1 else None
         if limit is None:
-            return self._render(images, poses, plane_mode)
+            return self._render(images, poses, plane_mode, stamps_ns)
         with opencv_thread_limit(limit):
-            return self._render(images, poses, plane_mode)
+            return self._render(images, poses, plane_mode, stamps_ns)
+
+    def camera_status(
+        self, images: Mapping[str, NDArray[np.uint8] | None], stamps_ns: Mapping[str, int] | None = None
+    ) -> tuple[dict[str, CameraStatus], dict[int, int]]:
+        """Per camera id its status, and per camera index used, its image's decode scale."""
+        status: dict[str, CameraStatus] = {}
+        scales: dict[int, int] = {}
+        for i, state in enumerate(self._cameras):
+            image = images.get(state.config.id)
+            scale = None if image is None else self._scale_of_size[i].get(image.shape[:2])
+            if scale is None or image is None or image.ndim != 3 or image.shape[2] != 3:
+                status[state.config.id] = "missing"
+            else:
+                status[state.config.id] = "present"
+                scales[i] = scale
+        if stamps_ns:
+            stamped = [stamps_ns[self.camera_ids[i]] for i in scales if self.camera_ids[i] in stamps_ns]
+            newest = max(stamped, default=0)
+            max_age_ns = self.settings.max_age_ms * NS_PER_MS
+            for i in list(scales):
+                stamp = stamps_ns.get(self.camera_ids[i])
+                if stamp is not None and newest - stamp > max_age_ns:
+                    status[self.camera_ids[i]] = "stale"
+                    del scales[i]
+        return status, scales
+
+    def _camera_set_for(self, present: tuple[int, ...]) -> _CameraSet:
+        """The plan of a set of cameras: made when the set changes, kept while it stays."""
+        if self._camera_set is None or self._camera_set.present != present:
+            ring = tuple(i for i in self._ring if i in present) or tuple(self._ring)
+            self._camera_set = _CameraSet(present, ring)
+            self.camera_sets_built += 1
+        return self._camera_set
+
+    def _regions(
+        self, ring: tuple[int, ...], T_cams: list[NDArray[np.float64]]
+    ) -> tuple[list[Seam], dict[int, NDArray[np.float64]]]:
+        """The seams of a ring of cameras and each one's region polygon (bev xy)."""
+        positions, axes = _ground_layout(T_cams)
+        if len(ring) >= 3:
+            seams = compute_seams(ring, positions, axes)
+            return seams, {
+                seam.left_index: region_polygon(seams[k - 1], seam) for k, seam in enumerate(seams)
+            }
+        if len(ring) == 2:
+            seam, polygon_i, polygon_j = two_camera_seam(ring[0], ring[1], positions, axes)
+            return [seam], {ring[0]: polygon_i, ring[1]: polygon_j}
+        return [], {ring[0]: everywhere_polygon()} if ring else {}
 
     def _render(
         self,
         images: Mapping[str, NDArray[np.uint8] | None],
         poses: BodyPoses,
         plane_mode: PlaneMode | None,
+        stamps_ns: Mapping[str, int] | None,
     ) -> BevFrame:
         settings = self.settings
         mode = plane_mode or settings.plane_mode
         planes = planes_for_mode(poses, mode, math.radians(settings.auto_tilt_threshold_deg))
         H, W = self.grid.height, self.grid.width
         T_cams = self.camera_poses(poses)
-        seams = compute_seams(self._ring, *_ground_layout(T_cams))
         n_cams = len(self._cameras)
+        status, scales = self.camera_status(images, stamps_ns)
+        present = tuple(sorted(scales))
+        camera_set = self._camera_set_for(present)
+        seams, regions_xy = self._regions(camera_set.ring, T_cams)
 
         labels = np.zeros((H, W), np.uint8)
-        region_px: dict[int, NDArray[np.float64]] = {}
-        for k, seam in enumerate(seams):
-            before = seams[k - 1]
-            cam = seam.left_index
-            region_px[cam] = self._to_px(region_polygon(before, seam))
-            _fill_polygon(labels, region_px[cam], cam + 1)
+        region_px = {cam: self._to_px(poly) for cam, poly in regions_xy.items()}
+        for cam, poly in region_px.items():
+            _fill_polygon(labels, poly, cam + 1)
         # Blend-zone polygons, one per seam (None without blending), shared by labels and strips.
         band_px: list[NDArray[np.float64] | None] = [
             self._to_px(band_polygon(seam, settings.blend_width_m)) if settings.blend_width_m > 0.0 else None
@@ -485,13 +683,6 @@ class BevRenderer(Closeable):
                 _fill_polygon(labels, poly, BAND_LABEL)
                 _fill_polygon(zone_ids, poly, k + 1)
                 zone_polys[k] = poly
-        missing = [
-            s.config.id
-            for s in self._cameras
-            if (image := images.get(s.config.id)) is None
-            or image.shape[:2] != (s.model.height, s.model.width)
-        ]
-        present = [i for i, s in enumerate(self._cameras) if s.config.id not in missing]
         # Each camera works on its region and the blend zones beside it.
         camera_polys = [
             [region_px[i]]
@@ -513,58 +704,250 @@ class BevRenderer(Closeable):
             if (zone := self._plan_zone(k, seams[k], c0[len(present) + n], c1[len(present) + n])) is not None
         ]
         # Each body on its own plane: BEV pixels to body (x, y), shared by its cameras' tables.
-        body_plane_px = {
-            body: body_from_bev_pixels(poses.T_bev_from(body), plane, self.T_world_from_pix)
-            for body, plane in planes.items()
-            if plane.body == body
-        }
+        T_bev_from_bodies = {body: poses.T_bev_from(body) for body in BODIES}
+        own_body_px = {}
+        for body, T_bev_from_body in T_bev_from_bodies.items():
+            own_plane = GroundPlane.of_body(T_bev_from_body, body)
+            own_body_px[body] = body_from_bev_pixels(T_bev_from_body, own_plane, self.T_bev_from_pix)
+        fallback_cells, unseen_cells = self._plan_fallback(
+            present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
+        )
         cameras: list[_CameraWork] = []
-        prepare: list[Callable[[], object]] = []
         for n, i in enumerate(present):
             image = images[self._cameras[i].config.id]
             assert image is not None
+            requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]] = []
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
-            widened = partial(self._widened_strips, camera_polys[n])
-            work, job = self._plan_camera(i, image, needed, widened, T_cams[i], planes, body_plane_px)
-            if work is not None:
-                cameras.append(work)
-            if job is not None:
-                prepare.append(job)
-        self._run(prepare)
+            if needed is not None:
+                requests.append((False, needed, partial(self._widened_strips, camera_polys[n])))
+            cells = fallback_cells == i + 1 if fallback_cells is not None else None
+            if cells is not None and (fills := self._cell_strips(cells)) is not None:
+                # Not widened: at a constant pose the cells repeat exactly and the tables are
+                # kept; cameras that move change their cells with the seams anyway.
+                requests.append((True, fills, lambda: None))
+            cameras += self._plan_camera(
+                i, image, scales[i], requests, T_cams[i], planes, T_bev_from_bodies, own_body_px
+            )
+        fallback_ids = fallback_cells if any(cam.fallback for cam in cameras) else None
 
         ones = np.ones((n_cams, 3))
+        compose = partial(
+            self._compose, zones=zones, labels=labels, zone_ids=zone_ids, fallback_ids=fallback_ids
+        )
         if not settings.gain_compensation:
             gains = ones
-            targets, _ = self._compose(cameras, zones, labels, zone_ids, gains)
+            targets, _ = compose(cameras, gains=gains)
         elif self._gains_estimated:
             # Each camera's gains, estimated up to the frame before (and smoothed over time anyway),
             # are applied right after its remap, while its pixels are in cache.
             gains = self._gains.copy()
-            targets, overlaps = self._compose(cameras, zones, labels, zone_ids, gains)
+            targets, overlaps = compose(cameras, gains=gains)
             self._update_gains(overlaps, gains)
         else:
             # The first frame estimates its gains before it is composed with them; the second pass
             # reuses the remap tables the first one made.
-            _, overlaps = self._compose(cameras, zones, labels, zone_ids, ones)
+            _, overlaps = compose(cameras, gains=ones)
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
             kept = [replace(cam, build=None) for cam in cameras]
-            targets, _ = self._compose(kept, zones, labels, zone_ids, gains)
+            targets, _ = compose(kept, gains=gains)
 
         if settings.draw_vehicle:
+            self._draw_unseen(targets.image, unseen_cells)
             self._draw_vehicle(targets.image, poses)
         return BevFrame(
             image=targets.image,
             valid=targets.valid,
-            labels=labels,
+            labels=targets.labels,
             camera_ids=self.camera_ids,
-            missing=tuple(missing),
+            missing=tuple(cam_id for cam_id, st in status.items() if st != "present"),
             gains={self.camera_ids[i]: gains[i].copy() for i in range(n_cams)},
             planes=dict(planes),
-            T_pix_from_world=self.T_pix_from_world,
+            T_pix_from_bev=self.T_pix_from_bev,
             seams=seams,
+            status=status,
+            scales={self.camera_ids[i]: scale for i, scale in scales.items()},
         )
+
+    @property
+    def decode_scales(self) -> dict[str, int]:
+        """Per camera id, the decode scale its frames need (worked out once, on first use).
+
+        The coarsest of DECODE_SCALES at which the image still samples the ground at least as
+        finely as the BEV cell (one image pixel per cell or more, in every direction) wherever
+        the camera's region lies within `near_field_m` of the vehicle's outline and the camera
+        sees; `decode_scale` set forces one. Worked out on each camera's own plane with the
+        vehicle straight and level, where every plane mode puts it on the same plane.
+        """
+        if self._decode_scales is None:
+            self._decode_scales, self.near_field_px_per_cell = self._choose_decode_scales()
+            self.decode_scale_computations += 1
+        return dict(self._decode_scales)
+
+    def _choose_decode_scales(self) -> tuple[dict[str, int], dict[str, float]]:
+        """Decode scales by camera id, and the finest-direction image px per BEV cell (full scale)
+        each camera's near field is sampled with at its coarsest (inf where it sees none of it)."""
+        straight = BodyPoses.from_relative(self.vehicle, (0.0, 0.0), np.eye(3))
+        T_cams = self.camera_poses(straight)
+        _, regions_xy = self._regions(tuple(self._ring), T_cams)
+        H, W = self.grid.height, self.grid.width
+        outline = np.zeros((H, W), np.uint8)
+        for body in ("tractor", "trailer"):
+            fp = getattr(self.vehicle.bodies, body).footprint
+            corners = np.array(
+                [
+                    [fp.x_max_m, fp.y_max_m, 0.0],
+                    [fp.x_max_m, fp.y_min_m, 0.0],
+                    [fp.x_min_m, fp.y_min_m, 0.0],
+                    [fp.x_min_m, fp.y_max_m, 0.0],
+                ]
+            )
+            _fill_polygon(
+                outline, self._to_px(transform_points(straight.T_bev_from(body), corners)[:, :2]), 255
+            )
+        # BEV px from the outline (0 on and inside it).
+        distance_px = cv2.distanceTransform(cv2.bitwise_not(outline), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        near = distance_px <= self.settings.near_field_m / self.grid.m_per_px
+        step = NEAR_FIELD_SAMPLE_PX
+        # One BEV cell along columns and rows, in bev metres.
+        cell_xy = self.T_bev_from_pix[:2, :2].T
+        scales: dict[str, int] = {}
+        px_per_cell: dict[str, float] = {}
+        for i, state in enumerate(self._cameras):
+            region = np.zeros((H, W), np.uint8)
+            _fill_polygon(region, self._to_px(regions_xy[i]), 255)
+            rows, cols = np.nonzero((region[::step, ::step] > 0) & near[::step, ::step])
+            xy = np.stack(bev_xy_of_pixels(self.T_bev_from_pix, cols * step, rows * step), axis=-1)
+            T_bev_from_body = straight.T_bev_from(state.config.body)
+            plane = GroundPlane.of_body(T_bev_from_body, state.config.body)
+            T_camera_from_bev = invert(T_cams[i])
+            projected = []
+            for offset in (np.zeros(2), cell_xy[0], cell_xy[1]):
+                p = xy + offset
+                points = np.column_stack([p, plane.height_at(p[:, 0], p[:, 1])])
+                pixels, ok = state.model.project(
+                    transform_points(T_camera_from_bev, points), inside_image_only=True
+                )
+                projected.append((pixels, ok))
+            seen = projected[0][1] & projected[1][1] & projected[2][1]
+            # d(u, v) / d(BEV column, row) per sample: the smaller singular value is the image
+            # pixels per cell along the direction the image samples most coarsely.
+            J = np.stack([projected[1][0] - projected[0][0], projected[2][0] - projected[0][0]], axis=-1)[
+                seen
+            ]
+            finest = float(np.linalg.svd(J, compute_uv=False)[:, -1].min()) if len(J) else math.inf
+            px_per_cell[state.config.id] = finest
+            if self.settings.decode_scale is not None:
+                scales[state.config.id] = self.settings.decode_scale
+            else:
+                scales[state.config.id] = max((s for s in DECODE_SCALES if s <= finest), default=1)
+        return scales, px_per_cell
+
+    def _coverage(self, index: int) -> NDArray[np.float32]:
+        """The camera's sampling density on its own plane's table nodes (see _CameraState.coverage)."""
+        state = self._cameras[index]
+        if state.coverage is None:
+            table = self._plane_table(index)
+            step = max(FALLBACK_CELL_PX // (2 * self.settings.plane_table_scale), 1)
+            nodes = table.map_px[::step, ::step].astype(np.float64)
+            seen = (nodes[..., 0] > SENTINEL_PX / 2).astype(np.uint8)
+            density = np.zeros(seen.shape, np.float32)
+            if min(seen.shape) >= 2:
+                # The smaller singular value of d(u, v) / d(node column, row), per metre.
+                du_dr, du_dc = np.gradient(nodes[..., 0])
+                dv_dr, dv_dc = np.gradient(nodes[..., 1])
+                frob = du_dr**2 + du_dc**2 + dv_dr**2 + dv_dc**2
+                det = du_dc * dv_dr - du_dr * dv_dc
+                sigma_min = np.sqrt(
+                    np.maximum(0.5 * (frob - np.sqrt(np.maximum(frob**2 - 4.0 * det**2, 0.0))), 0.0)
+                )
+                node_m = step * self.grid.m_per_px * self.settings.plane_table_scale
+                # Differences reach the neighbours: a node counts where they all see.
+                inner = cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0
+                density = np.where(inner, sigma_min / node_m, 0.0).astype(np.float32)
+            state.coverage, state.coverage_step = density, step
+        return state.coverage
+
+    def _plan_fallback(
+        self,
+        present: tuple[int, ...],
+        scales: Mapping[int, int],
+        region_px: Mapping[int, NDArray[np.float64]],
+        T_cams: list[NDArray[np.float64]],
+        planes: Mapping[str, GroundPlane],
+        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
+        own_body_px: Mapping[str, NDArray[np.float64]],
+    ) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8]]:
+        """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera that fills what the owner of the
+        cell's region does not see (0: none; None without cameras), and 255 where no camera sees.
+
+        Where each camera sees comes from its view of its own plane, warped (on the cells) as its
+        plane table is; the pixels filled are those its own tables see and the owner's do not.
+        The best other camera is the one sampling the ground most finely there.
+        """
+        Hc, Wc = self._cells
+        if not present:
+            return None, np.full((Hc, Wc), 255, np.uint8)
+        F = FALLBACK_CELL_PX
+        # Cell (col, row) centre in BEV px.
+        T_px_from_cell = np.array([[F, 0.0, 0.5 * (F - 1)], [0.0, F, 0.5 * (F - 1)], [0.0, 0.0, 1.0]])
+        owner = np.zeros((Hc, Wc), np.uint8)
+        for i in present:
+            _fill_polygon(owner, (region_px[i] - 0.5 * (F - 1)) / F, i + 1)
+        full_size = 2 * FALLBACK_MARGIN_CELLS + 1
+        full_kernel = np.ones((full_size, full_size), np.uint8)
+        reach_kernel = np.ones((3, 3), np.uint8)
+        needs = np.zeros((Hc, Wc), bool)
+        seen_any = np.zeros((Hc, Wc), np.uint8)
+        densities = []
+        for i in present:
+            state = self._cameras[i]
+            density = self._coverage(i)
+            A = self._table_from_bev_px(
+                i, T_cams[i], planes[state.config.body], T_bev_from_bodies, own_body_px
+            )
+            M = A @ T_px_from_cell
+            # Table px to coverage nodes (w, for a perspective, untouched).
+            M[:2] /= state.coverage_step
+            flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+            if M.shape[0] == 2:
+                in_cells = cv2.warpAffine(density, M, (Wc, Hc), flags=flags, borderValue=0.0)
+            else:
+                in_cells = cv2.warpPerspective(density, M, (Wc, Hc), flags=flags, borderValue=0.0)
+                w = M[2, 0] * np.arange(Wc)[None, :] + M[2, 1] * np.arange(Hc)[:, None] + M[2, 2]
+                in_cells[w <= PERSPECTIVE_MIN_W] = 0.0
+            densities.append(in_cells)
+            seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)
+            cv2.bitwise_or(seen_any, seen, dst=seen_any)
+            mine = owner == i + 1
+            needs |= mine & (cv2.erode(seen, full_kernel) == 0)
+        # Cells in no region (the polygon through the seams' start points, under the vehicle).
+        needs |= owner == 0
+        # The best other camera for each cell that needs one (few): where it sees the cell itself
+        # its density counts, where its view only reaches a neighbour REACH_WEIGHT of that.
+        need_at = np.flatnonzero(needs)
+        owner_at = owner.reshape(-1)[need_at]
+        fallback = np.zeros(Hc * Wc, np.uint8)
+        best_score = np.zeros(need_at.size, np.float32)
+        for n, i in enumerate(present):
+            centre = densities[n].reshape(-1)[need_at]
+            reach = cv2.dilate(densities[n], reach_kernel).reshape(-1)[need_at] * REACH_WEIGHT
+            score = np.where(centre > 0.0, centre, reach) / scales[i]
+            better = (score > best_score) & (owner_at != i + 1)
+            best_score[better] = score[better]
+            fallback[need_at[better]] = i + 1
+        fallback = fallback.reshape(Hc, Wc)
+        return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)
+
+    def _draw_unseen(self, image: NDArray[np.uint8], unseen_cells: NDArray[np.uint8]) -> None:
+        """Outline the ground no camera sees (traced on the fallback cells)."""
+        contours, _ = cv2.findContours(unseen_cells, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
+            return
+        F = FALLBACK_CELL_PX
+        scaled = [np.round(c.astype(np.float64) * F + 0.5 * (F - 1)).astype(np.int32) for c in contours]
+        cv2.polylines(image, scaled, isClosed=True, color=UNSEEN_BGR, thickness=UNSEEN_THICKNESS_PX)
 
     def _compose(
         self,
@@ -572,11 +955,14 @@ class BevRenderer(Closeable):
         zones: list[_ZoneWork],
         labels: NDArray[np.uint8],
         zone_ids: NDArray[np.uint8],
+        fallback_ids: NDArray[np.uint8] | None,
         gains: NDArray[np.float64],
     ) -> tuple[_FrameTargets, list[_Overlap]]:
         """The frame's image and validity, and the blend zones' gain statistics, by row blocks."""
         H, W = self.grid.height, self.grid.width
-        targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
+        targets = _FrameTargets(
+            np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids, fallback_ids
+        )
         work = [
             replace(cam, gain=None if (gains[cam.index] == 1.0).all() else np.diag(gains[cam.index]))
             for cam in cameras
@@ -588,27 +974,21 @@ class BevRenderer(Closeable):
     def _compose_block(
         self, b: int, cameras: list[_CameraWork], zones: list[_ZoneWork], targets: _FrameTargets
     ) -> list[_Overlap]:
-        """Row block b: each camera's strips remapped, its own region copied, then the blend zones."""
+        """Row block b: each camera's strips remapped, its own region copied, then the blend zones,
+        then what no region owner saw from the cameras filling in for them."""
         remapped: dict[int, _Remapped] = {}
         for cam in cameras:
-            part = cam.parts[b]
-            if part is None:
+            if cam.fallback:
                 continue
-            state = self._cameras[cam.index]
-            maps = state.maps[b]
-            if cam.build is not None:
-                maps = state.maps[b] = cam.build(*part)
-            assert maps is not None
-            image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
-            maps.remap(cam.image, image)
-            if cam.gain is not None:
-                cv2.transform(image, cam.gain, dst=image)
-            remapped[cam.index] = _Remapped(maps.roi, image, maps.valid)
-            rows, cols = maps.roi.slices
+            got = self._remap_part(b, cam)
+            if got is None:
+                continue
+            remapped[cam.index] = got
+            rows, cols = got.roi.slices
             # The camera's own region, where it sees.
             own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
-            cv2.bitwise_and(own, maps.valid, dst=own)
-            cv2.copyTo(image, own, targets.image[rows, cols])
+            cv2.bitwise_and(own, got.valid, dst=own)
+            cv2.copyTo(got.image, own, targets.image[rows, cols])
             cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
         overlaps = []
         for zone in zones:
@@ -617,7 +997,35 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
+        if targets.fallback_ids is None:
+            return overlaps
+        for cam in cameras:
+            if not cam.fallback or (got := self._remap_part(b, cam)) is None:
+                continue
+            rows, cols = got.roi.slices
+            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)
+            cv2.bitwise_and(fill, got.valid, dst=fill)
+            cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
+            cv2.copyTo(got.image, fill, targets.image[rows, cols])
+            cv2.bitwise_or(targets.valid[rows, cols], fill, dst=targets.valid[rows, cols])
+            np.copyto(targets.labels[rows, cols], np.uint8(cam.index + 1), where=fill > 0)
         return overlaps
+
+    def _remap_part(self, b: int, cam: _CameraWork) -> _Remapped | None:
+        """The camera's strips in row block b remapped (tables made first where needed), gains
+        applied; None where it has none there."""
+        part = cam.parts[b]
+        if part is None:
+            return None
+        maps = cam.cache.maps[b]
+        if cam.build is not None:
+            maps = cam.cache.maps[b] = cam.build(*part)
+        assert maps is not None
+        image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
+        maps.remap(cam.image, image)
+        if cam.gain is not None:
+            cv2.transform(image, cam.gain, dst=image)
+        return _Remapped(maps.roi, image, maps.valid)
 
     def _update_gains(self, overlaps: list[_Overlap], applied: NDArray[np.float64]) -> None:
         """Brown & Lowe gain compensation from the blend zones, per channel, smoothed over time.
@@ -691,6 +1099,18 @@ def _ground_layout(
     positions = np.array([T[:2, 3] for T in T_bev_from_cameras])
     axes = np.array([ground_axis(T[:3, :3]) for T in T_bev_from_cameras])
     return positions, axes
+
+
+def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
+    """(roi.height, roi.width): the value of the FALLBACK_CELL_PX cell (of cells (Hc, Wc)) each
+    BEV pixel of roi lies in."""
+    F = FALLBACK_CELL_PX
+    i0, j0 = roi.row0 // F, roi.col0 // F
+    i1, j1 = -(-(roi.row0 + roi.height) // F), -(-(roi.col0 + roi.width) // F)
+    block = cells[i0:i1, j0:j1]
+    fine = cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST)
+    r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
+    return fine[r : r + roi.height, c : c + roi.width]
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:

@@ -197,14 +197,14 @@ def mark_points_in_bev(world: World, vehicle: VehicleConfig, pose: VehiclePose) 
     return np.column_stack([bev_xy, z])
 
 
-def bev_px(T_pix_from_world: FloatArray, xy_m: FloatArray) -> FloatArray:
-    """(..., 2) BEV (column, row) of bev (..., 2) x, y (m); T_pix_from_world is the grid's 3x3."""
-    return xy_m @ T_pix_from_world[:2, :2].T + T_pix_from_world[:2, 2]
+def bev_px(T_pix_from_bev: FloatArray, xy_m: FloatArray) -> FloatArray:
+    """(..., 2) BEV (column, row) of bev (..., 2) x, y (m); T_pix_from_bev is the grid's 3x3."""
+    return xy_m @ T_pix_from_bev[:2, :2].T + T_pix_from_bev[:2, 2]
 
 
 def mark_pixels(world: World, vehicle: VehicleConfig, pose: VehiclePose) -> FloatArray:
     """(M, 2) BEV (column, row) of the world's marks near a camera, for the vehicle at `pose`."""
-    return bev_px(vehicle.bev.T_pix_from_world, mark_points_in_bev(world, vehicle, pose)[:, :2])
+    return bev_px(vehicle.bev.T_pix_from_bev, mark_points_in_bev(world, vehicle, pose)[:, :2])
 
 
 def candidate_marks(truth_mask: NDArray[np.uint8], marks_px: FloatArray) -> NDArray[np.bool_]:
@@ -301,7 +301,7 @@ def predict_marks(
     planes: Mapping[BodyName, GroundPlane],
     labels: NDArray[np.uint8],
     seams: Sequence[Seam],
-    T_pix_from_world: FloatArray,
+    T_pix_from_bev: FloatArray,
     height_in_bev: Callable[[FloatArray, FloatArray], FloatArray],
 ) -> list[list[MarkPrediction]]:
     """Per mark, the copies of it a mode's BEV shows: one MarkPrediction per camera that shows it.
@@ -312,14 +312,14 @@ def predict_marks(
     terrain's z_bev at bev (x, y), to take the Jacobian's offsets along the terrain.
     """
     # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
-    T_world_from_pix = cast(FloatArray, np.linalg.inv(T_pix_from_world))
-    marks_px = bev_px(T_pix_from_world, points_in_bev[:, :2])
+    T_bev_from_pix = cast(FloatArray, np.linalg.inv(T_pix_from_bev))
+    marks_px = bev_px(T_pix_from_bev, points_in_bev[:, :2])
     # The mark and four neighbours a JACOBIAN_STEP_M away along the BEV pixel axes, on the terrain:
     # (M, 5, 3), order centre, +column, -column, +row, -row.
-    step_px = JACOBIAN_STEP_M / float(np.sqrt(abs(np.linalg.det(T_world_from_pix[:2, :2]))))
+    step_px = JACOBIAN_STEP_M / float(np.sqrt(abs(np.linalg.det(T_bev_from_pix[:2, :2]))))
     offsets_px = np.array([[0.0, 0.0], [step_px, 0.0], [-step_px, 0.0], [0.0, step_px], [0.0, -step_px]])
     stencil_px = marks_px[:, None, :] + offsets_px[None, :, :]
-    stencil_xy = bev_px(T_world_from_pix, stencil_px)
+    stencil_xy = bev_px(T_bev_from_pix, stencil_px)
     stencil = np.concatenate(
         [stencil_xy, height_in_bev(stencil_xy[..., 0], stencil_xy[..., 1])[..., None]], -1
     )
@@ -329,7 +329,7 @@ def predict_marks(
     out: list[list[MarkPrediction]] = [[] for _ in range(len(points_in_bev))]
     for k, camera in enumerate(cameras):
         landed = land_on_plane(camera.T_bev_from_camera[:3, 3], stencil, planes[camera.body])
-        landed_px = bev_px(T_pix_from_world, landed[..., :2])
+        landed_px = bev_px(T_pix_from_bev, landed[..., :2])
         for m in np.flatnonzero(sees[k] & np.isfinite(landed_px).all(axis=(1, 2))):
             landing = landed_px[m, 0]
             col, row = (int(v) for v in np.rint(landing))

@@ -1106,7 +1106,7 @@ def ground_truth_bev(
     (with exclude_vehicle) not under either body's footprint.
     """
     grid = vehicle.bev
-    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_world)
+    T_bev_from_pix = np.linalg.inv(grid.T_pix_from_bev)
     cols, rows = np.meshgrid(
         np.arange(grid.width, dtype=np.float64), np.arange(grid.height, dtype=np.float64)
     )
