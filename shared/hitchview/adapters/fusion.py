@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitchview.adapters.transforms import matrix_from_rotation, rotation_message
-from hitchview.bev.poses import BodyPoses
 from hitchview.config.vehicle import VehicleConfig
+from hitchview.core.poses import BodyPoses
 from hitchview.core.vocabulary import FRAME_TRACTOR, FRAME_TRAILER
 from hitchview.errors import DecodeError
 from hitchview.fusion.filter import DIM_X, FusionOutput, Status

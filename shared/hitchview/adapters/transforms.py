@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitchview.adapters.calibration import camera_frame_id
-from hitchview.bev.poses import BodyPoses
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
+from hitchview.core.poses import BodyPoses
 from hitchview.core.vocabulary import FRAME_BEV, FRAME_HITCH, FRAME_TRACTOR, FRAME_TRAILER, FRAME_WORLD
 from hitchview.errors import DecodeError
 from hitchview.geometry.rotations import (

@@ -26,9 +26,10 @@ from numpy.typing import NDArray
 
 from hitchview.adapters.images import decode_image, encode_jpeg
 from hitchview.bev.baseline import SeedBevRenderer
-from hitchview.bev.poses import PLANE_MODES, BodyPoses, PlaneMode
+from hitchview.bev.poses import PLANE_MODES, PlaneMode
 from hitchview.bev.renderer import BevRenderer, BevSettings, opencv_thread_limit
 from hitchview.config.vehicle import VehicleConfig, load_vehicle
+from hitchview.core.poses import BodyPoses
 from hitchview.testing import WHEEL_LOADER, marker_grid, raycast_plane_image, true_body_transforms
 
 DEFAULT_FRAMES = 120

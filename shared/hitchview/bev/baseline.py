@@ -13,8 +13,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.poses import BodyPoses, GroundPlane, PlaneMode, planes_for_mode
+from hitchview.bev.poses import GroundPlane, PlaneMode, planes_for_mode
 from hitchview.config.vehicle import VehicleConfig
+from hitchview.core.poses import BodyPoses
 
 
 def homography_bev_from_image(

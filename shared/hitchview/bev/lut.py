@@ -19,8 +19,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.poses import Body, GroundPlane
+from hitchview.bev.poses import GroundPlane
 from hitchview.config.vehicle import BevGridConfig
+from hitchview.core.vocabulary import BodyName
 from hitchview.geometry.camera import CameraModel
 from hitchview.geometry.transforms import invert, transform_points
 
@@ -558,7 +559,7 @@ def body_from_bev_pixels(
 def compute_plane_table(
     camera: CameraModel,
     T_body_from_camera: NDArray[np.float64],
-    body: Body,
+    body: BodyName,
     reach_m: float,
     m_per_px: float,
     step_px: int,

@@ -40,7 +40,7 @@ from hitchview.bev.lut import (
     strips_cover,
     strips_from_spans,
 )
-from hitchview.bev.poses import PLANE_MODES, BodyPoses, GroundPlane, PlaneMode, planes_for_mode
+from hitchview.bev.poses import PLANE_MODES, GroundPlane, PlaneMode, planes_for_mode
 from hitchview.bev.seams import (
     Seam,
     band_polygon,
@@ -53,6 +53,7 @@ from hitchview.bev.seams import (
 )
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
+from hitchview.core.poses import BodyPoses
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import invert, transform_points

@@ -47,10 +47,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.bev.poses import BodyPoses, GroundPlane, PlaneMode
+from hitchview.bev.poses import GroundPlane, PlaneMode
 from hitchview.bev.renderer import BAND_LABEL, BevFrame, BevRenderer
 from hitchview.bev.seams import Seam
 from hitchview.config.vehicle import VehicleConfig
+from hitchview.core.poses import BodyPoses
 from hitchview.core.vocabulary import BodyName
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.sim.motion import VehiclePose

@@ -14,7 +14,7 @@ from hitchview.adapters.fusion import (
     poses_from_fused_orientation,
     poses_from_fusion_output,
 )
-from hitchview.bev.poses import BodyPoses
+from hitchview.core.poses import BodyPoses
 from hitchview.core.samples import ImuSample
 from hitchview.errors import DecodeError
 from hitchview.fusion.filter import ArticulationFilter, FusionOutput

@@ -16,7 +16,7 @@ from hitchview.adapters.transforms import (
     transform_from_frame_transform,
     transforms_by_frames,
 )
-from hitchview.bev.poses import BodyPoses
+from hitchview.core.poses import BodyPoses
 from hitchview.errors import DecodeError
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.geometry.transforms import make_transform

@@ -17,9 +17,10 @@ from hitchview import testing
 from hitchview.adapters.images import decode_image, encode_jpeg, encode_png
 from hitchview.bev.baseline import SeedBevRenderer, homography_bev_from_image
 from hitchview.bev.lut import Roi, compute_lut
-from hitchview.bev.poses import BodyPoses, planes_for_mode
+from hitchview.bev.poses import planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
 from hitchview.bev.seams import band_polygon
+from hitchview.core.poses import BodyPoses
 from hitchview.errors import HitchviewError
 from hitchview.geometry.camera import make_camera
 

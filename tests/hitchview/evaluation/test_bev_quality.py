@@ -15,9 +15,10 @@ import cv2
 import numpy as np
 import pytest
 
-from hitchview.bev.poses import BodyPoses, GroundPlane, planes_for_mode
+from hitchview.bev.poses import GroundPlane, planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
 from hitchview.bev.seams import Seam
+from hitchview.core.poses import BodyPoses
 from hitchview.evaluation import bev_quality
 from hitchview.evaluation.bev_quality import MarkPrediction, ViewCamera
 from hitchview.geometry.camera import make_camera
