@@ -1,4 +1,4 @@
-"""Camera images as bytes: decoding at a requested scale, encoding JPEG and PNG (pure functions).
+"""Camera images <-> bytes and `foxglove.CompressedImage`: decoding at a requested scale, JPEG and PNG.
 
 JPEG decodes straight to 1/2, 1/4 or 1/8 of its size (libjpeg scales its DCT, cv2.IMREAD_REDUCED_*),
 which costs less than a full decode; other formats are decoded in full and shrunk with INTER_AREA,
@@ -8,9 +8,29 @@ so any input gives the requested scale. A camera model for such an image is
 
 from __future__ import annotations
 
+from typing import Final, Literal, cast
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from hitchview.errors import DecodeError
+from hitchview.msgs import CompressedImage, ns_from_timestamp, timestamp_from_ns
+
+__all__ = [
+    "DECODE_SCALES",
+    "DEFAULT_JPEG_QUALITY",
+    "IMAGE_FORMATS",
+    "ImageFormat",
+    "compressed_image",
+    "decode_image",
+    "encode_compressed_image",
+    "encode_jpeg",
+    "encode_png",
+    "image_from_compressed",
+    "is_jpeg",
+    "scaled_size",
+]
 
 # Decode scales OpenCV can give a JPEG directly: the image's width and height divided by these.
 DECODE_SCALES: tuple[int, ...] = (1, 2, 4, 8)
@@ -22,6 +42,13 @@ _REDUCED_FLAGS = {
 }
 _JPEG_MAGIC = b"\xff\xd8\xff"
 JPEG_QUALITY_MAX = 100
+# What camera agents and the simulator send: a 1080p frame of about 200-800 kB.
+DEFAULT_JPEG_QUALITY: Final = 90
+# `foxglove.CompressedImage.format` values this project writes and reads.
+ImageFormat = Literal["jpeg", "png"]
+IMAGE_FORMATS: Final[tuple[ImageFormat, ...]] = ("jpeg", "png")
+# Channels an encoder takes: grey, BGR, or BGRA (the simulator's truth BEV carries its ground mask).
+_ENCODABLE_CHANNELS = (1, 3, 4)
 
 
 def is_jpeg(data: bytes) -> bool:
@@ -53,7 +80,8 @@ def decode_image(data: bytes, scale: int = 1) -> NDArray[np.uint8]:
     if not jpeg and scale > 1:
         h, w = image.shape[:2]
         image = cv2.resize(image, scaled_size(w, h, scale), interpolation=cv2.INTER_AREA)
-    return image
+    # OpenCV's stubs type its results as MatLike; an 8-bit decode is uint8.
+    return cast(NDArray[np.uint8], image)
 
 
 def encode_jpeg(image: NDArray[np.uint8], quality: int) -> bytes:
@@ -63,15 +91,52 @@ def encode_jpeg(image: NDArray[np.uint8], quality: int) -> bytes:
     return _encode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
 
 
-def encode_png(image: NDArray[np.uint8]) -> bytes:
-    """PNG bytes of a (h, w, 3) BGR or (h, w) grey uint8 image (lossless)."""
-    return _encode(".png", image, [])
+def encode_png(image: NDArray[np.uint8], compression: int | None = None) -> bytes:
+    """PNG bytes of a (h, w, 3) BGR, (h, w, 4) BGRA or (h, w) grey uint8 image (lossless).
+
+    compression: zlib level 0..9 (None: OpenCV's default); low levels for large images sent often.
+    """
+    params = [] if compression is None else [cv2.IMWRITE_PNG_COMPRESSION, int(compression)]
+    return _encode(".png", image, params)
 
 
 def _encode(ext: str, image: NDArray[np.uint8], params: list[int]) -> bytes:
-    if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise ValueError(f"image: expected (h, w) or (h, w, 3) uint8, got {image.shape} {image.dtype}")
+    channels = 1 if image.ndim == 2 else image.shape[-1] if image.ndim == 3 else 0
+    if image.dtype != np.uint8 or channels not in _ENCODABLE_CHANNELS:
+        raise ValueError(f"image: expected (h, w) or (h, w, 3 or 4) uint8, got {image.shape} {image.dtype}")
     ok, encoded = cv2.imencode(ext, image, params)
     if not ok:
         raise ValueError(f"image: OpenCV could not encode a {image.shape} image as {ext}")
     return encoded.tobytes()
+
+
+# --- foxglove.CompressedImage -------------------------------------------------------------------------
+def compressed_image(data: bytes, fmt: ImageFormat, stamp_ns: int, frame_id: str) -> CompressedImage:
+    """`foxglove.CompressedImage` of encoded bytes (e.g. a camera's own JPEG), stamped at capture."""
+    msg = CompressedImage(frame_id=frame_id, data=data, format=fmt)
+    msg.timestamp.CopyFrom(timestamp_from_ns(stamp_ns))
+    return msg
+
+
+def encode_compressed_image(
+    image: NDArray[np.uint8],
+    fmt: ImageFormat,
+    stamp_ns: int,
+    frame_id: str,
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
+) -> CompressedImage:
+    """`foxglove.CompressedImage` of a BGR (or grey) image, encoded as `fmt`."""
+    data = encode_jpeg(image, jpeg_quality) if fmt == "jpeg" else encode_png(image)
+    return compressed_image(data, fmt, stamp_ns, frame_id)
+
+
+def image_from_compressed(msg: CompressedImage, scale: int = 1) -> tuple[int, NDArray[np.uint8]]:
+    """(capture stamp ns, (h, w, 3) BGR at 1/scale) of a received image (a JPEG decodes reduced).
+
+    DecodeError naming the frame and the format for bytes that are no image.
+    """
+    try:
+        image = decode_image(msg.data, scale)
+    except ValueError as exc:
+        raise DecodeError(f"CompressedImage {msg.frame_id!r} ({msg.format or 'no format'}): {exc}") from None
+    return ns_from_timestamp(msg.timestamp), image

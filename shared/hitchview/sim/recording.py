@@ -28,15 +28,21 @@ from pathlib import Path
 from typing import IO
 
 import can
-import cv2
 import numpy as np
 import yaml
+from numpy.typing import NDArray
 
 from hitchview.adapters.calibration import camera_calibration, camera_frame_id
 from hitchview.adapters.can import batch_from_messages
+from hitchview.adapters.images import (
+    DEFAULT_JPEG_QUALITY,
+    compressed_image,
+    encode_compressed_image,
+    encode_png,
+)
 from hitchview.adapters.transforms import camera_transforms, frame_transform
 from hitchview.can.j1939 import frame_stamp_ns
-from hitchview.core.vocabulary import DEFAULT_CAN_BUS, NS_PER_S
+from hitchview.core.vocabulary import DEFAULT_CAN_BUS, FRAME_BEV, NS_PER_S
 from hitchview.msgs import codec
 from hitchview.recording.mcap_writer import McapWriter
 from hitchview.sim.scenario import Scenario, SimFrame
@@ -44,7 +50,7 @@ from hitchview.transport import keys
 
 MCAP_LIBRARY = "hitchview-sim"
 CAN_BATCH_NS = 10_000_000  # the can-gateway's 10 ms batches
-JPEG_QUALITY = 90
+JPEG_QUALITY = DEFAULT_JPEG_QUALITY
 # Fast PNG compression: the truth BEV is large and written every frame.
 PNG_COMPRESSION = 1
 PROGRESS_WIDTH = 30
@@ -67,22 +73,9 @@ def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
     return msg
 
 
-def _image_msg(stamp_ns: int, frame_id: str, data: bytes, fmt: str) -> codec.CompressedImage:
-    msg = codec.CompressedImage(frame_id=frame_id, data=data, format=fmt)
-    msg.timestamp.CopyFrom(codec.timestamp_from_ns(stamp_ns))
-    return msg
-
-
-def encode_jpeg(image: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
-    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    assert ok
-    return buf.tobytes()
-
-
-def encode_truth_png(image: np.ndarray, mask: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", np.dstack([image, mask]), [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
-    assert ok
-    return buf.tobytes()
+def encode_truth_png(image: NDArray[np.uint8], mask: NDArray[np.uint8]) -> bytes:
+    """The truth BEV as PNG: BGR plus the ground mask as alpha (255 = ground)."""
+    return encode_png(np.dstack([image, mask]), compression=PNG_COMPRESSION)
 
 
 def can_batches(frames: list[can.Message], bus: str, start_ns: int) -> Iterator[codec.CanFrameBatch]:
@@ -178,12 +171,14 @@ def write_mcap(
                 last_calibration_ns = frame.stamp_ns
             for cam_id, image in frame.images.items():
                 frame_id = camera_frame_id(cameras[cam_id])
-                msg = _image_msg(frame.stamp_ns, frame_id, encode_jpeg(image), "jpeg")
+                msg = encode_compressed_image(image, "jpeg", frame.stamp_ns, frame_id, JPEG_QUALITY)
                 writer.write(keys.camera_image(vehicle, cam_id), msg, frame.stamp_ns)
             writer.write(keys.truth_tf(vehicle), truth_transforms(frame), frame.stamp_ns)
             png = encode_truth_png(frame.truth_bev, frame.truth_mask)
             writer.write(
-                keys.truth_bev_image(vehicle), _image_msg(frame.stamp_ns, "bev", png, "png"), frame.stamp_ns
+                keys.truth_bev_image(vehicle),
+                compressed_image(png, "png", frame.stamp_ns, FRAME_BEV),
+                frame.stamp_ns,
             )
             if on_frame is not None:
                 on_frame(frame)

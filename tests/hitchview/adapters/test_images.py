@@ -1,14 +1,29 @@
-"""Decoding camera images at a requested scale; JPEG and PNG encoding."""
+"""Decoding camera images at a requested scale; JPEG and PNG encoding; images <-> CompressedImage."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-from hitchview.adapters.images import DECODE_SCALES, decode_image, encode_jpeg, encode_png, scaled_size
+from hitchview.adapters.images import (
+    DECODE_SCALES,
+    ImageFormat,
+    compressed_image,
+    decode_image,
+    encode_compressed_image,
+    encode_jpeg,
+    encode_png,
+    image_from_compressed,
+    scaled_size,
+)
+from hitchview.errors import DecodeError
+from hitchview.msgs import CompressedImage, decode, encode
 
 WIDTH, HEIGHT = 160, 96
 JPEG_QUALITY = 90
+# Mean absolute error (grey levels) of a smooth image through JPEG at the default quality.
+JPEG_MEAN_ERROR_MAX = 3.0
 
 
 def smooth_image() -> np.ndarray:
@@ -52,3 +67,40 @@ def test_bad_input_is_a_clear_error() -> None:
         encode_jpeg(smooth_image(), 0)
     with pytest.raises(ValueError, match="uint8"):
         encode_png(np.zeros((4, 4), np.float32))
+
+
+# --- foxglove.CompressedImage -----------------------------------------------------------------------
+STAMP_NS = 1_700_000_000_123_456_789
+
+
+@pytest.mark.parametrize("fmt", ["jpeg", "png"])
+def test_compressed_image_round_trips_through_the_message_bytes(fmt: ImageFormat) -> None:
+    image = smooth_image()
+    msg = decode(CompressedImage, encode(encode_compressed_image(image, fmt, STAMP_NS, "cam1_optical")))
+    assert (msg.format, msg.frame_id) == (fmt, "cam1_optical")
+    stamp_ns, back = image_from_compressed(msg)
+    assert stamp_ns == STAMP_NS
+    assert back.shape == image.shape
+    tolerance = 0 if fmt == "png" else JPEG_MEAN_ERROR_MAX
+    assert np.abs(back.astype(np.int16) - image).mean() <= tolerance
+
+
+@pytest.mark.parametrize("scale", [2, 4, 8])
+def test_a_received_jpeg_decodes_at_the_requested_scale(scale: int) -> None:
+    image = smooth_image()
+    msg = encode_compressed_image(image, "jpeg", STAMP_NS, "cam1_optical")
+    _, back = image_from_compressed(msg, scale)
+    h, w = image.shape[:2]
+    assert back.shape[:2] == scaled_size(w, h, scale)[::-1]
+
+
+def test_bytes_that_are_no_image_are_a_decode_error_naming_the_frame() -> None:
+    msg = compressed_image(b"\xff\xd8\xff not really", "jpeg", STAMP_NS, "cam4_optical")
+    with pytest.raises(DecodeError, match="cam4_optical"):
+        image_from_compressed(msg)
+
+
+def test_png_keeps_an_alpha_channel() -> None:
+    bgra = np.dstack([smooth_image(), np.full(smooth_image().shape[:2], 255, np.uint8)])
+    decoded = cv2.imdecode(np.frombuffer(encode_png(bgra, compression=1), np.uint8), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(decoded, bgra)

@@ -12,6 +12,7 @@ from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from mcap.reader import make_reader
 
 from hitchview.adapters.calibration import camera_frame_id
+from hitchview.adapters.images import DEFAULT_JPEG_QUALITY, encode_jpeg
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.can.j1939 import ImuDecoder, ImuMount
 from hitchview.cli import main
@@ -24,7 +25,6 @@ from hitchview.seed import SEED_ORIENTATIONS_DEG
 from hitchview.sim.imu import TABLE_3_1_ROLL_PITCH_SIGMA_DEG
 from hitchview.sim.motion import PlanarState, pose_on_terrain, start_state, trajectory
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev, scaled_camera
-from hitchview.sim.recording import encode_jpeg
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.sim.worlds import SKY_BGR, make_world
 from hitchview.testing import WHEEL_LOADER as WHEEL_LOADER_YAML
@@ -69,7 +69,11 @@ def test_rendering_is_deterministic() -> None:
         scenario = Scenario(
             ScenarioConfig("hill", SIM, "straight", duration_s=0.2, fps=10, size=(96, 96), seed=3)
         )
-        out = [encode_jpeg(img) for frame in scenario.frames() for img in frame.images.values()]
+        out = [
+            encode_jpeg(img, DEFAULT_JPEG_QUALITY)
+            for frame in scenario.frames()
+            for img in frame.images.values()
+        ]
         out += [bytes(frame.truth_bev) for frame in scenario.frames()]
         scenario.close()
         return out
