@@ -1,4 +1,4 @@
-"""A rendered BEV -> `foxglove.CompressedImage` (`bev/image`) + `hitchview.v1.BevFrameMetadata` (`bev/metadata`).
+"""A rendered BEV -> `foxglove.CompressedImage` (bev/image) + `hitchview.v1.BevFrameMetadata` (bev/metadata).
 
 Both carry the same stamp (the capture time of the oldest camera image used, as the schema says), so a
 subscriber matches an image with its metadata by stamp; the image has frame_id `bev`, so standard
