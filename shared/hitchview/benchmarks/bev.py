@@ -28,9 +28,9 @@ from hitchview.adapters.images import decode_image, encode_jpeg
 from hitchview.bev.baseline import SeedBevRenderer
 from hitchview.bev.poses import PLANE_MODES, PlaneMode
 from hitchview.bev.renderer import BevRenderer, BevSettings, opencv_thread_limit
-from hitchview.config.vehicle import VehicleConfig, load_vehicle
+from hitchview.config.vehicle import WHEEL_LOADER_NAME, VehicleConfig, load_vehicle
 from hitchview.core.poses import BodyPoses
-from hitchview.testing import WHEEL_LOADER, marker_grid, raycast_plane_image, true_body_transforms
+from hitchview.sim.plane_scenes import marker_grid, raycast_plane_image, true_body_transforms
 
 DEFAULT_FRAMES = 120
 DEFAULT_BASELINE_FRAMES = 20
@@ -68,7 +68,8 @@ class BevBenchOptions:
 
     frames: int = DEFAULT_FRAMES
     baseline_frames: int = DEFAULT_BASELINE_FRAMES
-    vehicle: Path = WHEEL_LOADER
+    # A shipped vehicle's name or a path (`resolve_vehicle`).
+    vehicle: str | Path = WHEEL_LOADER_NAME
     plane: PlaneMode = "tilted"
     # Print the figures as one JSON object on the last line of stdout, the rest on stderr.
     json: bool = False

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from hitchview.benchmarks.bev import DEFAULT_BASELINE_FRAMES, DEFAULT_FRAMES, BevBenchOptions, run_bench
 from hitchview.bev.poses import PLANE_MODES
-from hitchview.testing import WHEEL_LOADER
+from hitchview.config.vehicle import WHEEL_LOADER_NAME
 
 
 def register(benches: argparse._SubParsersAction) -> None:
@@ -31,7 +30,9 @@ def register(benches: argparse._SubParsersAction) -> None:
         default="tilted",
         help="plane mode of the headline figures, floor and decoding (every mode is measured)",
     )
-    parser.add_argument("--vehicle", type=Path, default=WHEEL_LOADER, help="vehicle YAML")
+    parser.add_argument(
+        "--vehicle", default=WHEEL_LOADER_NAME, help="vehicle file: a path or a shipped vehicle's name"
+    )
     parser.add_argument("--json", action="store_true", help="last line: one JSON object of figures")
     parser.set_defaults(func=run)
 
