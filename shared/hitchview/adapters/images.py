@@ -14,11 +14,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from hitchview.core.vocabulary import DECODE_SCALES
 from hitchview.errors import DecodeError
 from hitchview.msgs import CompressedImage, ns_from_timestamp, timestamp_from_ns
 
 __all__ = [
-    "DECODE_SCALES",
     "DEFAULT_JPEG_QUALITY",
     "IMAGE_FORMATS",
     "ImageFormat",
@@ -32,8 +32,6 @@ __all__ = [
     "scaled_size",
 ]
 
-# Decode scales OpenCV can give a JPEG directly: the image's width and height divided by these.
-DECODE_SCALES: tuple[int, ...] = (1, 2, 4, 8)
 _REDUCED_FLAGS = {
     1: cv2.IMREAD_COLOR,
     2: cv2.IMREAD_REDUCED_COLOR_2,

@@ -22,7 +22,6 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitchview.adapters.images import DECODE_SCALES
 from hitchview.bev.lut import (
     PERSPECTIVE_MIN_W,
     SENTINEL_PX,
@@ -54,6 +53,7 @@ from hitchview.bev.seams import (
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.core.poses import BodyPoses
+from hitchview.core.vocabulary import DECODE_SCALES
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import invert, transform_points

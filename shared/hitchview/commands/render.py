@@ -8,11 +8,12 @@ from pathlib import Path
 
 import cv2
 
-from hitchview.adapters.images import DECODE_SCALES, decode_image
+from hitchview.adapters.images import decode_image
 from hitchview.bev.poses import PLANE_MODES
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.config.vehicle import load_vehicle
 from hitchview.core.poses import BodyPoses
+from hitchview.core.vocabulary import DECODE_SCALES
 from hitchview.errors import HitchviewError
 
 

@@ -11,6 +11,7 @@ __all__ = [
     "CAN_EXTENDED_ID_MAX",
     "CAN_FD_MAX_DATA_LEN",
     "CAN_STANDARD_ID_MAX",
+    "DECODE_SCALES",
     "DEFAULT_CAN_BUS",
     "FRAME_BEV",
     "FRAME_HITCH",
@@ -65,3 +66,9 @@ CAN_FD_MAX_DATA_LEN: Final = 64
 J1939_MAX_SOURCE_ADDRESS: Final = 253
 J1939_NULL_ADDRESS: Final = 0xFE
 J1939_GLOBAL_ADDRESS: Final = 0xFF
+
+
+# --- Images ---------------------------------------------------------------------------------------------
+# Scales a camera image may be decoded at (its width and height divided by these): the ones OpenCV
+# decodes a JPEG at directly. The renderer chooses among them; the image adapters decode at them.
+DECODE_SCALES: Final[tuple[int, ...]] = (1, 2, 4, 8)

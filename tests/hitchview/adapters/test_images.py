@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from hitchview.adapters.images import (
-    DECODE_SCALES,
     ImageFormat,
     compressed_image,
     decode_image,
@@ -17,6 +16,7 @@ from hitchview.adapters.images import (
     image_from_compressed,
     scaled_size,
 )
+from hitchview.core.vocabulary import DECODE_SCALES
 from hitchview.errors import DecodeError
 from hitchview.msgs import CompressedImage, decode, encode
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from hitchview import testing
-from hitchview.adapters.images import DECODE_SCALES
 from hitchview.bev.renderer import BAND_LABEL, NS_PER_MS, BevRenderer, BevSettings
 from hitchview.core.poses import BodyPoses
+from hitchview.core.vocabulary import DECODE_SCALES
 from hitchview.geometry.transforms import invert, transform_points
 
 CASE = "table_4_3_hill"  # articulated, both bodies tilted, the trailer relative to the tractor
