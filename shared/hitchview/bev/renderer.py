@@ -53,13 +53,12 @@ from hitchview.bev.seams import (
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.core.poses import BodyPoses
-from hitchview.core.vocabulary import DECODE_SCALES
+from hitchview.core.vocabulary import BODIES, DECODE_SCALES
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import invert, transform_points
 
 _T = TypeVar("_T")
-BODIES = ("tractor", "trailer")
 # A camera's frame in a render: used, too old (counts as missing), or absent / not a usable image.
 CameraStatus = Literal["present", "stale", "missing"]
 # A Roi and strips local to it.
@@ -794,7 +793,7 @@ class BevRenderer(Closeable):
         _, regions_xy = self._regions(tuple(self._ring), T_cams)
         H, W = self.grid.height, self.grid.width
         outline = np.zeros((H, W), np.uint8)
-        for body in ("tractor", "trailer"):
+        for body in BODIES:
             fp = getattr(self.vehicle.bodies, body).footprint
             corners = np.array(
                 [

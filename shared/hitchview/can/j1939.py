@@ -29,7 +29,7 @@ from hitchview.core.samples import ImuSample
 from hitchview.core.vocabulary import (
     BODIES,
     J1939_GLOBAL_ADDRESS,
-    J1939_NULL_ADDRESS,
+    J1939_MAX_SOURCE_ADDRESS,
     NS_PER_US,
     US_PER_S,
     BodyName,
@@ -398,8 +398,10 @@ class ImuDecoder:
 
     def __init__(self, imus: Mapping[int, ImuMount], pairing_window_ns: int = PAIRING_WINDOW_NS) -> None:
         for source_address in imus:
-            if not 0 <= source_address < J1939_NULL_ADDRESS:
-                raise ConfigError(f"IMU source address {source_address}: expected 0..253")
+            if not 0 <= source_address <= J1939_MAX_SOURCE_ADDRESS:
+                raise ConfigError(
+                    f"IMU source address {source_address}: expected 0..{J1939_MAX_SOURCE_ADDRESS}"
+                )
         self._imus = dict(imus)
         self._pairing_window_ns = pairing_window_ns
         self._pending = {sa: _PendingPair() for sa in self._imus}

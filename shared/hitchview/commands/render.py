@@ -13,7 +13,7 @@ from hitchview.bev.poses import PLANE_MODES
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.config.vehicle import load_vehicle
 from hitchview.core.poses import BodyPoses
-from hitchview.core.vocabulary import DECODE_SCALES
+from hitchview.core.vocabulary import BODIES, DECODE_SCALES
 from hitchview.errors import HitchviewError
 
 
@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--image", action="append", default=[], metavar="ID=PATH", help="a camera image (repeat; any subset)"
     )
-    for body in ("tractor", "trailer"):
+    for body in BODIES:
         parser.add_argument(
             f"--{body}-rpy",
             nargs=3,

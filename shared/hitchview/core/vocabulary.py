@@ -7,6 +7,7 @@ from typing import Final, Literal
 
 __all__ = [
     "BODIES",
+    "CAN_BATCH_PERIOD_NS",
     "CAN_CLASSIC_MAX_DATA_LEN",
     "CAN_EXTENDED_ID_MAX",
     "CAN_FD_MAX_DATA_LEN",
@@ -57,6 +58,8 @@ def now_ns() -> int:
 # --- CAN and J1939 --------------------------------------------------------------------------------------
 # The bus name a single-bus vehicle (or a log file) gets in the `can/<bus>/frames` key.
 DEFAULT_CAN_BUS: Final = "can0"
+# The key table's "100 Hz (10 ms batches)": a CanFrameBatch spans at most this much frame time, ns.
+CAN_BATCH_PERIOD_NS: Final = 10_000_000
 # 11-bit / 29-bit identifiers; payloads of classic CAN and CAN FD, bytes.
 CAN_STANDARD_ID_MAX: Final = 0x7FF
 CAN_EXTENDED_ID_MAX: Final = 0x1FFF_FFFF

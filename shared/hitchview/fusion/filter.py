@@ -44,7 +44,7 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from hitchview.core.samples import ImuSample, VisualMeasurement
-from hitchview.core.vocabulary import NS_PER_S
+from hitchview.core.vocabulary import BODIES, NS_PER_S
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import (
     is_rotation,
@@ -340,7 +340,7 @@ class ArticulationFilter:
     def process_imu(self, sample: ImuSample) -> FusionOutput | None:
         """Take one IMU sample; when it completes a tractor/trailer pair, step and return the output."""
         body = sample.frame_id
-        if body not in ("tractor", "trailer"):
+        if body not in BODIES:
             return None
         self._latest[body] = sample
         self._used[body] = False
@@ -426,7 +426,7 @@ class ArticulationFilter:
         cfg = self.config
         ages_s = [
             (now_ns - self._latest[body].stamp_ns) / NS_PER_S if body in self._latest else math.inf
-            for body in ("tractor", "trailer")
+            for body in BODIES
         ]
         if max(ages_s) > cfg.imu_stale_after_s:
             return "stale"

@@ -32,7 +32,7 @@ from hitchview.can.j1939 import (
     j1939_from_flu,
 )
 from hitchview.core.samples import ImuSample
-from hitchview.core.vocabulary import NS_PER_S
+from hitchview.core.vocabulary import J1939_MAX_SOURCE_ADDRESS, NS_PER_S
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import is_rotation, rot_z, rpy_deg_from_matrix, wrap_deg
 
@@ -68,8 +68,10 @@ class SimImuConfig:
     R_body_from_imu: NDArray[np.float64] = field(default_factory=lambda: np.eye(3))
 
     def __post_init__(self) -> None:
-        if not 0 <= self.source_address <= 0xFD:
-            raise ConfigError(f"SimImuConfig.source_address {self.source_address}: expected 0..253")
+        if not 0 <= self.source_address <= J1939_MAX_SOURCE_ADDRESS:
+            raise ConfigError(
+                f"SimImuConfig.source_address {self.source_address}: expected 0..{J1939_MAX_SOURCE_ADDRESS}"
+            )
         if not self.rate_hz > 0.0:
             raise ConfigError(f"SimImuConfig.rate_hz {self.rate_hz}: expected > 0")
         if self.roll_pitch_sigma_deg < 0.0 or self.yaw_sigma_deg < 0.0:

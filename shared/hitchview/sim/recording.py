@@ -42,14 +42,21 @@ from hitchview.adapters.images import (
 )
 from hitchview.adapters.transforms import camera_transforms, frame_transform
 from hitchview.can.j1939 import frame_stamp_ns
-from hitchview.core.vocabulary import DEFAULT_CAN_BUS, FRAME_BEV, NS_PER_S
+from hitchview.core.vocabulary import (
+    CAN_BATCH_PERIOD_NS,
+    DEFAULT_CAN_BUS,
+    FRAME_BEV,
+    FRAME_TRACTOR,
+    FRAME_TRAILER,
+    FRAME_WORLD,
+    NS_PER_S,
+)
 from hitchview.msgs import codec
 from hitchview.recording.mcap_writer import McapWriter
 from hitchview.sim.scenario import Scenario, SimFrame
 from hitchview.transport import keys
 
 MCAP_LIBRARY = "hitchview-sim"
-CAN_BATCH_NS = 10_000_000  # the can-gateway's 10 ms batches
 JPEG_QUALITY = DEFAULT_JPEG_QUALITY
 # Fast PNG compression: the truth BEV is large and written every frame.
 PNG_COMPRESSION = 1
@@ -65,9 +72,9 @@ def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
     msg = codec.FrameTransforms()
     msg.transforms.extend(
         [
-            frame_transform(frame.stamp_ns, "world", "bev", pose.T_world_from_bev),
-            frame_transform(frame.stamp_ns, "bev", "tractor", pose.T_bev_from("tractor")),
-            frame_transform(frame.stamp_ns, "tractor", "trailer", T_tractor_from_trailer),
+            frame_transform(frame.stamp_ns, FRAME_WORLD, FRAME_BEV, pose.T_world_from_bev),
+            frame_transform(frame.stamp_ns, FRAME_BEV, FRAME_TRACTOR, pose.T_bev_from(FRAME_TRACTOR)),
+            frame_transform(frame.stamp_ns, FRAME_TRACTOR, FRAME_TRAILER, T_tractor_from_trailer),
         ]
     )
     return msg
@@ -83,7 +90,7 @@ def can_batches(frames: list[can.Message], bus: str, start_ns: int) -> Iterator[
     window: list[can.Message] = []
     window_index = None
     for frame in frames:
-        index = (frame_stamp_ns(frame) - start_ns) // CAN_BATCH_NS
+        index = (frame_stamp_ns(frame) - start_ns) // CAN_BATCH_PERIOD_NS
         if window and index != window_index:
             yield batch_from_messages(window, bus)
             window = []

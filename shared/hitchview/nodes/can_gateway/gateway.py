@@ -9,7 +9,7 @@ Inputs are any iterator of `can.Message` (a python-can bus, a log file) or a `Ze
 Outputs, all under `hitchview/<vehicle>/`:
 - `imu/<body>/orientation`: one `ImuOrientation` per decoded VDS + VDS2 pair (`ImuDecoder`), stamped
   with the CAN receive time of the frame that completed it;
-- `can/<bus>/frames`: the frames received, in `CanFrameBatch`es closed every `BATCH_PERIOD_NS` of frame
+- `can/<bus>/frames`: the frames received, in `CanFrameBatch`es closed every `CAN_BATCH_PERIOD_NS` of frame
   time, `BATCH_MAX_AGE_S` of wall time or `BATCH_MAX_FRAMES` frames. Only for a local input: frames
   that came from Zenoh are never published again (no echo between gateways);
 - `health/can-gateway`: the service runtime's `ServiceHealth` (`hitchview.service.Health`) with the
@@ -41,7 +41,7 @@ from hitchview.adapters.imu import orientation_from_sample
 from hitchview.can.j1939 import ImuDecoder, ImuMount, StampedMessage, frame_stamp_ns
 from hitchview.closing import Closeable
 from hitchview.core.samples import ImuSample
-from hitchview.core.vocabulary import DEFAULT_CAN_BUS, NS_PER_S
+from hitchview.core.vocabulary import CAN_BATCH_PERIOD_NS, DEFAULT_CAN_BUS, NS_PER_S
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.service.health import Health, HealthStatus
 from hitchview.transport import Publisher, QueueSubscriber, keys
@@ -49,7 +49,6 @@ from hitchview.transport import Publisher, QueueSubscriber, keys
 __all__ = [
     "BATCH_MAX_AGE_S",
     "BATCH_MAX_FRAMES",
-    "BATCH_PERIOD_NS",
     "INPUT_STALE_S",
     "SERVICE_NAME",
     "CanGateway",
@@ -59,11 +58,9 @@ __all__ = [
 _log = logging.getLogger(__name__)
 
 SERVICE_NAME = "can-gateway"
-# The key table's "100 Hz (10 ms batches)": a batch spans at most this much frame time, ns.
-BATCH_PERIOD_NS = 10_000_000
 # A batch is also closed this long (wall clock, s) after its first frame: a quiet live bus still
 # delivers its last frames within one period.
-BATCH_MAX_AGE_S = BATCH_PERIOD_NS / NS_PER_S
+BATCH_MAX_AGE_S = CAN_BATCH_PERIOD_NS / NS_PER_S
 # A 1 Mbit/s bus carries at most ~18 classic frames per ms; 500 per batch bounds a burst (and the
 # payload, <= ~40 kB) when a log is replayed as fast as possible.
 BATCH_MAX_FRAMES = 500
@@ -351,7 +348,8 @@ class CanGateway(Closeable):
         pending = self._pending
         stamp_ns = frame_stamp_ns(message)
         if pending.messages and (
-            len(pending.messages) >= BATCH_MAX_FRAMES or stamp_ns - pending.first_stamp_ns >= BATCH_PERIOD_NS
+            len(pending.messages) >= BATCH_MAX_FRAMES
+            or stamp_ns - pending.first_stamp_ns >= CAN_BATCH_PERIOD_NS
         ):
             self._flush()
         if not pending.messages:
