@@ -38,14 +38,49 @@ class BatchCounts:
 
 
 def _message_problem(message: can.Message) -> str | None:
-    """Why a python-can frame cannot go into a (valid) CanFrameBatch, or None."""
+    """Why a python-can frame cannot go into a (valid) CanFrameBatch, or None.
+
+    The same rules as a received frame's (`_can_problem`), so a gateway never publishes a frame
+    that every receiving gateway would drop as malformed.
+    """
     if not message.timestamp > 0.0:
         return "no receive time"
-    id_max = CAN_EXTENDED_ID_MAX if message.is_extended_id else CAN_STANDARD_ID_MAX
-    if not 0 <= message.arbitration_id <= id_max:
-        return f"identifier {message.arbitration_id:#x} exceeds {id_max:#x}"
-    if len(message.data) > CAN_FD_MAX_DATA_LEN:
-        return f"{len(message.data)} data bytes"
+    if message.arbitration_id < 0:
+        return f"identifier {message.arbitration_id} is negative"
+    return _can_problem(
+        message.arbitration_id,
+        message.is_extended_id,
+        message.is_fd,
+        message.is_remote_frame,
+        message.is_error_frame,
+        len(message.data),
+        message.dlc,
+    )
+
+
+def _can_problem(
+    arbitration_id: int,
+    is_extended_id: bool,
+    is_fd: bool,
+    is_remote_frame: bool,
+    is_error_frame: bool,
+    data_len: int,
+    dlc: int,
+) -> str | None:
+    """Why these fields are no valid CAN frame, or None (the checks of python-can's Message(check=True))."""
+    id_max = CAN_EXTENDED_ID_MAX if is_extended_id else CAN_STANDARD_ID_MAX
+    if arbitration_id > id_max:
+        return f"arbitration_id {arbitration_id:#x} exceeds {id_max:#x}"
+    max_len = CAN_FD_MAX_DATA_LEN if is_fd else CAN_CLASSIC_MAX_DATA_LEN
+    if data_len > max_len:
+        return f"{data_len} data bytes, max {max_len}"
+    if is_remote_frame:
+        if is_error_frame or is_fd:
+            return "a remote frame cannot be an error or CAN FD frame"
+        if data_len:
+            return "a remote frame carries no data"
+        if dlc > CAN_CLASSIC_MAX_DATA_LEN:
+            return f"remote frame dlc {dlc} exceeds {CAN_CLASSIC_MAX_DATA_LEN}"
     return None
 
 
@@ -95,23 +130,18 @@ def batch_from_messages(
 
 
 def _frame_problem(frame: CanFrame) -> str | None:
-    """Why a CanFrame is no valid CAN frame, or None (the checks of python-can's Message(check=True))."""
+    """Why a received CanFrame is no valid CAN frame, or None."""
     if frame.stamp_ns <= 0:
         return "stamp_ns must be > 0"
-    id_max = CAN_EXTENDED_ID_MAX if frame.is_extended_id else CAN_STANDARD_ID_MAX
-    if frame.arbitration_id > id_max:
-        return f"arbitration_id {frame.arbitration_id:#x} exceeds {id_max:#x}"
-    max_len = CAN_FD_MAX_DATA_LEN if frame.is_fd else CAN_CLASSIC_MAX_DATA_LEN
-    if len(frame.data) > max_len:
-        return f"{len(frame.data)} data bytes, max {max_len}"
-    if frame.is_remote_frame:
-        if frame.is_error_frame or frame.is_fd:
-            return "a remote frame cannot be an error or CAN FD frame"
-        if frame.data:
-            return "a remote frame carries no data"
-        if frame.dlc > CAN_CLASSIC_MAX_DATA_LEN:
-            return f"remote frame dlc {frame.dlc} exceeds {CAN_CLASSIC_MAX_DATA_LEN}"
-    return None
+    return _can_problem(
+        frame.arbitration_id,
+        frame.is_extended_id,
+        frame.is_fd,
+        frame.is_remote_frame,
+        frame.is_error_frame,
+        len(frame.data),
+        frame.dlc,
+    )
 
 
 def messages_from_batch(batch: CanFrameBatch, counts: BatchCounts | None = None) -> list[StampedMessage]:
