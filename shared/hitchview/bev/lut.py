@@ -14,6 +14,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -243,7 +244,7 @@ class StripMaps:
         for rows, cols in strips:
             map_px, angle_rad = lut.map_px[rs, cs][rows, cols], lut.angle_rad[rs, cs][rows, cols]
             table_validity(map_px, angle_rad, lut.max_angle_rad, lut.image_size, valid[rows, cols])
-            maps.append(cv2.convertMaps(map_px, None, cv2.CV_16SC2))
+            maps.append(cv2.convertMaps(map_px, None, cv2.CV_16SC2))  # type: ignore[call-overload]  # cv2 takes map2=None, its stubs do not
         return cls(roi, strips, maps, valid)
 
 
@@ -259,7 +260,7 @@ def table_validity(
     low = (IMAGE_EDGE_MARGIN_PX, IMAGE_EDGE_MARGIN_PX)
     high = (w - 1 - IMAGE_EDGE_MARGIN_PX, h - 1 - IMAGE_EDGE_MARGIN_PX)
     cv2.inRange(map_px, low, high, dst=dst)
-    cv2.bitwise_and(dst, cv2.compare(angle_rad, max_angle_rad, cv2.CMP_LE), dst=dst)
+    cv2.bitwise_and(dst, cv2.compare(angle_rad, max_angle_rad, cv2.CMP_LE), dst=dst)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
 
 
 def bev_xy_of_pixels(
@@ -321,7 +322,8 @@ def compute_lut(
             roi, np.full((h, w, 2), -1.0, np.float32), np.full((h, w), np.pi, np.float32), 0.0, size
         )
     T_camera_from_bev = invert(T_bev_from_camera)
-    T_bev_from_pix = np.linalg.inv(T_pix_from_bev)
+    # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
+    T_bev_from_pix = cast(NDArray[np.float64], np.linalg.inv(T_pix_from_bev))
 
     def exact(cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
         """Exact table values at full-grid BEV pixel coordinates (broadcastable arrays)."""
@@ -338,8 +340,13 @@ def compute_lut(
     node_rows = roi.row0 + (np.arange(nh) - 0.5) * step_px - 0.5
     pixels, angle = exact(node_cols[None, :], node_rows[:, None])
     fine_size = (nw * step_px, nh * step_px)
-    map_fine = cv2.resize(pixels.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
-    angle_fine = cv2.resize(angle.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+    # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
+    map_fine = cast(
+        NDArray[np.float32], cv2.resize(pixels.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+    )
+    angle_fine = cast(
+        NDArray[np.float32], cv2.resize(angle.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+    )  # as above
     # Where the bilinear table is off by more than the tolerance at a cell's centre (near the edge
     # of the field of view, where rays are clamped, or where a wide lens stretches the image),
     # that cell is evaluated exactly, pixel by pixel.
@@ -472,12 +479,19 @@ class PlaneTable:
         to `size` (w, h), the sentinel beyond it and, for a perspective, where w <= 0."""
         border = (SENTINEL_PX, SENTINEL_PX)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        # cast: OpenCV's stubs return MatLike (no dtype); the warps keep the table's float32
         if A.shape[0] == 2:
-            return cv2.warpAffine(
-                self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+            return cast(
+                NDArray[np.float32],
+                cv2.warpAffine(
+                    self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+                ),
             )
-        out = cv2.warpPerspective(
-            self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+        out = cast(
+            NDArray[np.float32],
+            cv2.warpPerspective(
+                self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+            ),
         )
         cols, rows = np.arange(size[0], dtype=np.float64), np.arange(size[1], dtype=np.float64)
         w = A[2, 0] * cols[None, :] + A[2, 1] * rows[:, None] + A[2, 2]
@@ -504,7 +518,7 @@ class PlaneTable:
         maps = []
         for rows, cols in strips:
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)
+            map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)  # type: ignore[call-overload]  # cv2 takes map2=None, its stubs do not
             # map1 holds each sample point's pixel cell; bilinear interpolation reads the cell's
             # corner pixels, all inside the image for cells [0, w - 1) x [0, h - 1).
             cv2.inRange(map1, (0, 0), (w - 2, h - 2), dst=valid[rows, cols])
@@ -533,8 +547,10 @@ class PlaneTable:
         # One warp and one resize over the whole roi: per-strip calls would cost more in
         # overhead than the pixels between the strips.
         nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
-        fine = cv2.resize(
-            nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR
+        # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
+        fine = cast(
+            NDArray[np.float32],
+            cv2.resize(nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR),
         )
         # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
         c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
