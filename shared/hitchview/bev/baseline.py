@@ -74,7 +74,7 @@ class SeedBevRenderer:
         planes = planes_for_mode(poses, plane_mode, 0.0)
         acc = np.zeros((self.size[1], self.size[0], 3), np.float32)
         weight_sum = np.zeros((self.size[1], self.size[0]), np.float32)
-        ones = {}
+        ones: dict[tuple[int, ...], NDArray[np.uint8]] = {}  # a 255 mask per image shape
         for cam in self.vehicle.cameras:
             image = images.get(cam.id)
             if image is None:
