@@ -11,6 +11,7 @@ decoding six JPEG frames at full scale and at the decode scales the renderer cho
 
 from __future__ import annotations
 
+import functools
 import json
 import resource
 import sys
@@ -214,10 +215,10 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
                 poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
                 k += 1
                 before = _tables_built(renderer)
-                _timed(lambda poses=poses: renderer.render(images, poses), timed[mode])
+                _timed(functools.partial(renderer.render, images, poses), timed[mode])
                 reused += _reused(before, _tables_built(renderer), renderer)
                 for _ in range(schedule[f]):
-                    _timed(lambda poses=poses, mode=mode: baseline.render(images, poses, mode), base)
+                    _timed(functools.partial(baseline.render, images, poses, mode), base)
     headline = timed[options.plane]
     # The floor: the same renderer holding each of FLOOR_POSES poses of the sweep still for a
     # share of the frames (the first frame at a pose makes its tables and is not timed), so that
@@ -231,7 +232,7 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
             renderer.render(images, poses)
             for _ in range(held):
                 before = _tables_built(renderer)
-                _timed(lambda poses=poses: renderer.render(images, poses), floor)
+                _timed(functools.partial(renderer.render, images, poses), floor)
                 floor_reused += _reused(before, _tables_built(renderer), renderer)
     # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render;
     # on stderr only, for comparison, everything at COMPARISON_SCALE whatever the rule says.
