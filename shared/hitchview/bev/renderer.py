@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
-from typing import Literal, TypeVar
+from typing import Literal, TypeVar, cast
 
 import cv2
 import numpy as np
@@ -54,12 +54,13 @@ from hitchview.bev.seams import (
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.core.poses import BodyPoses
+from hitchview.core.vocabulary import BodyName
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import invert, transform_points
 
 _T = TypeVar("_T")
-BODIES = ("tractor", "trailer")
+BODIES: tuple[BodyName, ...] = ("tractor", "trailer")
 # A camera's frame in a render: used, too old (counts as missing), or absent / not a usable image.
 CameraStatus = Literal["present", "stale", "missing"]
 # A Roi and strips local to it.
@@ -197,7 +198,7 @@ class BevFrame:
     camera_ids: tuple[str, ...]
     missing: tuple[str, ...]
     gains: dict[str, NDArray[np.float64]]
-    planes: dict[str, GroundPlane]
+    planes: dict[BodyName, GroundPlane]
     T_pix_from_bev: NDArray[np.float64]
     seams: list[Seam] = field(default_factory=list)
     status: dict[str, CameraStatus] = field(default_factory=dict)
@@ -319,7 +320,8 @@ class BevRenderer(Closeable):
         self.settings = settings or BevSettings()
         self.grid = vehicle.bev
         self.T_pix_from_bev = vehicle.bev.T_pix_from_bev
-        self.T_bev_from_pix = np.linalg.inv(self.T_pix_from_bev)
+        # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
+        self.T_bev_from_pix = cast(NDArray[np.float64], np.linalg.inv(self.T_pix_from_bev))
         self._cameras = [
             _CameraState(
                 cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
@@ -420,9 +422,9 @@ class BevRenderer(Closeable):
         scale: int,
         requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]],
         T_bev_from_camera: NDArray[np.float64],
-        planes: Mapping[str, GroundPlane],
-        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
-        body_plane_px: Mapping[str, NDArray[np.float64]],
+        planes: Mapping[BodyName, GroundPlane],
+        T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
+        body_plane_px: Mapping[BodyName, NDArray[np.float64]],
     ) -> list[_CameraWork]:
         """The camera's work over the strips covering its polygons (its region and blend zones),
         and over the cells it fills for other cameras.
@@ -476,8 +478,8 @@ class BevRenderer(Closeable):
         index: int,
         T_bev_from_camera: NDArray[np.float64],
         plane: GroundPlane,
-        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
-        body_plane_px: Mapping[str, NDArray[np.float64]],
+        T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
+        body_plane_px: Mapping[BodyName, NDArray[np.float64]],
     ) -> NDArray[np.float64]:
         """BEV pixel -> the camera's plane-table pixel: (2, 3) affine on its own body's plane
         (body_plane_px: body_from_bev_pixels per body on its own plane), (3, 3) perspective on
@@ -876,9 +878,9 @@ class BevRenderer(Closeable):
         scales: Mapping[int, int],
         region_px: Mapping[int, NDArray[np.float64]],
         T_cams: list[NDArray[np.float64]],
-        planes: Mapping[str, GroundPlane],
-        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
-        own_body_px: Mapping[str, NDArray[np.float64]],
+        planes: Mapping[BodyName, GroundPlane],
+        T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
+        own_body_px: Mapping[BodyName, NDArray[np.float64]],
     ) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8]]:
         """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera that fills what the owner of the
         cell's region does not see (0: none; None without cameras), and 255 where no camera sees.
@@ -1067,7 +1069,11 @@ class BevRenderer(Closeable):
         self._gains = (1.0 - alpha) * self._gains + alpha * new
 
     def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
-        for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):
+        outlines: tuple[tuple[BodyName, tuple[int, int, int]], ...] = (
+            ("tractor", TRACTOR_BGR),
+            ("trailer", TRAILER_BGR),
+        )
+        for body, colour in outlines:
             fp = getattr(self.vehicle.bodies, body).footprint
             corners = np.array(
                 [
