@@ -11,7 +11,7 @@ its pixels while they are in cache, and no two jobs write the same rows.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -510,7 +510,8 @@ class BevRenderer(Closeable):
         padded = np.zeros((bands * per_strip, Wc + 2), bool)
         padded[:Hc, 1:-1] = cells
         by_band = padded.reshape(bands, per_strip, Wc + 2)
-        in_band = by_band.any(axis=1)
+        # cast: numpy's stubs type any(axis=...) as bool | array; on a 3-D array it is an array
+        in_band = cast(NDArray[np.bool_], by_band.any(axis=1))
         # Runs of cells: where a band switches on and off (columns of the unpadded cells).
         band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
         _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
@@ -570,7 +571,7 @@ class BevRenderer(Closeable):
         ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
         return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
-    def _run(self, jobs: list[Callable[[], _T]]) -> list[_T]:
+    def _run(self, jobs: Sequence[Callable[[], _T]]) -> list[_T]:
         """The jobs' results in order, run on the worker threads (or here, with a single worker)."""
         if self.settings.worker_threads == 1 or len(jobs) < 2:
             return [job() for job in jobs]
@@ -681,11 +682,11 @@ class BevRenderer(Closeable):
         ]
         zone_ids = np.zeros((H, W), np.uint8)
         zone_polys: dict[int, NDArray[np.float64]] = {}
-        for k, poly in enumerate(band_px):
-            if poly is not None:
-                _fill_polygon(labels, poly, BAND_LABEL)
-                _fill_polygon(zone_ids, poly, k + 1)
-                zone_polys[k] = poly
+        for k, band in enumerate(band_px):
+            if band is not None:
+                _fill_polygon(labels, band, BAND_LABEL)
+                _fill_polygon(zone_ids, band, k + 1)
+                zone_polys[k] = band
         # Each camera works on its region and the blend zones beside it.
         camera_polys = [
             [region_px[i]]
@@ -921,7 +922,7 @@ class BevRenderer(Closeable):
                 w = M[2, 0] * np.arange(Wc)[None, :] + M[2, 1] * np.arange(Hc)[:, None] + M[2, 2]
                 in_cells[w <= PERSPECTIVE_MIN_W] = 0.0
             densities.append(in_cells)
-            seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)
+            seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_or(seen_any, seen, dst=seen_any)
             mine = owner == i + 1
             needs |= mine & (cv2.erode(seen, full_kernel) == 0)
@@ -931,7 +932,7 @@ class BevRenderer(Closeable):
         # its density counts, where its view only reaches a neighbour REACH_WEIGHT of that.
         need_at = np.flatnonzero(needs)
         owner_at = owner.reshape(-1)[need_at]
-        fallback = np.zeros(Hc * Wc, np.uint8)
+        fallback: NDArray[np.uint8] = np.zeros(Hc * Wc, np.uint8)  # (Hc * Wc,), then (Hc, Wc)
         best_score = np.zeros(need_at.size, np.float32)
         for n, i in enumerate(present):
             centre = densities[n].reshape(-1)[need_at]
@@ -941,7 +942,7 @@ class BevRenderer(Closeable):
             best_score[better] = score[better]
             fallback[need_at[better]] = i + 1
         fallback = fallback.reshape(Hc, Wc)
-        return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)
+        return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
 
     def _draw_unseen(self, image: NDArray[np.uint8], unseen_cells: NDArray[np.uint8]) -> None:
         """Outline the ground no camera sees (traced on the fallback cells)."""
@@ -989,7 +990,7 @@ class BevRenderer(Closeable):
             remapped[cam.index] = got
             rows, cols = got.roi.slices
             # The camera's own region, where it sees.
-            own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
+            own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_and(own, got.valid, dst=own)
             cv2.copyTo(got.image, own, targets.image[rows, cols])
             cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
@@ -1006,7 +1007,7 @@ class BevRenderer(Closeable):
             if not cam.fallback or (got := self._remap_part(b, cam)) is None:
                 continue
             rows, cols = got.roi.slices
-            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)
+            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_and(fill, got.valid, dst=fill)
             cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
             cv2.copyTo(got.image, fill, targets.image[rows, cols])
@@ -1115,7 +1116,11 @@ def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
     i0, j0 = roi.row0 // F, roi.col0 // F
     i1, j1 = -(-(roi.row0 + roi.height) // F), -(-(roi.col0 + roi.width) // F)
     block = cells[i0:i1, j0:j1]
-    fine = cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST)
+    # cast: OpenCV's stubs return MatLike (no dtype); resize keeps uint8
+    fine = cast(
+        NDArray[np.uint8],
+        cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST),
+    )
     r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
     return fine[r : r + roi.height, c : c + roi.width]
 
@@ -1144,14 +1149,15 @@ def _blend_zone(
     if roi.empty or (sides[0] is None and sides[1] is None):
         return None
     rows, cols = roi.slices
-    points = cv2.findNonZero(cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ))
+    points = cv2.findNonZero(cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ))  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
     if points is None:
         return None
     # (1, n, 2) roi-local (col, row) of the zone's pixels, in row order.
     points = points.reshape(1, -1, 2)
     n = points.shape[1]
     points_int16 = points.astype(np.int16)
-    colours, valids = [], []
+    colours: list[NDArray[np.uint8]] = []
+    valids: list[NDArray[np.uint8]] = []
     for side in sides:
         if side is None:
             colours.append(np.zeros((1, n, 3), np.uint8))
@@ -1159,8 +1165,9 @@ def _blend_zone(
             continue
         # Nearest-neighbour remap at integer points: a gather in OpenCV.
         at = cv2.add(points_int16, (roi.col0 - side.roi.col0, roi.row0 - side.roi.row0, 0, 0))
-        colours.append(cv2.remap(side.image, at, None, cv2.INTER_NEAREST))
-        valids.append(cv2.remap(side.valid, at, None, cv2.INTER_NEAREST))
+        # cast: OpenCV's stubs return MatLike (no dtype); remap keeps the uint8 of image and valid
+        colours.append(cast(NDArray[np.uint8], cv2.remap(side.image, at, None, cv2.INTER_NEAREST)))
+        valids.append(cast(NDArray[np.uint8], cv2.remap(side.valid, at, None, cv2.INTER_NEAREST)))
     # Both cameras' feather weights, clipped, each only where its camera sees: blendLinear
     # divides by the weights' sum. Both ramps come from one pass (OpenCV's 2 -> 2 channel
     # transform is its fast one).
@@ -1172,7 +1179,8 @@ def _blend_zone(
         cv2.multiply(np.ascontiguousarray(ramps[..., k]), valid, scale=1.0 / 255.0, dtype=cv2.CV_32F)
         for k, valid in enumerate(valids)
     ]
-    colour = cv2.blendLinear(colours[0], colours[1], weights[0], weights[1])
+    # cast: OpenCV's stubs return MatLike (no dtype); blendLinear keeps the colours' uint8
+    colour = cast(NDArray[np.uint8], cv2.blendLinear(colours[0], colours[1], weights[0], weights[1]))
     flat = (points[0, :, 1] + roi.row0) * targets.image.shape[1] + (points[0, :, 0] + roi.col0)
     # Pixels as 3-byte items: one element per pixel for numpy's scatter.
     _as_pixels(targets.image)[flat] = _as_pixels(colour)
