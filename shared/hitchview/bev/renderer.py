@@ -11,12 +11,12 @@ its pixels while they are in cache, and no two jobs write the same rows.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
-from typing import Literal, TypeVar
+from typing import Literal, TypeVar, cast
 
 import cv2
 import numpy as np
@@ -53,7 +53,7 @@ from hitchview.bev.seams import (
 from hitchview.closing import Closeable
 from hitchview.config.vehicle import CameraConfig, VehicleConfig
 from hitchview.core.poses import BodyPoses
-from hitchview.core.vocabulary import BODIES, DECODE_SCALES
+from hitchview.core.vocabulary import BODIES, DECODE_SCALES, BodyName
 from hitchview.geometry.camera import CameraModel, make_camera
 from hitchview.geometry.rotations import angle_between
 from hitchview.geometry.transforms import invert, transform_points
@@ -196,7 +196,7 @@ class BevFrame:
     camera_ids: tuple[str, ...]
     missing: tuple[str, ...]
     gains: dict[str, NDArray[np.float64]]
-    planes: dict[str, GroundPlane]
+    planes: dict[BodyName, GroundPlane]
     T_pix_from_bev: NDArray[np.float64]
     seams: list[Seam] = field(default_factory=list)
     status: dict[str, CameraStatus] = field(default_factory=dict)
@@ -318,7 +318,8 @@ class BevRenderer(Closeable):
         self.settings = settings or BevSettings()
         self.grid = vehicle.bev
         self.T_pix_from_bev = vehicle.bev.T_pix_from_bev
-        self.T_bev_from_pix = np.linalg.inv(self.T_pix_from_bev)
+        # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
+        self.T_bev_from_pix = cast(NDArray[np.float64], np.linalg.inv(self.T_pix_from_bev))
         self._cameras = [
             _CameraState(
                 cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
@@ -419,9 +420,9 @@ class BevRenderer(Closeable):
         scale: int,
         requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]],
         T_bev_from_camera: NDArray[np.float64],
-        planes: Mapping[str, GroundPlane],
-        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
-        body_plane_px: Mapping[str, NDArray[np.float64]],
+        planes: Mapping[BodyName, GroundPlane],
+        T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
+        body_plane_px: Mapping[BodyName, NDArray[np.float64]],
     ) -> list[_CameraWork]:
         """The camera's work over the strips covering its polygons (its region and blend zones),
         and over the cells it fills for other cameras.
@@ -475,8 +476,8 @@ class BevRenderer(Closeable):
         index: int,
         T_bev_from_camera: NDArray[np.float64],
         plane: GroundPlane,
-        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
-        body_plane_px: Mapping[str, NDArray[np.float64]],
+        T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
+        body_plane_px: Mapping[BodyName, NDArray[np.float64]],
     ) -> NDArray[np.float64]:
         """BEV pixel -> the camera's plane-table pixel: (2, 3) affine on its own body's plane
         (body_plane_px: body_from_bev_pixels per body on its own plane), (3, 3) perspective on
@@ -507,7 +508,8 @@ class BevRenderer(Closeable):
         padded = np.zeros((bands * per_strip, Wc + 2), bool)
         padded[:Hc, 1:-1] = cells
         by_band = padded.reshape(bands, per_strip, Wc + 2)
-        in_band = by_band.any(axis=1)
+        # cast: numpy's stubs type any(axis=...) as bool | array; on a 3-D array it is an array
+        in_band = cast(NDArray[np.bool_], by_band.any(axis=1))
         # Runs of cells: where a band switches on and off (columns of the unpadded cells).
         band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
         _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
@@ -567,7 +569,7 @@ class BevRenderer(Closeable):
         ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
         return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
-    def _run(self, jobs: list[Callable[[], _T]]) -> list[_T]:
+    def _run(self, jobs: Sequence[Callable[[], _T]]) -> list[_T]:
         """The jobs' results in order, run on the worker threads (or here, with a single worker)."""
         if self.settings.worker_threads == 1 or len(jobs) < 2:
             return [job() for job in jobs]
@@ -678,11 +680,11 @@ class BevRenderer(Closeable):
         ]
         zone_ids = np.zeros((H, W), np.uint8)
         zone_polys: dict[int, NDArray[np.float64]] = {}
-        for k, poly in enumerate(band_px):
-            if poly is not None:
-                _fill_polygon(labels, poly, BAND_LABEL)
-                _fill_polygon(zone_ids, poly, k + 1)
-                zone_polys[k] = poly
+        for k, band in enumerate(band_px):
+            if band is not None:
+                _fill_polygon(labels, band, BAND_LABEL)
+                _fill_polygon(zone_ids, band, k + 1)
+                zone_polys[k] = band
         # Each camera works on its region and the blend zones beside it.
         camera_polys = [
             [region_px[i]]
@@ -875,9 +877,9 @@ class BevRenderer(Closeable):
         scales: Mapping[int, int],
         region_px: Mapping[int, NDArray[np.float64]],
         T_cams: list[NDArray[np.float64]],
-        planes: Mapping[str, GroundPlane],
-        T_bev_from_bodies: Mapping[str, NDArray[np.float64]],
-        own_body_px: Mapping[str, NDArray[np.float64]],
+        planes: Mapping[BodyName, GroundPlane],
+        T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
+        own_body_px: Mapping[BodyName, NDArray[np.float64]],
     ) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8]]:
         """Per cell of FALLBACK_CELL_PX (Hc, Wc): 1 + the camera that fills what the owner of the
         cell's region does not see (0: none; None without cameras), and 255 where no camera sees.
@@ -918,7 +920,7 @@ class BevRenderer(Closeable):
                 w = M[2, 0] * np.arange(Wc)[None, :] + M[2, 1] * np.arange(Hc)[:, None] + M[2, 2]
                 in_cells[w <= PERSPECTIVE_MIN_W] = 0.0
             densities.append(in_cells)
-            seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)
+            seen = cv2.compare(in_cells, 0.0, cv2.CMP_GT)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_or(seen_any, seen, dst=seen_any)
             mine = owner == i + 1
             needs |= mine & (cv2.erode(seen, full_kernel) == 0)
@@ -928,7 +930,7 @@ class BevRenderer(Closeable):
         # its density counts, where its view only reaches a neighbour REACH_WEIGHT of that.
         need_at = np.flatnonzero(needs)
         owner_at = owner.reshape(-1)[need_at]
-        fallback = np.zeros(Hc * Wc, np.uint8)
+        fallback: NDArray[np.uint8] = np.zeros(Hc * Wc, np.uint8)  # (Hc * Wc,), then (Hc, Wc)
         best_score = np.zeros(need_at.size, np.float32)
         for n, i in enumerate(present):
             centre = densities[n].reshape(-1)[need_at]
@@ -938,7 +940,7 @@ class BevRenderer(Closeable):
             best_score[better] = score[better]
             fallback[need_at[better]] = i + 1
         fallback = fallback.reshape(Hc, Wc)
-        return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)
+        return fallback, cv2.compare(seen_any, 0, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
 
     def _draw_unseen(self, image: NDArray[np.uint8], unseen_cells: NDArray[np.uint8]) -> None:
         """Outline the ground no camera sees (traced on the fallback cells)."""
@@ -986,7 +988,7 @@ class BevRenderer(Closeable):
             remapped[cam.index] = got
             rows, cols = got.roi.slices
             # The camera's own region, where it sees.
-            own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)
+            own = cv2.compare(targets.labels[rows, cols], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_and(own, got.valid, dst=own)
             cv2.copyTo(got.image, own, targets.image[rows, cols])
             cv2.bitwise_or(targets.valid[rows, cols], own, dst=targets.valid[rows, cols])
@@ -1003,7 +1005,7 @@ class BevRenderer(Closeable):
             if not cam.fallback or (got := self._remap_part(b, cam)) is None:
                 continue
             rows, cols = got.roi.slices
-            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)
+            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_and(fill, got.valid, dst=fill)
             cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
             cv2.copyTo(got.image, fill, targets.image[rows, cols])
@@ -1066,7 +1068,11 @@ class BevRenderer(Closeable):
         self._gains = (1.0 - alpha) * self._gains + alpha * new
 
     def _draw_vehicle(self, image: NDArray[np.uint8], poses: BodyPoses) -> None:
-        for body, colour in (("tractor", TRACTOR_BGR), ("trailer", TRAILER_BGR)):
+        outlines: tuple[tuple[BodyName, tuple[int, int, int]], ...] = (
+            ("tractor", TRACTOR_BGR),
+            ("trailer", TRAILER_BGR),
+        )
+        for body, colour in outlines:
             fp = getattr(self.vehicle.bodies, body).footprint
             corners = np.array(
                 [
@@ -1108,7 +1114,11 @@ def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
     i0, j0 = roi.row0 // F, roi.col0 // F
     i1, j1 = -(-(roi.row0 + roi.height) // F), -(-(roi.col0 + roi.width) // F)
     block = cells[i0:i1, j0:j1]
-    fine = cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST)
+    # cast: OpenCV's stubs return MatLike (no dtype); resize keeps uint8
+    fine = cast(
+        NDArray[np.uint8],
+        cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST),
+    )
     r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
     return fine[r : r + roi.height, c : c + roi.width]
 
@@ -1137,14 +1147,15 @@ def _blend_zone(
     if roi.empty or (sides[0] is None and sides[1] is None):
         return None
     rows, cols = roi.slices
-    points = cv2.findNonZero(cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ))
+    points = cv2.findNonZero(cv2.compare(targets.zone_ids[rows, cols], zone.zone_id, cv2.CMP_EQ))  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
     if points is None:
         return None
     # (1, n, 2) roi-local (col, row) of the zone's pixels, in row order.
     points = points.reshape(1, -1, 2)
     n = points.shape[1]
     points_int16 = points.astype(np.int16)
-    colours, valids = [], []
+    colours: list[NDArray[np.uint8]] = []
+    valids: list[NDArray[np.uint8]] = []
     for side in sides:
         if side is None:
             colours.append(np.zeros((1, n, 3), np.uint8))
@@ -1152,8 +1163,9 @@ def _blend_zone(
             continue
         # Nearest-neighbour remap at integer points: a gather in OpenCV.
         at = cv2.add(points_int16, (roi.col0 - side.roi.col0, roi.row0 - side.roi.row0, 0, 0))
-        colours.append(cv2.remap(side.image, at, None, cv2.INTER_NEAREST))
-        valids.append(cv2.remap(side.valid, at, None, cv2.INTER_NEAREST))
+        # cast: OpenCV's stubs return MatLike (no dtype); remap keeps the uint8 of image and valid
+        colours.append(cast(NDArray[np.uint8], cv2.remap(side.image, at, None, cv2.INTER_NEAREST)))
+        valids.append(cast(NDArray[np.uint8], cv2.remap(side.valid, at, None, cv2.INTER_NEAREST)))
     # Both cameras' feather weights, clipped, each only where its camera sees: blendLinear
     # divides by the weights' sum. Both ramps come from one pass (OpenCV's 2 -> 2 channel
     # transform is its fast one).
@@ -1165,7 +1177,8 @@ def _blend_zone(
         cv2.multiply(np.ascontiguousarray(ramps[..., k]), valid, scale=1.0 / 255.0, dtype=cv2.CV_32F)
         for k, valid in enumerate(valids)
     ]
-    colour = cv2.blendLinear(colours[0], colours[1], weights[0], weights[1])
+    # cast: OpenCV's stubs return MatLike (no dtype); blendLinear keeps the colours' uint8
+    colour = cast(NDArray[np.uint8], cv2.blendLinear(colours[0], colours[1], weights[0], weights[1]))
     flat = (points[0, :, 1] + roi.row0) * targets.image.shape[1] + (points[0, :, 0] + roi.col0)
     # Pixels as 3-byte items: one element per pixel for numpy's scatter.
     _as_pixels(targets.image)[flat] = _as_pixels(colour)
