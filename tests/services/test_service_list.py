@@ -47,8 +47,8 @@ def test_compose_runs_exactly_the_listed_services() -> None:
     compose = _compose_services()
     entries = {e.name: e for e in load_service_list(SERVICE_LIST)}
     in_compose = set(compose) - COMPOSE_INFRASTRUCTURE
-    assert in_compose <= set(entries), (
-        f"compose services missing from services.yaml: {in_compose - set(entries)}"
+    assert in_compose == set(entries), (
+        f"only in compose: {in_compose - set(entries)}, only in services.yaml: {set(entries) - in_compose}"
     )
     for name in in_compose:
         service = compose[name]

@@ -2,8 +2,22 @@
 
     from hitchview.msgs import ImuOrientation, encode, decode, mcap_schema
 
-Everything public is `hitchview.msgs.codec`'s, listed once in its `__all__`.
+Everything public is `hitchview.msgs.codec`'s, listed once in its `__all__`, and loaded on first use:
+`hitchview.msgs.build` (`hitchview schemas`) must run even when the generated code it replaces does
+not import.
 """
 
-from hitchview.msgs.codec import *  # noqa: F403
-from hitchview.msgs.codec import __all__ as __all__
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hitchview.msgs.codec import *  # noqa: F403
+
+
+def __getattr__(name: str) -> Any:
+    import hitchview.msgs.codec as codec
+
+    if name == "__all__" or name in codec.__all__:
+        return getattr(codec, name)
+    raise AttributeError(f"module 'hitchview.msgs' has no attribute {name!r}")
