@@ -98,10 +98,9 @@ def _register_gateway(tools: argparse._SubParsersAction[argparse.ArgumentParser]
     )
     gateway.add_argument(
         "--connect",
-        action="append",
-        default=[],
+        default=DEFAULT_ROUTER_ENDPOINT,
         metavar="ENDPOINT",
-        help=f"router endpoint (default {DEFAULT_ROUTER_ENDPOINT})",
+        help=f"the router's endpoint, one per vehicle (default {DEFAULT_ROUTER_ENDPOINT})",
     )
     gateway.add_argument("--max-seconds", type=float, metavar="S", help="stop after S seconds")
     gateway.add_argument(
@@ -218,14 +217,11 @@ def _check_gateway_arguments(args: argparse.Namespace) -> None:
         raise ConfigError(f"--max-seconds {args.max_seconds}: expected > 0")
     if args.wait_subscribers < 0.0:
         raise ConfigError(f"--wait-subscribers {args.wait_subscribers}: expected >= 0")
-    if len(args.connect) > 1:
-        raise ConfigError("--connect: give one router endpoint (one router per vehicle)")
 
 
 def gateway_settings(args: argparse.Namespace) -> CanGatewaySettings:
     """The can-gateway service's settings for `hitchview can gateway`'s options."""
     from hitchview.nodes.can_gateway.service import CanGatewaySettings
-    from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
 
     _check_gateway_arguments(args)
     if args.zenoh_bus is not None:
@@ -236,7 +232,7 @@ def gateway_settings(args: argparse.Namespace) -> CanGatewaySettings:
         source = {"kind": "interface", "interface": args.interface, "channel": args.channel}
     data = {
         "vehicle": args.vehicle,
-        "router": args.connect[0] if args.connect else DEFAULT_ROUTER_ENDPOINT,
+        "router": args.connect,
         # The command fails at once when the router is not up (a service waits for it instead).
         "connect_timeout_s": 0.0,
         "input": source,
