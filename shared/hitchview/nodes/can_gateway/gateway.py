@@ -17,9 +17,9 @@ Outputs, all under `hitchview/<vehicle>/`:
   without one). Run as a service (`hitchview.nodes.can_gateway.service`), the runtime owns it; a
   gateway built on a bare session makes its own, reporting while `run` runs and a last STOPPING report after.
 
-`batch_from_messages` / `messages_from_batch` convert between python-can and the schema, exactly
-(identifier, flags, data, integer ns stamps; received frames are `StampedMessage`s). Bad input is
-counted, never raised: a malformed sample on the frames key, a frame the schema cannot carry.
+Frames become batches and back through `hitchview.adapters.can`, exactly (identifier, flags, data,
+integer ns stamps; received frames are `StampedMessage`s). Bad input is counted, never raised: a
+malformed sample on the frames key, a frame the schema cannot carry.
 """
 
 from __future__ import annotations
