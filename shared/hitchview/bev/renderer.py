@@ -796,15 +796,7 @@ class BevRenderer(Closeable):
         H, W = self.grid.height, self.grid.width
         outline = np.zeros((H, W), np.uint8)
         for body in BODIES:
-            fp = getattr(self.vehicle.bodies, body).footprint
-            corners = np.array(
-                [
-                    [fp.x_max_m, fp.y_max_m, 0.0],
-                    [fp.x_max_m, fp.y_min_m, 0.0],
-                    [fp.x_min_m, fp.y_min_m, 0.0],
-                    [fp.x_min_m, fp.y_max_m, 0.0],
-                ]
-            )
+            corners = getattr(self.vehicle.bodies, body).footprint.corners_in_body
             _fill_polygon(
                 outline, self._to_px(transform_points(straight.T_bev_from(body), corners)[:, :2]), 255
             )
@@ -1073,15 +1065,7 @@ class BevRenderer(Closeable):
             ("trailer", TRAILER_BGR),
         )
         for body, colour in outlines:
-            fp = getattr(self.vehicle.bodies, body).footprint
-            corners = np.array(
-                [
-                    [fp.x_max_m, fp.y_max_m, 0.0],
-                    [fp.x_max_m, fp.y_min_m, 0.0],
-                    [fp.x_min_m, fp.y_min_m, 0.0],
-                    [fp.x_min_m, fp.y_max_m, 0.0],
-                ]
-            )
+            corners = getattr(self.vehicle.bodies, body).footprint.corners_in_body
             xy = transform_points(poses.T_bev_from(body), corners)[:, :2]
             px = np.round(self._to_px(xy)).astype(np.int32)
             cv2.polylines(image, [px], isClosed=True, color=colour, thickness=OUTLINE_THICKNESS_PX)

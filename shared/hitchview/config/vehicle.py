@@ -69,6 +69,18 @@ class FootprintConfig(_Model):
             raise ValueError("expected x_min_m < x_max_m and y_min_m < y_max_m")
         return self
 
+    @property
+    def corners_in_body(self) -> NDArray[np.float64]:
+        """(4, 3) the outline's corners on the body's ground (z = 0), front left first, clockwise."""
+        return np.array(
+            [
+                [self.x_max_m, self.y_max_m, 0.0],
+                [self.x_max_m, self.y_min_m, 0.0],
+                [self.x_min_m, self.y_min_m, 0.0],
+                [self.x_min_m, self.y_max_m, 0.0],
+            ]
+        )
+
 
 class BodyConfig(_Model):
     footprint: FootprintConfig
