@@ -290,9 +290,18 @@ def _serve_connected(
     on_ready: Callable[[ServiceContext], None] | None,
 ) -> None:
     # The token lives as long as this block: "alive" means set up or running, until the session goes.
-    with session.liveliness().declare_token(keys.alive(vehicle.name, name)):
+    # The cleanup stack closes, last first, whatever was made, even when one step of it raises.
+    with (
+        session.liveliness().declare_token(keys.alive(vehicle.name, name)),
+        contextlib.ExitStack() as cleanup,
+    ):
         health = Health(session, vehicle.name, name)
+        cleanup.callback(health.close)
         ctx = ServiceContext(session, settings, vehicle, name, health)
+        cleanup.callback(ctx.close)
+        cleanup.callback(service.close)
+        # The last outputs and the STOPPING health must reach the router before the session goes.
+        cleanup.callback(time.sleep, CLOSE_LINGER_S)
         health.add_counters(service.counters)
         health.set_status_hook(service.status)
         failure = ""
@@ -307,11 +316,6 @@ def _serve_connected(
             raise
         finally:
             health.stop(failure)
-            # The last outputs and the STOPPING health must reach the router before the session goes.
-            time.sleep(CLOSE_LINGER_S)
-            service.close()
-            ctx.close()
-            health.close()
 
 
 def _first_line(exc: BaseException) -> str:
