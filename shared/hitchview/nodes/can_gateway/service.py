@@ -22,7 +22,7 @@ import threading
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from hitchview.can.inputs import bus_messages, log_messages, open_bus
 from hitchview.can.j1939 import imu_mounts
@@ -93,13 +93,14 @@ class CanGatewaySettings(ServiceSettings):
     max_seconds: float | None = Field(default=None, gt=0.0)
     wait_subscribers_s: float = Field(default=0.0, ge=0.0)
 
-    @model_validator(mode="after")
-    def _bus_fits_input(self) -> CanGatewaySettings:
-        if isinstance(self.input, RemoteBusInput) and self.bus is not None and self.bus != self.input.bus:
-            raise ValueError(
-                f"bus {self.bus!r}: with a remote input the bus is input.bus ({self.input.bus!r})"
-            )
-        return self
+    @field_validator("bus")
+    @classmethod
+    def _bus_fits_input(cls, bus: str | None, info: ValidationInfo) -> str | None:
+        # A field validator (input is validated before bus), so the error names the field `bus`.
+        source = info.data.get("input")
+        if isinstance(source, RemoteBusInput) and bus is not None and bus != source.bus:
+            raise ValueError(f"{bus!r}: with a remote input the bus is input.bus ({source.bus!r})")
+        return bus
 
     @property
     def bus_name(self) -> str:
