@@ -4,7 +4,7 @@
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
 # endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
 # equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
-# step 6 (camera agents, orientation-fusion, visual-estimator, bev-renderer, recorder) join here.
+# step 7 (camera agents, orientation-fusion, visual-estimator, bev-renderer, recorder) join here.
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
