@@ -38,6 +38,12 @@ _REDUCED_FLAGS = {
     4: cv2.IMREAD_REDUCED_COLOR_4,
     8: cv2.IMREAD_REDUCED_COLOR_8,
 }
+_REDUCED_GREY_FLAGS = {
+    1: cv2.IMREAD_GRAYSCALE,
+    2: cv2.IMREAD_REDUCED_GRAYSCALE_2,
+    4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
+    8: cv2.IMREAD_REDUCED_GRAYSCALE_8,
+}
 _JPEG_MAGIC = b"\xff\xd8\xff"
 JPEG_QUALITY_MAX = 100
 # What camera agents and the simulator send: a 1080p frame of about 200-800 kB.
@@ -59,11 +65,11 @@ def scaled_size(width: int, height: int, scale: int) -> tuple[int, int]:
     return -(-width // scale), -(-height // scale)
 
 
-def decode_image(data: bytes, scale: int = 1) -> NDArray[np.uint8]:
+def decode_image(data: bytes, scale: int = 1, *, grey: bool = False) -> NDArray[np.uint8]:
     """(h, w, 3) uint8 BGR of encoded image bytes, decoded at 1/scale of their width and height.
 
-    scale: one of DECODE_SCALES. Raises ValueError on any other scale and on bytes that are no
-    image OpenCV can decode.
+    scale: one of DECODE_SCALES. grey: decode to (h, w) grey instead (libjpeg skips the chroma).
+    Raises ValueError on any other scale and on bytes that are no image OpenCV can decode.
     """
     if scale not in DECODE_SCALES:
         raise ValueError(f"scale: expected one of {DECODE_SCALES}, got {scale!r}")
@@ -71,7 +77,8 @@ def decode_image(data: bytes, scale: int = 1) -> NDArray[np.uint8]:
         raise ValueError("image data: expected encoded image bytes (JPEG, PNG, ...), got none")
     buffer = np.frombuffer(data, np.uint8)
     jpeg = is_jpeg(data)
-    image = cv2.imdecode(buffer, _REDUCED_FLAGS[scale] if jpeg else cv2.IMREAD_COLOR)
+    flags = _REDUCED_GREY_FLAGS if grey else _REDUCED_FLAGS
+    image = cv2.imdecode(buffer, flags[scale] if jpeg else flags[1])
     if image is None:
         kind = "JPEG" if jpeg else "image"
         raise ValueError(f"image data: {len(data)} bytes are no {kind} OpenCV can decode")
