@@ -193,3 +193,45 @@ def ground_seen_by(
             )
         seen |= valid & inside
     return seen
+
+
+# ---- visual estimator fixtures ------------------------------------------------------------------
+
+
+def T_tractor_from_trailer_at(
+    vehicle: VehicleConfig, R_tractor_from_trailer: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """4x4 trailer pose in the tractor for an articulation (the hitch: p = h + R (o + p_trailer))."""
+    h = np.array(vehicle.hitch.position_in_tractor_m)
+    o = np.array(vehicle.hitch.trailer_origin_in_hitch_m)
+    T = np.eye(4)
+    T[:3, :3] = R_tractor_from_trailer
+    T[:3, 3] = h + R_tractor_from_trailer @ o
+    return T
+
+
+def projected_pair_points(
+    vehicle: VehicleConfig,
+    tractor_camera: str,
+    trailer_camera: str,
+    R_tractor_from_trailer: NDArray[np.float64],
+    points_in_tractor: NDArray[np.float64],
+    image_factor: float = 1.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Exact pixels (N', 2) of tractor-frame points (N, 3) in both cameras (kept: seen by both).
+
+    Independent of the estimator: the points go through each camera's lens model directly.
+    """
+    T_trailer = T_tractor_from_trailer_at(vehicle, R_tractor_from_trailer)
+    pixels, seen = [], np.ones(len(points_in_tractor), bool)
+    for cam_id, T_tractor_from_body in ((tractor_camera, np.eye(4)), (trailer_camera, T_trailer)):
+        cam = vehicle.camera(cam_id)
+        model = make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
+        if image_factor != 1.0:
+            model = model.scaled(image_factor)
+        T_camera_from_tractor = np.linalg.inv(T_tractor_from_body @ cam.T_body_from_camera)
+        points = points_in_tractor @ T_camera_from_tractor[:3, :3].T + T_camera_from_tractor[:3, 3]
+        px, valid = model.project(points, inside_image_only=True)
+        pixels.append(px)
+        seen &= valid
+    return pixels[0][seen], pixels[1][seen]

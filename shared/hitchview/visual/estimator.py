@@ -75,9 +75,10 @@ class VisualEstimatorSettings:
     pair_sigma_floor_deg: float = 0.05
     prior_max_age_s: float = 1.0
     articulation_rate_max_deg_s: float = 30.0
-    # Two used pairs disagreeing by more than this many combined sigmas (and 1 deg) are a conflict.
+    # Two pairs disagreeing by more than this many combined sigmas (and at least min_disagreement_deg,
+    # the false-confident bound of the bench) are a conflict; within it they are averaged.
     max_disagreement_sigmas: float = 4.0
-    min_disagreement_deg: float = 1.0
+    min_disagreement_deg: float = 2.0
     # Confidence and the confident flag.
     full_confidence_sigma_deg: float = 0.5
     confident_max_sigma_deg: float = 1.0
@@ -295,75 +296,54 @@ class VisualEstimator:
         return estimate_pair(method, geometry, features_a, features_b, self._thresholds, self._norm)
 
     def _combine(self, results: list[PairResult], stamp_ns: int) -> VisualEstimate:
+        """Pairs (and the prior) -> one estimate: pairs that agree are averaged; pairs that disagree
+        grossly are settled by the prior (Huber drops the one far from it), or declined without one."""
         s = self.settings
-        valid = [r for r in results if r.valid]
-        if not valid:
-            reasons = "; ".join(f"{r.name}: {r.reason}" for r in results)
-            return VisualEstimate(
-                stamp_ns,
-                s.method,
-                None,
-                0.0,
-                False,
-                math.inf,
-                None,
-                tuple(PairReport(r, False) for r in results),
-                reasons,
-            )
-        sigmas_deg = [math.hypot(r.sigma_yaw_deg, s.pair_sigma_floor_deg) for r in valid]
-        rotations = [r.R_tractor_from_trailer for r in valid if r.R_tractor_from_trailer is not None]
+        valid = [r for r in results if r.R_tractor_from_trailer is not None]
         prior = self._usable_prior(stamp_ns)
-        if prior is not None:
-            rotations.append(prior[0])
-            sigmas_deg.append(prior[1])
-        average = huber_rotation_average(
-            rotations, [math.radians(x) for x in sigmas_deg], s.huber_threshold_sigmas
-        )
-        n_pairs = len(valid)
-        pair_weights = average.weights[:n_pairs]
-        information = 1.0 / np.radians(np.array(sigmas_deg[:n_pairs])) ** 2
-        # A pair Huber kept at under half its weight disagrees with the rest: not used.
-        used = pair_weights >= 0.5 * information
+        used = np.ones(len(valid), bool)
         reason = ""
-        if n_pairs >= 2 and not np.all(used) and prior is None:
-            # Two pairs that disagree, and nothing to say which is right.
-            used[:] = False
-            reason = "the pairs disagree and there is no recent estimate to settle it"
-        elif n_pairs >= 2 and np.all(used):
-            yaws = np.array([r.yaw_deg for r in valid])
-            spread = float(np.max(yaws) - np.min(yaws))
-            combined_sigma = float(np.sqrt(np.sum(np.array(sigmas_deg[:n_pairs]) ** 2)))
-            if (
-                spread > max(s.max_disagreement_sigmas * combined_sigma, s.min_disagreement_deg)
-                and prior is None
-            ):
+        sigmas_deg = np.array([math.hypot(r.sigma_yaw_deg, s.pair_sigma_floor_deg) for r in valid])
+        rotations = [r.R_tractor_from_trailer for r in valid if r.R_tractor_from_trailer is not None]
+        if len(valid) >= 2 and not _agree(valid, sigmas_deg, s):
+            if prior is None:
                 used[:] = False
-                reason = f"the pairs disagree by {spread:.2f} deg"
-        reports = []
-        valid_iter = iter(zip(valid, used, pair_weights, strict=True))
-        for r in results:
-            if r.valid:
-                result, is_used, weight = next(valid_iter)
-                reports.append(PairReport(result, bool(is_used), float(weight)))
+                reason = "the pairs disagree and there is no recent estimate to settle it"
             else:
-                reports.append(PairReport(r, False))
-        if not np.any(used):
-            return VisualEstimate(
-                stamp_ns, s.method, None, 0.0, False, math.inf, None, tuple(reports), reason or "no pair used"
-            )
-        kept = [rot for rot, u in zip(rotations[:n_pairs], used, strict=True) if u]
-        kept_sigmas = [sg for sg, u in zip(sigmas_deg[:n_pairs], used, strict=True) if u]
+                settled = huber_rotation_average(
+                    [*rotations, prior[0]], np.radians([*sigmas_deg, prior[1]]), s.huber_threshold_sigmas
+                )
+                # A pair Huber kept at under half its weight disagrees with the rest: not used.
+                used = settled.weights[: len(valid)] >= 0.5 / np.radians(sigmas_deg) ** 2
+        if not valid or not np.any(used):
+            reports = tuple(PairReport(r, False) for r in results)
+            if not reason:
+                reason = "; ".join(f"{r.name}: {r.reason}" for r in results if r.reason) or "no pair used"
+            return VisualEstimate(stamp_ns, s.method, None, 0.0, False, math.inf, None, reports, reason)
+        kept = [rot for rot, keep in zip(rotations, used, strict=True) if keep]
+        kept_sigmas = list(sigmas_deg[used])
         if prior is not None:
             kept.append(prior[0])
             kept_sigmas.append(prior[1])
-        final = huber_rotation_average(kept, [math.radians(x) for x in kept_sigmas], s.huber_threshold_sigmas)
-        # The estimate's own sigma comes from the pairs alone (the prior only steadies the mean).
-        pair_info = float(np.sum(final.weights[: int(np.sum(used))]))
-        sigma_yaw_deg = math.degrees(1.0 / math.sqrt(pair_info))
+        final = huber_rotation_average(kept, np.radians(kept_sigmas), s.huber_threshold_sigmas)
+        # The estimate's sigma comes from the pairs alone (the prior only steadies the mean), and is at
+        # least half the spread of the pairs it used: independent sides disagreeing show the real error.
+        pair_weights = final.weights[: int(np.sum(used))]
+        sigma_yaw_deg = math.degrees(1.0 / math.sqrt(float(np.sum(pair_weights))))
+        used_yaws = [r.yaw_deg for r, keep in zip(valid, used, strict=True) if keep]
+        sigma_yaw_deg = max(sigma_yaw_deg, 0.5 * (max(used_yaws) - min(used_yaws)))
         confidence = min(1.0, (s.full_confidence_sigma_deg / sigma_yaw_deg) ** 2)
         confident = sigma_yaw_deg <= s.confident_max_sigma_deg
-        roll_pitch_sigma_deg = min(r.sigma_roll_pitch_deg for r, u in zip(valid, used, strict=True) if u)
+        roll_pitch_sigma_deg = min(
+            r.sigma_roll_pitch_deg for r, keep in zip(valid, used, strict=True) if keep
+        )
         covariance = np.diag(np.radians([roll_pitch_sigma_deg, roll_pitch_sigma_deg, sigma_yaw_deg]) ** 2)
+        weights = iter(pair_weights)
+        used_by_name = {r.name: bool(keep) for r, keep in zip(valid, used, strict=True)}
+        reports = tuple(
+            PairReport(r, True, float(next(weights))) if used_by_name.get(r.name) else PairReport(r, False)
+            for r in results
+        )
         estimate = VisualEstimate(
             stamp_ns,
             s.method,
@@ -372,7 +352,7 @@ class VisualEstimator:
             confident,
             sigma_yaw_deg,
             covariance,
-            tuple(reports),
+            reports,
             reason,
         )
         if confident:
@@ -389,6 +369,17 @@ class VisualEstimator:
         return prior.R_tractor_from_trailer, math.hypot(
             prior.sigma_yaw_deg, self.settings.articulation_rate_max_deg_s * age_s
         )
+
+
+def _agree(
+    valid: list[PairResult], sigmas_deg: NDArray[np.float64], settings: VisualEstimatorSettings
+) -> bool:
+    """Whether the pairs' yaws lie within max_disagreement_sigmas combined sigmas (and at least
+    min_disagreement_deg) of each other."""
+    yaws = np.array([r.yaw_deg for r in valid])
+    spread_deg = float(yaws.max() - yaws.min())
+    combined_deg = float(np.sqrt(np.sum(sigmas_deg**2)))
+    return spread_deg <= max(settings.max_disagreement_sigmas * combined_deg, settings.min_disagreement_deg)
 
 
 def _gray(image: NDArray[np.uint8]) -> NDArray[np.uint8]:

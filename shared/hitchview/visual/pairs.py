@@ -382,9 +382,12 @@ def _guided_matches(
     radius_m: float,
     ratio: float,
     norm: int,
+    candidates: NDArray[np.int64],
 ) -> NDArray[np.int64]:
     """(M, 2) matches near their predicted place: each feature of a against the features of b within
-    radius_m of where the yaw puts it, best descriptor, Lowe's ratio among those candidates."""
+    radius_m of where the yaw puts it, the best descriptor there. It must pass Lowe's ratio among
+    those neighbours, or be one of the feature's nearest descriptors overall (`candidates`, (Na, k)):
+    a lone neighbour is no evidence by its place alone."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     predicted_b = xy_a @ np.array([[c, -s], [s, c]])  # R(yaw)^T applied to each row
     # |p - q|^2 = |p|^2 + |q|^2 - 2 p.q: one matrix product instead of an (Na, Nb, 2) difference.
@@ -400,8 +403,10 @@ def _guided_matches(
     first = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
     has_second = np.r_[first[1:], len(rows)] - first > 1
     second = np.where(has_second, d[np.minimum(first + 1, len(d) - 1)], np.inf)
-    keep = d[first] < ratio * second
-    return np.stack([rows[first][keep], cols[first][keep]], axis=1).astype(np.int64)
+    best_rows, best_cols = rows[first], cols[first]
+    among_nearest = np.any(candidates[best_rows] == best_cols[:, None], axis=1)
+    keep = (has_second & (d[first] < ratio * second)) | among_nearest
+    return np.stack([best_rows[keep], best_cols[keep]], axis=1).astype(np.int64)
 
 
 def estimate_topdown(
@@ -441,6 +446,7 @@ def estimate_topdown(
         GUIDED_RADIUS_THRESHOLDS * threshold_m,
         thresholds.ratio_test,
         norm,
+        candidates,
     )
     n = len(pairs)
     xy_a, xy_b = all_a[pairs[:, 0]], all_b[pairs[:, 1]]
