@@ -12,8 +12,12 @@ the orientation of the trailer in the tractor frame (R_tractor_from_trailer as Z
   The trailer IMU's orientation is brought into the tractor IMU's yaw reference with the current bias
   estimate before composing (`imu_relative_measurement_deg`), so a large bias does not leak into
   relative roll / pitch when the tractor is tilted.
-- Visual update (eq. 3.21): the same without the bias; R from the estimator's confidence
-  (`visual_sigma_deg`), Mahalanobis-gated (`FusionConfig.visual_gate_chi2`).
+- Visual update (eq. 3.21): the same without the bias. R is the measurement's own covariance
+  (`VisualMeasurement.covariance_rad2`, converted to deg^2) when it has one, else isotropic from the
+  estimator's confidence (`visual_sigma_deg`); `visual_measurement_noise`. Mahalanobis-gated
+  (`FusionConfig.visual_gate_chi2`) on S = H P H' + R with that R, so an axis reported with a large
+  variance (roll / pitch of a yaw-only method) adds almost nothing to the distance: such an estimate
+  is gated on its yaw alone, and its roll / pitch neither trip the gate nor pull the state.
 - Covariance update in Joseph form (eq. 3.28): filterpy's `KalmanFilter.update` computes
   P = (I-KH)P(I-KH)' + KRK' (checked in tests/hitchview/fusion).
 - Yaw innovations are wrapped into (-180, 180]: filterpy computes y = z - Hx, so the yaw component of
@@ -90,6 +94,8 @@ H_VIS.setflags(write=False)
 TABLE_3_3_SIGMA_DEG: tuple[float, float, float] = (0.0081805, 0.0081805, 0.0924528)
 # Chi-square quantile, 3 degrees of freedom, 99.9 %: a correct measurement is rejected 1 in 1000.
 CHI2_3DOF_999 = 16.266
+# A visual covariance (rad^2) in the filter's units (deg^2).
+DEG2_PER_RAD2 = math.degrees(1.0) ** 2
 # Fixed-point iterations aligning the start-up bias with the assumed articulation (converges fast).
 _INIT_BIAS_ITERATIONS = 4
 
@@ -113,9 +119,10 @@ class FusionConfig:
     bias_noise_deg_per_sqrt_s: float = 0.036
     # IMU measurement noise of the relative roll / pitch / yaw (Table 3.3).
     imu_sigma_deg: tuple[float, float, float] = TABLE_3_3_SIGMA_DEG
-    # Visual measurement noise: sigma = visual_sigma_at_full_confidence_deg / sqrt(confidence) on all
-    # three axes, confidence in (0, 1] (e.g. the RANSAC inlier ratio of the rotation average);
-    # below visual_min_confidence a measurement is dropped.
+    # Visual measurement noise of a measurement without its own covariance: sigma =
+    # visual_sigma_at_full_confidence_deg / sqrt(confidence) on all three axes, confidence in (0, 1]
+    # (e.g. the RANSAC inlier ratio of the rotation average). Below visual_min_confidence a
+    # measurement is dropped, with or without a covariance.
     visual_sigma_at_full_confidence_deg: float = 0.5
     visual_min_confidence: float = 0.05
     # Gate on the squared Mahalanobis distance of the visual innovation (3 dof).
@@ -213,6 +220,23 @@ def imu_measurement_noise(config: FusionConfig) -> Matrix:
 def visual_sigma_deg(confidence: float, config: FusionConfig) -> float:
     """Visual sigma (deg) of a measurement with confidence in (0, 1]: sigma_full / sqrt(confidence)."""
     return config.visual_sigma_at_full_confidence_deg / math.sqrt(min(1.0, confidence))
+
+
+def visual_measurement_noise(measurement: VisualMeasurement, config: FusionConfig) -> Matrix | None:
+    """R_vis (3, 3) deg^2 of a visual measurement; None when its covariance is unusable.
+
+    Its covariance_rad2 in deg^2 when given (symmetrised; None unless finite and positive definite),
+    else visual_sigma_deg(confidence)**2 on all three axes.
+    """
+    if measurement.covariance_rad2 is None:
+        return np.eye(DIM_Z) * visual_sigma_deg(measurement.confidence, config) ** 2
+    covariance = np.asarray(measurement.covariance_rad2, dtype=np.float64)
+    if not np.all(np.isfinite(covariance)):
+        return None
+    R = 0.5 * (covariance + covariance.T) * DEG2_PER_RAD2
+    if not np.linalg.eigvalsh(R)[0] > 0.0:
+        return None
+    return R
 
 
 def relative_rpy_deg(R_world_from_tractor: ArrayLike, R_world_from_trailer: ArrayLike) -> Vector:
@@ -331,6 +355,7 @@ class ArticulationFilter:
         self.visual_rejected = 0
         self.visual_too_old = 0
         self.visual_low_confidence = 0
+        self.visual_invalid_covariance = 0
 
     # ---- public --------------------------------------------------------------------------------------
     @property
@@ -372,20 +397,23 @@ class ArticulationFilter:
         if not measurement.confidence >= self.config.visual_min_confidence:
             self.visual_low_confidence += 1
             return None
+        R_vis = visual_measurement_noise(measurement, self.config)
+        if R_vis is None:
+            self.visual_invalid_covariance += 1
+            return None
         z = np.array(rpy_deg_from_matrix(measurement.R_tractor_from_trailer))
-        sigma = visual_sigma_deg(measurement.confidence, self.config)
         if not self._initialised:
             if (
                 self.config.init_yaw_from_visual
                 and self._pending_pairs
                 and measurement.confidence >= self.config.visual_init_min_confidence
             ):
-                return self._initialise_from_visual(measurement, sigma)
+                return self._initialise_from_visual(measurement, math.sqrt(R_vis[YAW, YAW]))
             return None
         if measurement.stamp_ns < self._history[0].stamp_ns:
             self.visual_too_old += 1
             return None
-        event = _Event(measurement.stamp_ns, "vis", np.eye(DIM_Z) * sigma**2, z=z)
+        event = _Event(measurement.stamp_ns, "vis", R_vis, z=z)
         newest_ns = self._history[-1].stamp_ns
         if measurement.stamp_ns >= newest_ns:
             self._apply_event(event)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hitchview.adapters.visual import articulation_estimate, visual_measurement
 from hitchview.core.samples import VisualMeasurement
+from hitchview.errors import DecodeError
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.msgs import ArticulationEstimate, PairEstimate, decode, encode
 
@@ -33,3 +35,25 @@ def test_measurement_round_trips_through_the_message_bytes() -> None:
 def test_no_covariance_means_an_empty_list() -> None:
     msg = articulation_estimate(VisualMeasurement(T0_NS, np.eye(3)))
     assert len(msg.covariance) == 0
+
+
+def test_the_measurements_own_covariance_round_trips() -> None:
+    # A yaw-only estimate: roll / pitch with a large variance, yaw well observed (rad^2).
+    covariance = np.diag([1.0, 1.0, 2.5e-5])
+    measurement = VisualMeasurement(T0_NS, matrix_from_rpy_deg(0.0, 0.0, -12.0), 0.6, covariance)
+    back = visual_measurement(decode(ArticulationEstimate, encode(articulation_estimate(measurement))))
+    assert back.covariance_rad2 is not None
+    np.testing.assert_allclose(back.covariance_rad2, covariance)
+    # An explicit argument overrides the measurement's own.
+    other = np.diag([1e-4, 1e-4, 1e-4])
+    np.testing.assert_allclose(
+        np.reshape(articulation_estimate(measurement, (), other).covariance, (3, 3)), other
+    )
+
+
+def test_no_covariance_decodes_to_none_and_a_wrong_length_is_refused() -> None:
+    msg = articulation_estimate(VisualMeasurement(T0_NS, np.eye(3)))
+    assert visual_measurement(msg).covariance_rad2 is None
+    msg.covariance.extend([1e-4, 0.0, 1e-4])
+    with pytest.raises(DecodeError, match="expected 9 values or none, got 3"):
+        visual_measurement(msg)

@@ -24,6 +24,7 @@ from hitchview.fusion.filter import (
     process_noise,
     relative_rpy_deg,
     transition_matrix,
+    visual_measurement_noise,
     visual_sigma_deg,
 )
 from hitchview.geometry.rotations import angle_between, matrix_from_rpy_deg, rot_z, rpy_deg_from_matrix
@@ -117,6 +118,93 @@ def test_visual_update_has_no_bias_column() -> None:
     assert H_VIS[2, 6] == 0.0 and H_IMU[2, 6] == 1.0
     assert visual_sigma_deg(1.0, FusionConfig()) == pytest.approx(0.5)
     assert visual_sigma_deg(0.25, FusionConfig()) == pytest.approx(1.0)
+
+
+def test_visual_noise_from_covariance_or_confidence() -> None:
+    cfg = FusionConfig()
+    covariance_rad2 = np.diag([1e-2, 4e-2, math.radians(0.3) ** 2])
+    R = visual_measurement_noise(VisualMeasurement(T0_NS, np.eye(3), 0.5, covariance_rad2), cfg)
+    assert R is not None
+    np.testing.assert_allclose(np.diag(R), [1e-2 * (180 / math.pi) ** 2, 4e-2 * (180 / math.pi) ** 2, 0.09])
+    # Without a covariance: isotropic from the confidence.
+    R = visual_measurement_noise(VisualMeasurement(T0_NS, np.eye(3), 0.25), cfg)
+    np.testing.assert_allclose(R, np.eye(3) * visual_sigma_deg(0.25, cfg) ** 2)
+    # Unusable covariances are refused, not repaired.
+    for bad in (np.diag([1e-2, -1e-2, 1e-4]), np.diag([np.inf, 1e-2, 1e-4]), np.zeros((3, 3))):
+        assert visual_measurement_noise(VisualMeasurement(T0_NS, np.eye(3), 1.0, bad), cfg) is None
+    with pytest.raises(ValueError, match="covariance_rad2"):
+        VisualMeasurement(T0_NS, np.eye(3), 1.0, np.eye(2))
+
+
+# A yaw-only visual method (top-down planar match): roll / pitch reported as 0 with this variance
+# (rad^2, ~57 deg sigma), yaw with YAW_ONLY_SIGMA_DEG.
+YAW_ONLY_ROLL_PITCH_VAR_RAD2 = 1.0
+YAW_ONLY_SIGMA_DEG = 0.3
+VISUAL_EVERY_STEPS = 10  # 2 Hz against 20 Hz IMU pairs
+
+
+def _yaw_only(stamp_ns: int, yaw_deg: float, with_covariance: bool = True) -> VisualMeasurement:
+    covariance_rad2 = np.diag(
+        [YAW_ONLY_ROLL_PITCH_VAR_RAD2, YAW_ONLY_ROLL_PITCH_VAR_RAD2, math.radians(YAW_ONLY_SIGMA_DEG) ** 2]
+    )
+    return VisualMeasurement(
+        stamp_ns,
+        matrix_from_rpy_deg(0.0, 0.0, yaw_deg),
+        confidence=1.0,
+        covariance_rad2=covariance_rad2 if with_covariance else None,
+    )
+
+
+def _run_yaw_only(with_covariance: bool, steps: int = 400) -> ArticulationFilter:
+    """Start assumed straight while the trailer stands 3 deg yawed and rolled 2 deg; yaw-only visual
+    measurements (roll / pitch 0, yaw right up to noise) at 2 Hz for 20 s."""
+    fusion = ArticulationFilter()
+    rng = np.random.default_rng(3)
+    R_world_from_tractor = matrix_from_rpy_deg(1.0, -0.5, 30.0)
+    R_rel = matrix_from_rpy_deg(2.0, 0.0, 3.0)
+    for k in range(steps):
+        stamp_ns = T0_NS + k * DT_NS
+        _feed_pair(fusion, stamp_ns, R_world_from_tractor, R_rel, trailer_reference_yaw_deg=-40.0)
+        if k % VISUAL_EVERY_STEPS == VISUAL_EVERY_STEPS - 1:
+            yaw_deg = 3.0 + float(rng.normal(0.0, YAW_ONLY_SIGMA_DEG))
+            fusion.process_visual(_yaw_only(stamp_ns, yaw_deg, with_covariance))
+    return fusion
+
+
+def test_yaw_only_visual_corrects_the_bias_and_leaves_roll_pitch_to_the_imus() -> None:
+    fusion = _run_yaw_only(with_covariance=True)
+    out = fusion.output()
+    assert out is not None
+    # The straight start put the 3 deg into the bias; the yaw-only estimates took it back out ...
+    assert out.yaw_rel_deg == pytest.approx(3.0, abs=0.15)
+    assert out.yaw_bias_deg == pytest.approx(-40.0, abs=0.15)
+    # ... without pulling roll / pitch towards their reported 0.
+    assert out.roll_rel_deg == pytest.approx(2.0, abs=0.01)
+    assert out.pitch_rel_deg == pytest.approx(0.0, abs=0.01)
+    assert fusion.visual_rejected == 0 and fusion.visual_accepted == 40
+    # The same values with the isotropic noise of their confidence: the 2 deg roll disagreement
+    # alone is 4 sigma (d2 = 16 against the gate's 16.3), so the gate refuses most of them.
+    isotropic = _run_yaw_only(with_covariance=False)
+    assert isotropic.visual_rejected > isotropic.visual_accepted
+    # And the gate still works on the yaw of a yaw-only estimate: a 15 deg error is refused.
+    stamp_ns = T0_NS + 400 * DT_NS
+    _feed_pair(
+        fusion, stamp_ns, matrix_from_rpy_deg(1.0, -0.5, 30.0), matrix_from_rpy_deg(2.0, 0.0, 3.0), -40.0
+    )
+    x_before = fusion.kf.x.copy()
+    fusion.process_visual(_yaw_only(stamp_ns, 18.0))
+    assert fusion.visual_rejected == 1
+    np.testing.assert_array_equal(fusion.kf.x, x_before)
+
+
+def test_invalid_visual_covariance_is_counted_and_dropped() -> None:
+    fusion = ArticulationFilter()
+    _feed_pair(fusion, T0_NS, np.eye(3), np.eye(3))
+    x_before = fusion.kf.x.copy()
+    bad = VisualMeasurement(T0_NS, np.eye(3), 1.0, np.diag([1e-4, 1e-4, -1e-4]))
+    assert fusion.process_visual(bad) is None
+    assert fusion.visual_invalid_covariance == 1 and fusion.visual_accepted == 0
+    np.testing.assert_array_equal(fusion.kf.x, x_before)
 
 
 # ---- SO(3) composition ---------------------------------------------------------------------------------
