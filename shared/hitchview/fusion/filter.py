@@ -107,8 +107,9 @@ class FusionConfig:
     Motion model (eq. 3.18/3.19): rate_{k+1} = (1 - damping * dt) rate_k - stiffness * dt * angle_k;
     the seed's "stiffness / damping per second" times dt (stiffness is physically 1/s^2).
     Process noise: white-noise densities, per-step variance density**2 * dt.
-    The bias density is tuned for drifts up to ~0.5 deg/min against 2 Hz visual updates of 0.5 deg
-    (time constant ~10 s); the real CPAC drift (Table 3.2, 0.0054 deg/min) is far below that.
+    The bias density is tuned for drifts up to ~0.5 deg/min against visual updates at 2-10 Hz with
+    sigmas of 0.5-1.7 deg (time constant ~10-20 s); the real CPAC drift (Table 3.2, 0.0054 deg/min)
+    is far below that.
     """
 
     roll_pitch_stiffness_per_s2: float = 0.5
@@ -123,7 +124,11 @@ class FusionConfig:
     # visual_sigma_at_full_confidence_deg / sqrt(confidence) on all three axes, confidence in (0, 1]
     # (e.g. the RANSAC inlier ratio of the rotation average). Below visual_min_confidence a
     # measurement is dropped, with or without a covariance.
-    visual_sigma_at_full_confidence_deg: float = 0.5
+    # 1.0 deg: with 0.5 (the best-case bench stream's own noise) the gate refused ~58 % of the
+    # estimates of a realistic stream (1.5 deg jitter, confidence ~0.8: `hitchview bench fusion`'s
+    # "realistic"), almost all of them good; 1.0 refuses ~12 % (about its 10 % outliers) and keeps
+    # the best-case stream's yaw error within its 0.3 deg target.
+    visual_sigma_at_full_confidence_deg: float = 1.0
     visual_min_confidence: float = 0.05
     # Gate on the squared Mahalanobis distance of the visual innovation (3 dof).
     visual_gate_chi2: float = CHI2_3DOF_999

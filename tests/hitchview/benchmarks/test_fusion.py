@@ -84,6 +84,8 @@ def test_any_stream_is_scored_by_the_same_filter_and_figures() -> None:
     realistic = score_run(run, samples, realistic_visuals(scenario).delivered)
     none = score_run(run, samples, [])
     assert realistic["visual_rate_hz"] > 5.0 and none["visual_rate_hz"] == 0.0
+    # The filter's default noise fits a real estimator: it refuses about the outliers, not more.
+    assert realistic["visual_rejected"] < 0.2 * (realistic["visual_accepted"] + realistic["visual_rejected"])
     # Vision holds the yaw where the IMUs alone drift off (the trailer's 0.5 deg/min).
     assert realistic["rms_yaw_deg"] < 0.8 * none["rms_yaw_deg"]
     assert none["bias_settle_s"] == float("inf")

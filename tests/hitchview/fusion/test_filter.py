@@ -116,8 +116,9 @@ def test_one_imu_update_by_hand_joseph_form() -> None:
 
 def test_visual_update_has_no_bias_column() -> None:
     assert H_VIS[2, 6] == 0.0 and H_IMU[2, 6] == 1.0
-    assert visual_sigma_deg(1.0, FusionConfig()) == pytest.approx(0.5)
-    assert visual_sigma_deg(0.25, FusionConfig()) == pytest.approx(1.0)
+    cfg = FusionConfig(visual_sigma_at_full_confidence_deg=0.5)
+    assert visual_sigma_deg(1.0, cfg) == pytest.approx(0.5)
+    assert visual_sigma_deg(0.25, cfg) == pytest.approx(1.0)
 
 
 def test_visual_noise_from_covariance_or_confidence() -> None:
@@ -157,8 +158,9 @@ def _yaw_only(stamp_ns: int, yaw_deg: float, with_covariance: bool = True) -> Vi
 
 def _run_yaw_only(with_covariance: bool, steps: int = 400) -> ArticulationFilter:
     """Start assumed straight while the trailer stands 3 deg yawed and rolled 2 deg; yaw-only visual
-    measurements (roll / pitch 0, yaw right up to noise) at 2 Hz for 20 s."""
-    fusion = ArticulationFilter()
+    measurements (roll / pitch 0, yaw right up to noise) at 2 Hz for 20 s. Without the covariance,
+    the filter gives them the yaw's sigma on every axis (full confidence)."""
+    fusion = ArticulationFilter(FusionConfig(visual_sigma_at_full_confidence_deg=YAW_ONLY_SIGMA_DEG))
     rng = np.random.default_rng(3)
     R_world_from_tractor = matrix_from_rpy_deg(1.0, -0.5, 30.0)
     R_rel = matrix_from_rpy_deg(2.0, 0.0, 3.0)
@@ -182,10 +184,10 @@ def test_yaw_only_visual_corrects_the_bias_and_leaves_roll_pitch_to_the_imus() -
     assert out.roll_rel_deg == pytest.approx(2.0, abs=0.01)
     assert out.pitch_rel_deg == pytest.approx(0.0, abs=0.01)
     assert fusion.visual_rejected == 0 and fusion.visual_accepted == 40
-    # The same values with the isotropic noise of their confidence: the 2 deg roll disagreement
-    # alone is 4 sigma (d2 = 16 against the gate's 16.3), so the gate refuses most of them.
+    # The same values with the yaw's sigma on all axes: the 2 deg roll disagreement alone is ~6.7
+    # sigma (d2 ~44 against the gate's 16.3), so the gate refuses them but for its periodic resets.
     isotropic = _run_yaw_only(with_covariance=False)
-    assert isotropic.visual_rejected > isotropic.visual_accepted
+    assert isotropic.visual_rejected > 5 * isotropic.visual_accepted
     # And the gate still works on the yaw of a yaw-only estimate: a 15 deg error is refused.
     stamp_ns = T0_NS + 400 * DT_NS
     _feed_pair(
