@@ -2,9 +2,10 @@
 
 For each world, at fixed moments (the vehicle parked at the world's sites: its start, the seed's
 table site where the terrain gives the bodies the tilts of Tables 4.1-4.3, the crest world's ramp
-and crest), the sim tractor-trailer's six cameras are ray-cast and the BEV is rendered in the
-plane modes flat, tilted and auto from the true world orientations (what ideal IMUs report; no
-gain compensation, no vehicle outlines) and scored against the ground-truth BEV. The figures are
+and crest, the bare world's start: it has no marks, so its position errors are null), the sim
+tractor-trailer's six cameras are ray-cast and the BEV is rendered in the plane modes flat, tilted
+and auto from the true world orientations (what ideal IMUs report; no gain compensation, no vehicle
+outlines) and scored against the ground-truth BEV. The figures are
 `hitchview.evaluation.bev_quality`'s (its docstring defines each).
 
 Figures are means over a world's moments (the position errors: medians over all its moments'
@@ -50,6 +51,8 @@ MOMENTS: dict[str, tuple[str, ...]] = {
     "tilted_road": ("start", "table_4_2"),
     "hill": ("start", "table_4_3"),
     "crest": ("onto_ramp", "over_crest"),
+    # No marks to find: only the image scores count there (position errors are None).
+    "bare": ("start",),
 }
 
 

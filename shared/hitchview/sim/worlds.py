@@ -15,8 +15,10 @@ A world is made once from (name, seed) and is then read-only:
   so that a vehicle parked there has the tilts of the seed's Tables 4.1-4.3.
 
 Textures are procedural: seeded value noise at a few octaves (asphalt grain, gravel, grass) plus
-markings drawn as analytic shapes with cv2 on the raster. Everything random comes from
-numpy.random.Generator(seed), so a world is identical for the same (name, seed).
+markings drawn as analytic shapes with cv2 on the raster. The `bare` world is the exception on
+purpose: flat, even ground of a few grey levels of noise, no marks, no objects, where a visual
+estimator finds few or no reliable features (the filter then has to live on its IMUs). Everything
+random comes from numpy.random.Generator(seed), so a world is identical for the same (name, seed).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ HeightFn = Callable[[FloatArray, FloatArray], FloatArray]
 _PixelT = TypeVar("_PixelT", bound=np.integer[Any] | np.floating[Any])  # what cv2.remap takes
 _FloatT = TypeVar("_FloatT", np.float32, np.float64)
 
-WORLD_NAMES: tuple[str, ...] = ("parking", "tilted_road", "hill", "crest")
+WORLD_NAMES: tuple[str, ...] = ("parking", "tilted_road", "hill", "crest", "bare")
 
 # Ground texture resolution: finer than every BEV grid shipped (2.0 and 2.5 cm/px).
 DEFAULT_TEXEL_M = 0.02
@@ -596,8 +598,29 @@ def _crest(rng: np.random.Generator, n: int, half: float, texel: float) -> _Draf
     return _Draft(_ramp, albedo, [], marks, sites)
 
 
-_GENERATORS = {"parking": _parking, "tilted_road": _tilted_road, "hill": _hill, "crest": _crest}
-_WORLD_SALT = {"parking": 11, "tilted_road": 23, "hill": 37, "crest": 41}
+# The bare world's ground: an even grey with value noise of (feature size m, amplitude grey
+# levels) layers, a few levels in all, far below FAST's default corner threshold (20 levels).
+BARE_GREY = 128.0
+_BARE_LAYERS = ((0.05, 1.0), (0.5, 1.5), (4.0, 2.0))
+
+
+def _bare(rng: np.random.Generator, n: int, half: float, texel: float) -> _Draft:
+    grain = _octaves(rng, n, texel, _BARE_LAYERS)
+    grey = np.clip(np.rint(BARE_GREY + grain), 0, 255).astype(np.uint8)
+    albedo = np.repeat(grey[..., None], 3, axis=-1)
+    # Where the other worlds start (room for every manoeuvre); nothing else to visit.
+    sites = {"start": Site("start", (-14.0, 0.0), 0.0, 0.0)}
+    return _Draft(_flat, albedo, [], np.zeros((0, 2)), sites)
+
+
+_GENERATORS = {
+    "parking": _parking,
+    "tilted_road": _tilted_road,
+    "hill": _hill,
+    "crest": _crest,
+    "bare": _bare,
+}
+_WORLD_SALT = {"parking": 11, "tilted_road": 23, "hill": 37, "crest": 41, "bare": 53}
 
 
 def _shade(height_grid: NDArray[np.float32], n_texels: int) -> NDArray[np.float32]:
