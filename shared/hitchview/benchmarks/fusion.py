@@ -12,7 +12,9 @@ also fused with `realistic_visuals` (`RealisticVisualModel`): two estimators (th
 camera pairs), each with its own constant bias and slow wander, 1.5 deg jitter, outliers with the
 same confidence as good estimates, the inner side dropping out at large articulation, latency
 uniform in 0.2-0.6 s; the filter's noise comes from each estimate's own confidence. Its figures are
-the JSON's "realistic" object.
+the JSON's "realistic" object. Its yaw, and so its bias estimate, can be no better than the visual
+estimators' absolute accuracy: where only the right side sees (+0.4 deg plus wander) the bias error
+passes BIAS_SETTLE_TOLERANCE_DEG now and then, so its bias_settle_s is close to the drive's length.
 
 Figures: yaw error of the fused relative yaw after the first minute (rms / max), the same run without
 visual updates (IMU only), the time after which the bias estimate stays within
