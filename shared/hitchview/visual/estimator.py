@@ -155,10 +155,13 @@ class VisualEstimate:
         return rpy_deg_from_matrix(self.R_tractor_from_trailer)
 
     def measurement(self) -> VisualMeasurement | None:
-        """The filter's input, or None when there is no estimate."""
+        """The filter's input (yaw from the images, roll / pitch left to the IMUs by the covariance),
+        or None when there is no estimate."""
         if self.R_tractor_from_trailer is None:
             return None
-        return VisualMeasurement(self.stamp_ns, self.R_tractor_from_trailer, self.confidence)
+        return VisualMeasurement(
+            self.stamp_ns, self.R_tractor_from_trailer, self.confidence, covariance_rad2=self.covariance_rad2
+        )
 
     def summary(self) -> dict[str, object]:
         """The `hitchview visual estimate --json` document."""

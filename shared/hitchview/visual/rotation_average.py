@@ -56,7 +56,7 @@ class RotationAverage:
 
 
 def huber_rotation_average(
-    rotations: Sequence[Matrix3], sigmas_rad: Sequence[float], huber_threshold: float
+    rotations: Sequence[Matrix3], sigmas_rad: ArrayLike, huber_threshold: float
 ) -> RotationAverage:
     """Chordal mean with information weights 1 / sigma^2, Huber-reweighted on residual / sigma.
 
