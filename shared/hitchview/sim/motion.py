@@ -4,6 +4,8 @@ A manoeuvre gives the tractor's planar motion over time (speed along its heading
 yaw rate or a target articulation that a steering controller tracks); the trailer follows the
 no-slip kinematics of a body pulled (or pushed) at the hitch. `articulate` instead swings both
 bodies about a fixed hitch, as an articulated wheel loader steers standing still.
+`figure8_articulate` alternates the two: two loops of the figure-8, then one articulation sweep
+standing still (within +-ARTICULATE_LIMIT_DEG), and again, for long drives.
 
 Planar state (world frame, z up): tractor origin (x, y), tractor heading psi and the planar
 articulation gamma = psi_trailer - psi_tractor (positive: trailer turned left / ccw relative to the
@@ -32,7 +34,14 @@ from hitchview.sim.worlds import Site, World
 
 FloatArray = NDArray[np.float64]
 
-MANOEUVRES: tuple[str, ...] = ("still", "straight", "articulate", "figure8", "reverse_park")
+MANOEUVRES: tuple[str, ...] = (
+    "still",
+    "straight",
+    "articulate",
+    "figure8",
+    "reverse_park",
+    "figure8_articulate",
+)
 
 # Kinematics integration step (s); poses between steps are interpolated linearly.
 INTEGRATION_DT_S = 0.01
@@ -44,6 +53,8 @@ SPEED_RAMP_S = 1.0
 FIGURE8_RADIUS_M = 7.0
 ARTICULATE_LIMIT_DEG = 35.0
 ARTICULATE_PERIOD_S = 12.0
+# figure8_articulate: this many loops of the 8 between articulation sweeps (the 8 closes).
+FIGURE8_LOOPS_PER_SEGMENT = 2
 REVERSE_SPEED_M_S = -1.0
 REVERSE_STRAIGHT_S = 3.0
 REVERSE_TARGET_DEG = 25.0
@@ -226,8 +237,48 @@ def start_state(vehicle: VehicleConfig, site: Site) -> PlanarState:
     )
 
 
+def _alternating(vehicle: VehicleConfig, start: PlanarState, duration_s: float) -> Trajectory:
+    """figure8_articulate: segments of two figure-8 loops and one articulation sweep, joined."""
+    loop_s = 2.0 * math.pi * FIGURE8_RADIUS_M / DRIVE_SPEED_M_S
+    segments = [("figure8", FIGURE8_LOOPS_PER_SEGMENT * loop_s), ("articulate", ARTICULATE_PERIOD_S)]
+    parts: list[Trajectory] = []
+    t0, state, k = 0.0, start, 0
+    while t0 < duration_s:
+        name, length_s = segments[k % len(segments)]
+        part = trajectory(vehicle, name, state, min(length_s, duration_s - t0) + INTEGRATION_DT_S)
+        n = len(part.t_s) - 1  # the last sample is the next segment's first
+        parts.append(
+            Trajectory(
+                part.t_s[:n] + t0, part.x_m[:n], part.y_m[:n], part.heading_rad[:n], part.articulation_rad[:n]
+            )
+        )
+        t0 += float(part.t_s[n])
+        state = PlanarState(
+            t0,
+            float(part.x_m[n]),
+            float(part.y_m[n]),
+            float(part.heading_rad[n]),
+            float(part.articulation_rad[n]),
+        )
+        k += 1
+    return Trajectory(
+        *(
+            np.concatenate([getattr(p, name) for p in parts] + [np.array([getattr(state, attr)])])
+            for name, attr in (
+                ("t_s", "t_s"),
+                ("x_m", "x_m"),
+                ("y_m", "y_m"),
+                ("heading_rad", "heading_rad"),
+                ("articulation_rad", "articulation_rad"),
+            )
+        )
+    )
+
+
 def trajectory(vehicle: VehicleConfig, manoeuvre: str, start: PlanarState, duration_s: float) -> Trajectory:
     """Integrate a manoeuvre from `start` for duration_s (kinematics: module docstring)."""
+    if manoeuvre == "figure8_articulate":
+        return _alternating(vehicle, start, duration_s)
     n = max(2, math.ceil(duration_s / INTEGRATION_DT_S) + 1)
     t = np.arange(n, dtype=np.float64) * INTEGRATION_DT_S
     x, y, psi, gamma = (np.empty(n) for _ in range(4))
@@ -238,9 +289,9 @@ def trajectory(vehicle: VehicleConfig, manoeuvre: str, start: PlanarState, durat
         # Both bodies swing about a fixed hitch by half the articulation each.
         c, s = math.cos(start.heading_rad), math.sin(start.heading_rad)
         hitch_xy = np.array([start.x_m + c * hitch_x - s * hitch_y, start.y_m + s * hitch_x + c * hitch_y])
-        gamma = start.articulation_rad + math.radians(ARTICULATE_LIMIT_DEG) * np.sin(
-            2.0 * math.pi * t / ARTICULATE_PERIOD_S
-        )
+        # The sweep stays within +-ARTICULATE_LIMIT_DEG whatever the articulation it starts from.
+        amplitude_rad = max(math.radians(ARTICULATE_LIMIT_DEG) - abs(start.articulation_rad), 0.0)
+        gamma = start.articulation_rad + amplitude_rad * np.sin(2.0 * math.pi * t / ARTICULATE_PERIOD_S)
         psi = start.heading_rad - 0.5 * (gamma - start.articulation_rad)
         x = hitch_xy[0] - (np.cos(psi) * hitch_x - np.sin(psi) * hitch_y)
         y = hitch_xy[1] - (np.sin(psi) * hitch_x + np.cos(psi) * hitch_y)

@@ -9,8 +9,8 @@ same scenario renders byte-identical frames.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, replace
 
 import can
 import numpy as np
@@ -32,7 +32,11 @@ IMU_SALT = 1000
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """What to simulate. size: (width, height) of every camera image, None = the vehicle's own."""
+    """What to simulate. size: (width, height) of every camera image, None = the vehicle's own.
+
+    start_articulation_deg: the articulation at t = 0 (None: the site's).
+    imu_yaw_drift_deg_per_min: yaw drift per body's IMU (bodies not named: the CPAC's, Table 3.2).
+    """
 
     world: str
     vehicle: VehicleConfig
@@ -45,6 +49,8 @@ class ScenarioConfig:
     imu_dropout_probability: float = 0.0
     start_stamp_ns: int = DEFAULT_START_STAMP_NS
     threads: int = 2
+    start_articulation_deg: float | None = None
+    imu_yaw_drift_deg_per_min: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -70,8 +76,12 @@ class Scenario:
                 f"site {config.site!r}: world {config.world!r} has {', '.join(self.world.sites)}"
             )
         start = start_state(config.vehicle, self.world.sites[config.site])
+        if config.start_articulation_deg is not None:
+            start = replace(start, articulation_rad=math.radians(config.start_articulation_deg))
         self.trajectory = trajectory(config.vehicle, config.manoeuvre, start, config.duration_s)
         self._raycaster: VehicleRaycaster | None = None
+        # The IMUs of the last imu_samples() call: their yaw errors are the truth of a bias estimate.
+        self.sampled_imus: list[SimulatedImu] = []
 
     @property
     def vehicle(self) -> VehicleConfig:
@@ -112,11 +122,13 @@ class Scenario:
         out = []
         for i, imu in enumerate(self.vehicle.imus):
             rng = np.random.default_rng([self.config.seed, IMU_SALT + i])
+            drift = self.config.imu_yaw_drift_deg_per_min
             cfg = SimImuConfig(
                 source_address=imu.source_address,
                 body=imu.body,
                 dropout_probability=self.config.imu_dropout_probability,
                 R_body_from_imu=imu.R_body_from_imu,
+                **({"yaw_drift_deg_per_min": drift[imu.body]} if imu.body in drift else {}),
             )
             out.append(SimulatedImu(cfg, rng))
         return out
@@ -124,7 +136,8 @@ class Scenario:
     def imu_samples(self) -> list[ImuSample]:
         """Every IMU's samples over the scenario, in time order (dropouts left out)."""
         samples: list[ImuSample] = []
-        for i, imu in enumerate(self.imus()):
+        self.sampled_imus = self.imus()
+        for i, imu in enumerate(self.sampled_imus):
             phase_rng = np.random.default_rng([self.config.seed, IMU_SALT + i, 1])
             phase_ns = int(phase_rng.integers(0, round(NS_PER_S / CPAC_RATE_HZ)))
             stamps = sample_stamps_ns(
