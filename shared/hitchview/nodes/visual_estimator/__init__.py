@@ -1,0 +1,1 @@
+"""The visual-estimator: the paired cameras' images in, the visual articulation estimate out."""
