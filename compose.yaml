@@ -4,7 +4,7 @@
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
 # endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
 # equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
-# step 7 (camera agents, orientation-fusion, visual-estimator, bev-renderer, recorder) join here.
+# step 7 (camera agents, orientation-fusion, bev-renderer, recorder) join here.
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
@@ -37,6 +37,18 @@ services:
     # gateway), so it runs without CAN hardware; a vehicle with SocketCAN sets HITCHVIEW_INPUT here.
     entrypoint: ["python3", "services/can-gateway/main.py"]
     command: ["--settings", "services/can-gateway/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy
+
+  visual-estimator:
+    <<: *hitchview
+    # Reads the paired side cameras' images (camera agents, the simulator or a replay) and
+    # publishes the visual articulation estimate for orientation-fusion.
+    entrypoint: ["python3", "services/visual-estimator/main.py"]
+    command: ["--settings", "services/visual-estimator/settings.example.yaml"]
     environment:
       HITCHVIEW_ROUTER: *router_endpoint
     depends_on:

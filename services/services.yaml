@@ -6,3 +6,6 @@ services:
   - name: can-gateway
     main: services/can-gateway/main.py
     settings: services/can-gateway/settings.example.yaml
+  - name: visual-estimator
+    main: services/visual-estimator/main.py
+    settings: services/visual-estimator/settings.example.yaml
