@@ -31,6 +31,7 @@ import threading
 import time
 from collections.abc import Mapping
 
+import cv2
 from pydantic import Field, field_validator, model_validator
 
 from hitchview.adapters.images import decode_image, scaled_size
@@ -205,7 +206,7 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
                 continue
             try:
                 frame = self.decode(cam, received.msg)
-            except ValueError as exc:
+            except (ValueError, cv2.error) as exc:  # input OpenCV cannot use: dropped, never raised
                 ctx.count_malformed()
                 n = self._count("images_malformed")
                 if n == 1 or n % LOG_EVERY_N == 0:
@@ -268,13 +269,13 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
             estimate = self.estimator.estimate(
                 {cam: frame.image for cam, frame in frame_set.frames.items()}, frame_set.stamp_ns
             )
+            return self._publish(ctx, estimate, frame_set)
         except Exception as exc:  # a bug or an OpenCV failure on one frame set: counted, not fatal
             n = self._count("estimate_errors")
             ctx.record_error(f"estimate failed: {exc}")
             if n == 1 or n % LOG_EVERY_N == 0:
                 _log.exception("estimate #%d failed", n)
             return None
-        return self._publish(ctx, estimate, frame_set)
 
     def _publish(
         self, ctx: ServiceContext, estimate: VisualEstimate, frame_set: FrameSet
