@@ -25,7 +25,7 @@ from typing import TextIO
 import numpy as np
 
 from hitchview.adapters.images import decode_image, encode_jpeg
-from hitchview.benchmarks.fusion import BIAS_SETTLE_TOLERANCE_DEG, EVALUATION_START_S, run_filter
+from hitchview.benchmarks.filter_run import BIAS_SETTLE_TOLERANCE_DEG, EVALUATION_START_S, run_filter
 from hitchview.can.j1939 import ImuDecoder, ImuMount
 from hitchview.config.vehicle import SIM_VEHICLE_NAME, load_vehicle
 from hitchview.core.samples import VisualMeasurement
@@ -56,6 +56,8 @@ class ClosedLoopScenario:
     # Frames to the estimator and its estimate to the filter, over Zenoh on one host.
     transport_latency_s: float = 0.05
     seed: int = 5
+    # Errors are scored from here on (the first minute: the filter's start-up).
+    evaluation_start_s: float = EVALUATION_START_S
 
 
 def run_closed_loop(scenario: ClosedLoopScenario, log: TextIO = sys.stderr) -> dict[str, float]:
@@ -117,8 +119,8 @@ def run_closed_loop(scenario: ClosedLoopScenario, log: TextIO = sys.stderr) -> d
     visuals.sort(key=lambda delivered: delivered[0])
     fused = run_filter(samples, visuals, FusionConfig(init_yaw_from_visual=True))
     imu_only = run_filter(samples, [], FusionConfig())
-    errors = _yaw_errors(sim, fused.outputs)
-    errors_imu_only = _yaw_errors(sim, imu_only.outputs)
+    errors = _yaw_errors(sim, fused.outputs, scenario.evaluation_start_s)
+    errors_imu_only = _yaw_errors(sim, imu_only.outputs, scenario.evaluation_start_s)
     start_ns = sim.config.start_stamp_ns
     settle_ns = start_ns
     for out in fused.outputs:
@@ -147,8 +149,8 @@ def run_closed_loop(scenario: ClosedLoopScenario, log: TextIO = sys.stderr) -> d
     }
 
 
-def _yaw_errors(sim: Scenario, outputs: list[FusionOutput]) -> np.ndarray:
-    start_ns = sim.config.start_stamp_ns + round(EVALUATION_START_S * NS_PER_S)
+def _yaw_errors(sim: Scenario, outputs: list[FusionOutput], evaluation_start_s: float) -> np.ndarray:
+    start_ns = sim.config.start_stamp_ns + round(evaluation_start_s * NS_PER_S)
     scored = [out for out in outputs if out.stamp_ns >= start_ns][::SCORE_EVERY_NTH_OUTPUT]
     return np.array(
         [

@@ -21,9 +21,9 @@ visual updates (IMU only), the time after which the bias estimate stays within
 BIAS_SETTLE_TOLERANCE_DEG of the true yaw-reference offset, decode throughput, median filter step.
 The last line of --json output is one JSON object.
 
-Any other visual source (e.g. a real estimator on rendered frames of this drive, a later
-"closed_loop" object) is scored the same way: `score_run(run, samples, visuals)` with visuals as
-(arrival_ns, VisualMeasurement) pairs.
+Any other synthetic visual source is scored the same way: `score_run(run, samples, visuals)` with
+visuals as (arrival_ns, VisualMeasurement) pairs. The JSON's "closed_loop" object is the real
+estimator on rendered frames of a drive in a world (`benchmarks.closed_loop`, its own truth).
 """
 
 from __future__ import annotations
@@ -38,24 +38,25 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from hitchview.benchmarks.closed_loop import ClosedLoopScenario, run_closed_loop
+from hitchview.benchmarks.filter_run import (
+    BIAS_SETTLE_TOLERANCE_DEG,
+    EVALUATION_START_S,
+    FusionRun,
+    run_filter,
+)
 from hitchview.can.j1939 import ImuDecoder, ImuMount
 from hitchview.core.samples import ImuSample, VisualMeasurement
 from hitchview.core.vocabulary import NS_PER_S
 from hitchview.errors import ConfigError
-from hitchview.fusion.filter import ArticulationFilter, FusionConfig, FusionOutput
+from hitchview.fusion.filter import FusionConfig, FusionOutput
 from hitchview.geometry.rotations import matrix_from_rpy_deg, rpy_deg_from_matrix, wrap_deg
 from hitchview.sim.imu import SimImuConfig, SimulatedImu, sample_stamps_ns
 
-US_PER_NS = 1e-3
 S_PER_MIN = 60.0
 START_STAMP_NS = 1_700_000_000 * NS_PER_S
 TRACTOR_SA = 0x80
 TRAILER_SA = 0x81
-# Figures are taken after this warm-up (the first minute).
-EVALUATION_START_S = 60.0
-# The bias has settled once its error stays within this of the true yaw-reference offset: about
-# 3.5 sigma of its steady-state error (~0.14 deg for 0.5 deg/min drift against 2 Hz, 0.5 deg visual).
-BIAS_SETTLE_TOLERANCE_DEG = 0.5
 # A visual measurement as the filter receives it: (arrival time ns, measurement stamped at capture).
 DeliveredVisual = tuple[int, VisualMeasurement]
 
@@ -169,36 +170,6 @@ def simulate_run(scenario: Figure8Scenario) -> SimulatedRun:
         stamp_ns = START_STAMP_NS + round(t_s * NS_PER_S)
         visuals.append((stamp_ns + latency_ns, VisualMeasurement(stamp_ns, R_vis, confidence=1.0)))
     return SimulatedRun(frames, visuals, tractor_imu, trailer_imu, sc)
-
-
-@dataclass
-class FusionRun:
-    outputs: list[FusionOutput]
-    step_us: list[float]
-    filter: ArticulationFilter
-
-
-def run_filter(
-    samples: list[ImuSample],
-    visuals: list[tuple[int, VisualMeasurement]],
-    config: FusionConfig | None = None,
-) -> FusionRun:
-    """Feed samples (arriving at their stamps) and visual measurements (at their arrival times)."""
-    fusion = ArticulationFilter(config)
-    outputs: list[FusionOutput] = []
-    step_us: list[float] = []
-    v = 0
-    for sample in samples:
-        while v < len(visuals) and visuals[v][0] <= sample.stamp_ns:
-            fusion.process_visual(visuals[v][1])
-            v += 1
-        start_ns = time.perf_counter_ns()
-        out = fusion.process_imu(sample)
-        elapsed_ns = time.perf_counter_ns() - start_ns
-        if out is not None:
-            outputs.append(out)
-            step_us.append(elapsed_ns * US_PER_NS)
-    return FusionRun(outputs, step_us, fusion)
 
 
 # --- a realistic visual stream --------------------------------------------------------------------
@@ -435,6 +406,8 @@ class FusionBenchOptions:
     minutes: float = 10.0
     seed: int = 1
     json: bool = False
+    # The closed loop's drive (benchmarks.closed_loop); 0 leaves it out.
+    closed_loop_minutes: float = ClosedLoopScenario().duration_s / S_PER_MIN
 
 
 def main(options: FusionBenchOptions) -> int:
@@ -442,6 +415,9 @@ def main(options: FusionBenchOptions) -> int:
     if not options.minutes * S_PER_MIN > EVALUATION_START_S:
         raise ConfigError(f"--minutes {options.minutes}: must be longer than the 1-minute warm-up")
     figures = run_bench(options.minutes, options.seed)
+    closed: dict[str, float] | None = None
+    if options.closed_loop_minutes > 0.0:
+        closed = run_closed_loop(ClosedLoopScenario(duration_s=options.closed_loop_minutes * S_PER_MIN))
     lines = [
         f"fusion bench: {figures['minutes']:g} min figure-8, trailer IMU drift 0.5 deg/min, "
         f"visual 2 Hz 0.5 deg, 10% outliers, 0.3 s late",
@@ -468,6 +444,17 @@ def main(options: FusionBenchOptions) -> int:
         f"{figures['realistic_visual_low_confidence']:.0f} below the minimum confidence, "
         f"{figures['realistic_visual_too_old']:.0f} too old",
     ]
+    if closed is not None:
+        lines += [
+            f"closed loop: {closed['minutes']:g} min figure-8 and articulate from 20 deg, the estimator on "
+            f"rendered frames ({closed['visual_rate_hz']:.2f} Hz confident, its own rms "
+            f"{closed['visual_rms_yaw_deg']:.3f} deg, {closed['estimate_ms']:.0f} ms each)",
+            f"  fused yaw error after 1 min:    rms {closed['rms_yaw_deg']:.3f} deg, "
+            f"max {closed['max_yaw_deg']:.3f} deg (targets 0.5 / 1.5)",
+            f"  IMU-only (starting straight):   rms {closed['rms_yaw_deg_imu_only']:.3f} deg",
+            f"  bias settled (within {BIAS_SETTLE_TOLERANCE_DEG} deg) after {closed['bias_settle_s']:.1f} s "
+            f"(target 60)",
+        ]
     print("\n".join(lines))
     if options.json:
         keys = (
@@ -482,5 +469,15 @@ def main(options: FusionBenchOptions) -> int:
         )
         line: dict[str, object] = {key: figures[key] for key in keys}
         line["realistic"] = {key: figures[f"realistic_{key}"] for key in REALISTIC_KEYS}
+        if closed is not None:
+            line["closed_loop"] = {
+                key: closed[key]
+                for key in (
+                    *REALISTIC_KEYS,
+                    "rms_yaw_deg_imu_only",
+                    "visual_rms_yaw_deg",
+                    "visual_valid_rate",
+                )
+            }
         print(json.dumps(line))
     return 0

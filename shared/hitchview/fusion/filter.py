@@ -58,6 +58,8 @@ from hitchview.geometry.rotations import (
     rot_z,
     rpy_deg_from_matrix,
     rpy_from_matrix,
+    so3_exp,
+    so3_log,
     wrap_deg,
 )
 
@@ -137,6 +139,10 @@ class FusionConfig:
     visual_gate_reset_count: int = 10
     # Two IMU samples form one relative measurement when their stamps are at most this far apart.
     imu_pair_max_skew_s: float = 0.04
+    # The older sample of a pair is carried forward to the newer one's stamp at its body's rate (from
+    # its previous sample, when that is at most this old): free-running IMUs sample up to a period
+    # apart, and a turning body yaws 0.3 deg in 25 ms at 12 deg/s, which the bias would absorb.
+    imu_rate_max_gap_s: float = 0.15
     # Late visual measurements up to this old (behind the newest event) are applied at their stamp.
     history_length_s: float = 2.0
     # Status: "degraded" without an accepted visual update for visual_timeout_s or an IMU silent for
@@ -346,6 +352,7 @@ class ArticulationFilter:
         self._R_imu = imu_measurement_noise(self.config)
         self._history: deque[_Event] = deque()
         self._latest: dict[str, ImuSample] = {}
+        self._previous: dict[str, ImuSample] = {}
         self._used: dict[str, bool] = {}
         self._initialised = False
         # Start-up buffers: the first IMU pair, and recent pairs while waiting for a visual estimate.
@@ -372,6 +379,8 @@ class ArticulationFilter:
         body = sample.frame_id
         if body not in BODIES:
             return None
+        if body in self._latest:
+            self._previous[body] = self._latest[body]
         self._latest[body] = sample
         self._used[body] = False
         other = "trailer" if body == "tractor" else "tractor"
@@ -384,15 +393,32 @@ class ArticulationFilter:
             return None
         self._used[body] = self._used[other] = True
         tractor, trailer = (sample, partner) if body == "tractor" else (partner, sample)
-        pair = _ImuPair(
-            max(tractor.stamp_ns, trailer.stamp_ns), tractor.R_world_from_body, trailer.R_world_from_body
-        )
+        stamp_ns = max(tractor.stamp_ns, trailer.stamp_ns)
+        R_tractor, tractor_exact = self._orientation_at(tractor, stamp_ns)
+        R_trailer, trailer_exact = self._orientation_at(trailer, stamp_ns)
+        if not self._initialised and not (tractor_exact and trailer_exact):
+            return None  # the start-up's bias would keep the skew: wait for a pair that is carried over
+        pair = _ImuPair(stamp_ns, R_tractor, R_trailer)
         self._tractor_for_output = tractor
         if not self._initialised:
             return self._initialising_pair(pair)
         self._apply_event(_Event(pair.stamp_ns, "imu", self._R_imu, pair=pair))
         self.imu_steps += 1
         return self.output(pair.stamp_ns)
+
+    def _orientation_at(self, sample: ImuSample, stamp_ns: int) -> tuple[Matrix, bool]:
+        """R_world_from_body of a sample carried forward to stamp_ns at the body's last rate, and
+        whether that is exact (same stamp, or carried); False: the sample as it is, no rate known."""
+        R = sample.R_world_from_body
+        if stamp_ns == sample.stamp_ns:
+            return R, True
+        previous = self._previous.get(sample.frame_id)
+        gap_s = math.inf if previous is None else (sample.stamp_ns - previous.stamp_ns) / NS_PER_S
+        if previous is None or not 0.0 < gap_s <= self.config.imu_rate_max_gap_s:
+            return R, False
+        # Body-frame rate from the last two samples, applied over the skew (constant rate).
+        rotvec_per_s = so3_log(previous.R_world_from_body.T @ R) / gap_s
+        return np.asarray(R @ so3_exp(rotvec_per_s * (stamp_ns - sample.stamp_ns) / NS_PER_S)), True
 
     def process_visual(self, measurement: VisualMeasurement) -> FusionOutput | None:
         """Take one visual estimate (applied at its own stamp, also when late); the refreshed output."""

@@ -19,7 +19,13 @@ from numpy.typing import NDArray
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.samples import ImuSample
 from hitchview.core.vocabulary import NS_PER_S
-from hitchview.sim.imu import CPAC_RATE_HZ, SimImuConfig, SimulatedImu, sample_stamps_ns
+from hitchview.sim.imu import (
+    CPAC_RATE_HZ,
+    TABLE_3_2_YAW_DRIFT_DEG_PER_MIN,
+    SimImuConfig,
+    SimulatedImu,
+    sample_stamps_ns,
+)
 from hitchview.sim.motion import VehiclePose, pose_on_terrain, start_state, trajectory
 from hitchview.sim.raycast import VehicleRaycaster, ground_truth_bev
 from hitchview.sim.worlds import World, make_world
@@ -128,7 +134,7 @@ class Scenario:
                 body=imu.body,
                 dropout_probability=self.config.imu_dropout_probability,
                 R_body_from_imu=imu.R_body_from_imu,
-                **({"yaw_drift_deg_per_min": drift[imu.body]} if imu.body in drift else {}),
+                yaw_drift_deg_per_min=drift.get(imu.body, TABLE_3_2_YAW_DRIFT_DEG_PER_MIN),
             )
             out.append(SimulatedImu(cfg, rng))
         return out

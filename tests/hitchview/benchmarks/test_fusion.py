@@ -93,8 +93,29 @@ def test_any_stream_is_scored_by_the_same_filter_and_figures() -> None:
 
 
 def test_bench_json_has_the_realistic_figures(capsys: pytest.CaptureFixture[str]) -> None:
-    assert run_command(["bench", "fusion", "--json", "--minutes", "1.5"]) == 0
+    assert run_command(["bench", "fusion", "--json", "--minutes", "1.5", "--closed-loop-minutes", "0"]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "closed_loop" not in figures
     assert {"rms_yaw_deg", "rms_yaw_deg_imu_only", "bias_settle_s"} <= figures.keys()
     assert set(figures["realistic"]) == {"rms_yaw_deg", "max_yaw_deg", "bias_settle_s", "visual_rate_hz"}
     assert figures["realistic"]["visual_rate_hz"] > 0.0 and figures["realistic"]["rms_yaw_deg"] > 0.0
+
+
+def test_bench_json_carries_the_closed_loop_figures(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The closed loop itself runs in test_closed_loop.py; here only its place on the JSON line.
+    from hitchview.benchmarks import fusion
+
+    seen: list[float] = []
+
+    def closed_loop(scenario: fusion.ClosedLoopScenario) -> dict[str, float]:
+        seen.append(scenario.duration_s)
+        keys = (*fusion.REALISTIC_KEYS, "rms_yaw_deg_imu_only", "visual_rms_yaw_deg", "visual_valid_rate")
+        return {**{key: 0.25 for key in keys}, "minutes": 2.0, "estimate_ms": 30.0}
+
+    monkeypatch.setattr(fusion, "run_closed_loop", closed_loop)
+    assert run_command(["bench", "fusion", "--json", "--minutes", "1.5", "--closed-loop-minutes", "2"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert seen == [120.0]
+    assert set(figures["closed_loop"]) >= {"rms_yaw_deg", "max_yaw_deg", "bias_settle_s", "visual_rate_hz"}

@@ -438,3 +438,22 @@ def test_status_transitions() -> None:
         assert fusion.status(t_ns) == expected
         current = fusion.output(t_ns)
         assert current is not None and current.status == expected
+
+
+@pytest.mark.parametrize("skew_ms", [25, 40])
+def test_free_running_imus_sampled_apart_do_not_bias_a_turning_vehicle(skew_ms: int) -> None:
+    # Straight articulation, both bodies yawing at 12 deg/s (a figure-8 loop); the trailer IMU samples
+    # skew_ms after the tractor's. Uncompensated, the pair would read 0.3-0.5 deg of articulation.
+    rate_deg_s = 12.0
+    fusion = ArticulationFilter(FusionConfig())
+    out = None
+    for k in range(60):
+        t_tractor_ns = T0_NS + k * DT_NS
+        t_trailer_ns = t_tractor_ns + skew_ms * 1_000_000
+        for body, stamp_ns in (("tractor", t_tractor_ns), ("trailer", t_trailer_ns)):
+            yaw_deg = rate_deg_s * (stamp_ns - T0_NS) / NS_PER_S
+            result = fusion.process_imu(_sample(stamp_ns, body, matrix_from_rpy_deg(0.0, 0.0, yaw_deg)))
+            out = result or out
+    assert out is not None
+    assert abs(out.yaw_rel_deg) < 0.02
+    assert abs(out.yaw_bias_deg) < 0.02
