@@ -138,6 +138,26 @@ def test_articulation_sign_and_trailer_kinematics() -> None:
     assert math.degrees(traj.articulation_rad[-1]) == pytest.approx(25.0, abs=1.0)
 
 
+def test_figure8_articulate_alternates_driving_and_sweeps_continuously() -> None:
+    world = make_world("parking", 0)
+    site = start_state(SIM, world.sites["start"])
+    start = PlanarState(0.0, site.x_m, site.y_m, site.heading_rad, math.radians(20.0))
+    traj = trajectory(SIM, "figure8_articulate", start, 150.0)
+    dt = np.diff(traj.t_s)
+    assert np.allclose(dt, dt[0]) and traj.t_s[-1] == pytest.approx(150.0, abs=0.02)
+    assert traj.articulation_rad[0] == pytest.approx(math.radians(20.0))
+    # Continuous: no jump between the segments.
+    step = np.hypot(np.diff(traj.x_m), np.diff(traj.y_m))
+    assert step.max() < 0.02 and np.abs(np.diff(traj.articulation_rad)).max() < math.radians(0.5)
+    # Standing still during the sweeps: somewhere the hitch holds while the articulation swings 30+ deg.
+    loop_s = 2.0 * math.pi * 7.0 / 1.5
+    sweep = (traj.t_s > 2 * loop_s + 0.1) & (traj.t_s < 2 * loop_s + 11.9)
+    assert np.ptp(np.degrees(traj.articulation_rad[sweep])) > 30.0
+    assert np.max(np.abs(np.degrees(traj.articulation_rad))) <= 40.0
+    # Still on the world's textured ground.
+    assert np.max(np.abs(traj.x_m)) < 34.0 and np.max(np.abs(traj.y_m)) < 34.0
+
+
 def test_body_tilts_follow_the_terrain() -> None:
     world = make_world("tilted_road", 0)
     pose = pose_on_terrain(world, SIM, start_state(SIM, world.sites["table_4_2"]))
