@@ -42,6 +42,7 @@ huber_threshold_sigmas: 2.0
 pair_sigma_floor_deg: 0.05
 prior_max_age_s: 1.0
 articulation_rate_max_deg_s: 30.0
+prior_gate_sigmas: 3.0
 max_disagreement_sigmas: 4.0
 min_disagreement_deg: 2.0
 # Confidence 1 at or below this yaw sigma; confident at or below confident_max_sigma_deg.

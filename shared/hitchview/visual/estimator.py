@@ -25,7 +25,7 @@ from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.samples import VisualMeasurement
 from hitchview.core.vocabulary import DECODE_SCALES, NS_PER_S
 from hitchview.errors import ConfigError
-from hitchview.geometry.rotations import rpy_deg_from_matrix
+from hitchview.geometry.rotations import rpy_deg_from_matrix, wrap_deg
 from hitchview.visual.features import FEATURE_KINDS, FeatureKind, make_detector, norm_of
 from hitchview.visual.pairs import (
     METHODS,
@@ -75,6 +75,8 @@ class VisualEstimatorSettings:
     pair_sigma_floor_deg: float = 0.05
     prior_max_age_s: float = 1.0
     articulation_rate_max_deg_s: float = 30.0
+    # A pair further than this many sigmas (the prior's and its own) from the prior is not used.
+    prior_gate_sigmas: float = 3.0
     # Two pairs disagreeing by more than this many combined sigmas (and at least min_disagreement_deg,
     # the false-confident bound of the bench) are a conflict; within it they are averaged.
     max_disagreement_sigmas: float = 4.0
@@ -308,7 +310,16 @@ class VisualEstimator:
         reason = ""
         sigmas_deg = np.array([math.hypot(r.sigma_yaw_deg, s.pair_sigma_floor_deg) for r in valid])
         rotations = [r.R_tractor_from_trailer for r in valid if r.R_tractor_from_trailer is not None]
-        if len(valid) >= 2 and not _agree(valid, sigmas_deg, s):
+        if prior is not None:
+            # A pair far from the recent estimate (beyond what the articulation can have moved since)
+            # is a wrong answer, however sure of itself: repetitive ground can fit a wrong rotation.
+            prior_yaw_deg = rpy_deg_from_matrix(prior[0])[2]
+            for index, result in enumerate(valid):
+                gate_deg = s.prior_gate_sigmas * math.hypot(prior[1], sigmas_deg[index])
+                if abs(wrap_deg(result.yaw_deg - prior_yaw_deg)) > gate_deg:
+                    used[index] = False
+                    reason = f"{result.name}: {result.yaw_deg:.1f} deg, far from the recent estimate"
+        if len(valid) >= 2 and np.all(used) and not _agree(valid, sigmas_deg, s):
             if prior is None:
                 used[:] = False
                 reason = "the pairs disagree and there is no recent estimate to settle it"

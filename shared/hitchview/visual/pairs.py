@@ -69,7 +69,9 @@ SEARCH_FEATURES = 300
 TOPDOWN_STEP_DEG = 0.5
 GUIDED_RADIUS_THRESHOLDS = 2.0
 DISTINCT_PEAK_DEG = 3.0
-MIN_PEAK_MARGIN_INLIERS = 4.0
+# 6: in the simulator's drives the correct answers' margins lie above ~6 (5th percentile), and the
+# gross wrong ones (ten-odd inliers on repetitive marks) at 4-6.
+MIN_PEAK_MARGIN_INLIERS = 6.0
 # Roll and pitch of the top-down method are not observed: this sigma tells the filter so.
 UNOBSERVED_SIGMA_DEG = 30.0
 # The residual scale of a fit never drops below this share of its RANSAC threshold (a handful of

@@ -104,6 +104,7 @@ class VisualEstimatorServiceSettings(ServiceSettings):
     pair_sigma_floor_deg: float = Field(default=_D.pair_sigma_floor_deg, ge=0.0)
     prior_max_age_s: float = Field(default=_D.prior_max_age_s, ge=0.0)
     articulation_rate_max_deg_s: float = Field(default=_D.articulation_rate_max_deg_s, ge=0.0)
+    prior_gate_sigmas: float = Field(default=_D.prior_gate_sigmas, gt=0.0)
     max_disagreement_sigmas: float = Field(default=_D.max_disagreement_sigmas, gt=0.0)
     min_disagreement_deg: float = Field(default=_D.min_disagreement_deg, ge=0.0)
     full_confidence_sigma_deg: float = Field(default=_D.full_confidence_sigma_deg, gt=0.0)
