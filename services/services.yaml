@@ -9,3 +9,6 @@ services:
   - name: visual-estimator
     main: services/visual-estimator/main.py
     settings: services/visual-estimator/settings.example.yaml
+  - name: orientation-fusion
+    main: services/orientation-fusion/main.py
+    settings: services/orientation-fusion/settings.example.yaml

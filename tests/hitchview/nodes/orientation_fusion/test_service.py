@@ -11,6 +11,7 @@ import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -204,8 +205,8 @@ def outputs(connect: Callable[[], zenoh.Session]) -> Iterator[Outputs]:
     collector.close()
 
 
-def _settings(router: str, **fields: object) -> OrientationFusionServiceSettings:
-    return OrientationFusionServiceSettings(vehicle=str(SIM_VEHICLE), router=router, **fields)  # type: ignore[arg-type]
+def _settings(router: str, **fields: Any) -> OrientationFusionServiceSettings:
+    return OrientationFusionServiceSettings(vehicle=str(SIM_VEHICLE), router=router, **fields)
 
 
 def _error_deg(msg: FusedOrientation, drive: Drive) -> float:
