@@ -1,7 +1,7 @@
 """The orientation-fusion in-process over a router on 127.0.0.1: a simulated articulated drive's IMU
 orientations and visual estimates in, FusedOrientation (and tf) within 0.5 deg of the truth out;
 starting articulated from a visual estimate; malformed payloads on every input counted while it
-goes on; stale once the IMUs stop."""
+goes on; stale once the IMUs stop; a replay started again restarts the filter."""
 
 from __future__ import annotations
 
@@ -331,3 +331,22 @@ def test_the_example_settings_are_the_filter_s_defaults_but_the_start() -> None:
 def test_a_bad_filter_setting_names_the_field() -> None:
     with pytest.raises(ConfigError, match=r"^HITCHVIEW_VISUAL_GATE_CHI2: visual_gate_chi2: "):
         load_settings(OrientationFusionServiceSettings, EXAMPLE, {"HITCHVIEW_VISUAL_GATE_CHI2": "0"})
+
+
+def test_a_replay_started_again_restarts_the_filter(
+    router_endpoint: str, articulating: Drive, inputs: Inputs, outputs: Outputs
+) -> None:
+    samples = articulating.samples
+    start_ns = articulating.scenario.config.start_stamp_ns
+    early = [s for s in samples if s.stamp_ns < start_ns + 3 * NS_PER_S]
+    with running_service(OrientationFusionService, _settings(router_endpoint, init_yaw_from_visual=False)):
+        inputs.wait_for_service()
+        inputs.drive(articulating, early)
+        outputs.wait_fused(lambda m: m.stamp_ns == early[-1].stamp_ns)
+        # The same drive from its start: the stamps jump back 3 s (> restart_gap_s).
+        inputs.drive(articulating, samples)
+        final = outputs.wait_fused(lambda m: m.stamp_ns == samples[-1].stamp_ns)
+        assert final.status == FusedOrientation.STATUS_OK
+        assert _error_deg(final, articulating) < TOLERANCE_DEG
+        report = outputs.wait_health(lambda h: h.counters["imu_samples"] == len(early) + len(samples))
+        assert report.counters["filter_restarts"] == 1
