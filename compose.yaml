@@ -4,7 +4,7 @@
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
 # endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
 # equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
-# step 7 (camera agents, orientation-fusion, bev-renderer, recorder) join here.
+# step 7 (orientation-fusion, bev-renderer, recorder) join here.
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
@@ -13,6 +13,17 @@ x-hitchview: &hitchview
   image: hitchview:0.1.0
   network_mode: host
   restart: unless-stopped
+
+# One camera agent per camera: one service folder, its camera set by HITCHVIEW_CAMERA (the services'
+# list's `environment`). Without cameras (the example source is an RTSP server on this host) each
+# keeps retrying and reports DEGRADED; a vehicle sets HITCHVIEW_SOURCE here.
+x-camera-agent: &camera_agent
+  <<: *hitchview
+  entrypoint: ["python3", "services/camera-agent/main.py"]
+  command: ["--settings", "services/camera-agent/settings.example.yaml"]
+  depends_on:
+    router:
+      condition: service_healthy
 
 services:
   router:
@@ -54,3 +65,39 @@ services:
     depends_on:
       router:
         condition: service_healthy
+
+  camera-agent-cam1:
+    <<: *camera_agent
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_CAMERA: cam1
+
+  camera-agent-cam2:
+    <<: *camera_agent
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_CAMERA: cam2
+
+  camera-agent-cam3:
+    <<: *camera_agent
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_CAMERA: cam3
+
+  camera-agent-cam4:
+    <<: *camera_agent
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_CAMERA: cam4
+
+  camera-agent-cam5:
+    <<: *camera_agent
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_CAMERA: cam5
+
+  camera-agent-cam6:
+    <<: *camera_agent
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_CAMERA: cam6

@@ -1,7 +1,8 @@
 # The stack's services, one entry each: compose.yaml and the launcher run exactly these commands
 # (tests/services/test_service_list.py keeps compose.yaml equal to this list). Paths are relative to
 # the project root, the folder above services/ (in the image: /opt/hitchview, its working directory).
-# Loaded by hitchview.service.load_service_list.
+# Loaded by hitchview.service.load_service_list. Several entries may run one service folder
+# (`service`), each with the HITCHVIEW_<FIELD> variables that set it apart (`environment`).
 services:
   - name: can-gateway
     main: services/can-gateway/main.py
@@ -9,3 +10,33 @@ services:
   - name: visual-estimator
     main: services/visual-estimator/main.py
     settings: services/visual-estimator/settings.example.yaml
+  - name: camera-agent-cam1
+    service: camera-agent
+    main: services/camera-agent/main.py
+    settings: services/camera-agent/settings.example.yaml
+    environment: {HITCHVIEW_CAMERA: cam1}
+  - name: camera-agent-cam2
+    service: camera-agent
+    main: services/camera-agent/main.py
+    settings: services/camera-agent/settings.example.yaml
+    environment: {HITCHVIEW_CAMERA: cam2}
+  - name: camera-agent-cam3
+    service: camera-agent
+    main: services/camera-agent/main.py
+    settings: services/camera-agent/settings.example.yaml
+    environment: {HITCHVIEW_CAMERA: cam3}
+  - name: camera-agent-cam4
+    service: camera-agent
+    main: services/camera-agent/main.py
+    settings: services/camera-agent/settings.example.yaml
+    environment: {HITCHVIEW_CAMERA: cam4}
+  - name: camera-agent-cam5
+    service: camera-agent
+    main: services/camera-agent/main.py
+    settings: services/camera-agent/settings.example.yaml
+    environment: {HITCHVIEW_CAMERA: cam5}
+  - name: camera-agent-cam6
+    service: camera-agent
+    main: services/camera-agent/main.py
+    settings: services/camera-agent/settings.example.yaml
+    environment: {HITCHVIEW_CAMERA: cam6}

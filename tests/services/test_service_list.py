@@ -33,17 +33,29 @@ def test_every_entry_is_a_complete_service_folder() -> None:
 
 def test_every_example_settings_file_loads() -> None:
     # The entry point names its service class; the settings file must load with that class's settings.
+    # With the entry's own environment: what sets apart several entries of one folder applies.
+    from hitchview.nodes.camera_agent.service import CameraAgentService
     from hitchview.nodes.can_gateway.service import CanGatewayService
     from hitchview.nodes.visual_estimator.service import VisualEstimatorService
 
     classes: dict[str, type[Service]] = {
-        service.name: service for service in (CanGatewayService, VisualEstimatorService)
+        f"services/{service.name}": service
+        for service in (CanGatewayService, VisualEstimatorService, CameraAgentService)
     }
     for entry in load_service_list(SERVICE_LIST):
-        assert entry.name in classes, f"add {entry.name}'s service class to this test"
-        assert f"import {classes[entry.name].__name__}" in (REPO / entry.main).read_text()
-        settings = load_settings(classes[entry.name].settings_class, REPO / entry.settings, {})
+        assert entry.folder in classes, f"add {entry.folder}'s service class to this test"
+        service_cls = classes[entry.folder]
+        assert f"import {service_cls.__name__}" in (REPO / entry.main).read_text()
+        settings = load_settings(service_cls.settings_class, REPO / entry.settings, entry.environment)
         assert load_vehicle(settings.vehicle).imus  # a shipped name: found from any directory
+        # Its health / alive name is the entry's: several entries of one service never share one.
+        assert (settings.service_name or service_cls.name) == entry.name
+
+
+def test_one_camera_agent_per_camera_of_the_vehicle() -> None:
+    agents = [e for e in load_service_list(SERVICE_LIST) if e.folder == "services/camera-agent"]
+    vehicle = load_vehicle("sim-tractor-trailer")  # the example settings' vehicle
+    assert [e.environment["HITCHVIEW_CAMERA"] for e in agents] == [cam.id for cam in vehicle.cameras]
 
 
 def test_compose_runs_exactly_the_listed_services() -> None:
@@ -56,8 +68,10 @@ def test_compose_runs_exactly_the_listed_services() -> None:
     for name in in_compose:
         service = compose[name]
         assert [*service["entrypoint"], *service["command"]] == entries[name].command(), name
-        # The compose stack's router, not the settings file's, and only after the router is up.
-        assert service["environment"]["HITCHVIEW_ROUTER"] == compose["router"]["command"][2], name
+        # The compose stack's router, not the settings file's, and only after the router is up; the
+        # entry's own variables, nothing else.
+        router = compose["router"]["command"][2]
+        assert service["environment"] == {"HITCHVIEW_ROUTER": router, **entries[name].environment}, name
         assert service["depends_on"]["router"]["condition"] == "service_healthy", name
 
 

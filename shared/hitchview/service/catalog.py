@@ -3,19 +3,23 @@
     entries = load_service_list(root / "services" / "services.yaml")
     entries[0].command()   # ["python3", "services/can-gateway/main.py", "--settings", "services/..."]
 
-Each entry: `name` (also its folder, `services/<name>/`, and its health / alive key), `main` (the
-entry point) and `settings` (its settings file), paths relative to the project root (the folder
-above `services/`; the image's working directory). A bad list is one ConfigError line naming the
-file and the field.
+Each entry: `name` (its health / alive name and compose service), `main` (the entry point) and
+`settings` (its settings file), paths relative to the project root (the folder above `services/`;
+the image's working directory), inside the entry's folder `services/<service>/`. `service` (default:
+the name) lets several entries run one service folder, and `environment` (HITCHVIEW_<FIELD>
+variables) sets what differs between them: the six camera agents are entries camera-agent-cam1..6
+of `services/camera-agent/`, each with its HITCHVIEW_CAMERA. A bad list is one ConfigError line
+naming the file and the field.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hitchview.config.validation import describe_validation_error
 from hitchview.errors import ConfigError
@@ -27,6 +31,8 @@ PYTHON = "python3"
 # What every service folder holds.
 SERVICE_FILES = ("main.py", "README.md", "settings.example.yaml")
 _NAME = r"^[a-z0-9][a-z0-9\-]*$"
+# An entry's environment overrides its settings only (hitchview.service.settings: HITCHVIEW_<FIELD>).
+_SETTING_VARIABLE = re.compile(r"^HITCHVIEW_[A-Z0-9_]+$")
 
 
 class ServiceEntry(BaseModel):
@@ -37,11 +43,21 @@ class ServiceEntry(BaseModel):
     name: str = Field(pattern=_NAME)
     main: str = Field(min_length=1)
     settings: str = Field(min_length=1)
+    service: str | None = Field(default=None, pattern=_NAME)
+    environment: dict[str, str] = Field(default_factory=dict)
 
     @property
     def folder(self) -> str:
-        """`services/<name>`, relative to the project root."""
-        return f"services/{self.name}"
+        """`services/<service>` (default `services/<name>`), relative to the project root."""
+        return f"services/{self.service or self.name}"
+
+    @field_validator("environment")
+    @classmethod
+    def _settings_variables(cls, environment: dict[str, str]) -> dict[str, str]:
+        for variable in environment:
+            if not _SETTING_VARIABLE.match(variable):
+                raise ValueError(f"{variable!r}: expected a settings variable HITCHVIEW_<FIELD>")
+        return environment
 
     @model_validator(mode="after")
     def _inside_its_folder(self) -> ServiceEntry:
@@ -51,7 +67,7 @@ class ServiceEntry(BaseModel):
         return self
 
     def command(self) -> list[str]:
-        """The argv that runs it from the project root."""
+        """The argv that runs it from the project root (with `environment` added to its environment)."""
         return [PYTHON, self.main, "--settings", self.settings]
 
 

@@ -26,6 +26,21 @@ def test_entries_and_their_commands(tmp_path: Path) -> None:
     ]
 
 
+def test_several_entries_of_one_service_folder(tmp_path: Path) -> None:
+    path = tmp_path / "services.yaml"
+    path.write_text(
+        "services:\n"
+        "  - name: cam-agent-cam1\n"
+        "    service: cam-agent\n"
+        "    main: services/cam-agent/main.py\n"
+        "    settings: services/cam-agent/s.yaml\n"
+        "    environment: {HITCHVIEW_CAMERA: cam1}\n"
+    )
+    (entry,) = load_service_list(path)
+    assert entry.folder == "services/cam-agent" and entry.environment == {"HITCHVIEW_CAMERA": "cam1"}
+    assert entry.command()[1] == "services/cam-agent/main.py"
+
+
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
@@ -42,6 +57,15 @@ def test_entries_and_their_commands(tmp_path: Path) -> None:
             "a twice",
         ),
         ("services:\n  - {name: A B, main: x, settings: y}\n", "services[A B].name"),
+        (
+            "services:\n  - {name: b, service: a, main: services/b/main.py, settings: services/a/s.yaml}\n",
+            "expected a path inside services/a/",
+        ),
+        (
+            "services:\n  - {name: a, main: services/a/main.py, settings: services/a/s.yaml,"
+            " environment: {PATH: /tmp}}\n",
+            "expected a settings variable HITCHVIEW_<FIELD>",
+        ),
     ],
 )
 def test_bad_lists_are_one_line_naming_the_file(tmp_path: Path, text: str, expected: str) -> None:
