@@ -4,7 +4,7 @@
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
 # endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
 # equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
-# step 7 (camera agents, orientation-fusion, bev-renderer, recorder) join here.
+# step 7 (camera agents, orientation-fusion, recorder) join here; the bev-renderer is one.
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
@@ -49,6 +49,18 @@ services:
     # publishes the visual articulation estimate for orientation-fusion.
     entrypoint: ["python3", "services/visual-estimator/main.py"]
     command: ["--settings", "services/visual-estimator/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy
+
+  bev-renderer:
+    <<: *hitchview
+    # Renders the BEV from every camera's images (camera agents, the simulator or a replay) and the
+    # fused orientation (orientation-fusion; flat until it comes).
+    entrypoint: ["python3", "services/bev-renderer/main.py"]
+    command: ["--settings", "services/bev-renderer/settings.example.yaml"]
     environment:
       HITCHVIEW_ROUTER: *router_endpoint
     depends_on:

@@ -9,3 +9,6 @@ services:
   - name: visual-estimator
     main: services/visual-estimator/main.py
     settings: services/visual-estimator/settings.example.yaml
+  - name: bev-renderer
+    main: services/bev-renderer/main.py
+    settings: services/bev-renderer/settings.example.yaml

@@ -244,7 +244,8 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
         assert metadata.orientation_stamp_ns == turned.stamp_ns  # interpolated to the frames' time
         assert svc.ctx.health.counters()["renders_orientation_interpolated"] >= 1
 
-        # The BEV is the one the true poses give, not the one of the nearest output (25 ms off).
+        # The BEV is the one the true poses give (mean difference ~1 with JPEG and the gains' history;
+        # the flat one differs by ~17): the poses came from the orientation messages.
         got = decode_image(image.data)
         with BevRenderer(vehicle, settings.bev_settings()) as renderer:
             frames = {cam: decode_image(data) for cam, data in turned.jpegs.items()}
