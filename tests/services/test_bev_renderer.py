@@ -1,0 +1,184 @@
+"""The bev-renderer started from services/bev-renderer/ as a process, against a router on 127.0.0.1.
+
+Its liveliness token and health appear, it renders the simulator's six camera JPEGs into a BEV of
+the vehicle's grid (flat: no orientation is published here), a malformed image is dropped and
+counted in its health, and SIGTERM stops it within 2 s with exit status 0.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from hitchview.adapters.images import compressed_image, decode_image, encode_jpeg
+from hitchview.config.vehicle import load_vehicle
+from hitchview.msgs import BevFrameMetadata, CompressedImage, ServiceHealth
+from hitchview.sim.scenario import Scenario, ScenarioConfig
+from hitchview.testing import SIM_VEHICLE
+from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
+from hitchview.transport.testing import local_router, loopback_endpoint
+
+REPO = Path(__file__).resolve().parents[2]
+MAIN = REPO / "services" / "bev-renderer" / "main.py"
+VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
+SERVICE = "bev-renderer"
+SCENARIO_FPS = 5.0
+FRAME = 10
+JPEG_QUALITY = 90
+# A process start imports numpy, OpenCV and zenoh and plans the renderer: generous on 2 loaded cores.
+START_WAIT_S = 30.0
+WAIT_S = 10.0  # bound on each wait for delivery (health comes every second)
+STOP_BOUND_S = 2.0  # the requirement
+EXIT_WAIT_S = 10.0  # how long to wait for the process before killing it (a failed test, not a hang)
+POLL_S = 0.05
+ERROR_EXIT_STATUS = 2
+
+
+def _environment() -> dict[str, str]:
+    """This tree's library first on the path; no HITCHVIEW_* of the caller leaking into the settings."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HITCHVIEW_")}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "shared"), env.get("PYTHONPATH")) if p)
+    return env
+
+
+def _settings_file(tmp_path: Path, router: str, extra: str = "") -> Path:
+    path = tmp_path / "bev-renderer.yaml"
+    path.write_text(f"vehicle: {SIM_VEHICLE}\nrouter: {router}\nrate_hz: 10\n{extra}")
+    return path
+
+
+def _start(settings: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, str(MAIN), "--settings", str(settings)],
+        env=_environment(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def shot() -> tuple[int, dict[str, bytes]]:
+    """(capture stamp, every camera's JPEG) of one simulated frame."""
+    vehicle = load_vehicle(VEHICLE)
+    config = ScenarioConfig(world="parking", vehicle=vehicle, manoeuvre="articulate", fps=SCENARIO_FPS)
+    scenario = Scenario(config)
+    try:
+        stamp_ns = scenario.stamp_ns(FRAME)
+        images = scenario.raycaster.render(scenario.pose_at_ns(stamp_ns))
+    finally:
+        scenario.close()
+    return stamp_ns, {cam: encode_jpeg(image, JPEG_QUALITY) for cam, image in images.items()}
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    with local_router() as endpoint:
+        yield endpoint
+
+
+@pytest.fixture
+def observer(router: str) -> Iterator[zenoh.Session]:
+    with open_session(client_config(router)) as session:
+        yield session
+
+
+@pytest.fixture
+def renderer(router: str, tmp_path: Path) -> Iterator[subprocess.Popen[str]]:
+    process = _start(_settings_file(tmp_path, router))
+    yield process
+    if process.poll() is None:
+        process.kill()
+    process.communicate(timeout=EXIT_WAIT_S)
+
+
+def _alive(session: zenoh.Session) -> bool:
+    replies = session.liveliness().get(keys.alive(VEHICLE, "*"), timeout=1.0)
+    return any(r.ok is not None and str(r.ok.key_expr) == keys.alive(VEHICLE, SERVICE) for r in replies)
+
+
+def _wait(predicate: Callable[[], bool], process: subprocess.Popen[str], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert process.poll() is None, f"the renderer exited: {process.communicate()[1][-2000:]}"
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(POLL_S)
+
+
+def _health(sub: QueueSubscriber[ServiceHealth], done: Callable[[ServiceHealth], bool]) -> ServiceHealth:
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        received = sub.get(timeout_s=POLL_S)
+        if received is not None and done(received.msg):
+            return received.msg
+    raise AssertionError("no such health report")
+
+
+def test_the_renderer_process(
+    renderer: subprocess.Popen[str], observer: zenoh.Session, shot: tuple[int, dict[str, bytes]]
+) -> None:
+    stamp_ns, jpegs = shot
+    vehicle = load_vehicle(VEHICLE)
+    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    images = QueueSubscriber(observer, keys.bev_image(VEHICLE), CompressedImage, depth=100)
+    metadata = QueueSubscriber(observer, keys.bev_metadata(VEHICLE), BevFrameMetadata, depth=100)
+    _wait(lambda: _alive(observer), renderer, START_WAIT_S)
+    first = _health(health, lambda h: True)
+    assert first.frame_id == SERVICE and first.pid == renderer.pid
+
+    cameras = {cam: Publisher(observer, keys.camera_image(VEHICLE, cam), CompressedImage) for cam in jpegs}
+    try:
+        for publisher in cameras.values():
+            assert publisher.wait_for_subscribers(WAIT_S)
+        # A truncated JPEG: dropped and counted, the renderer goes on.
+        truncated = jpegs["cam1"][: len(jpegs["cam1"]) // 2]
+        cameras["cam1"].put(compressed_image(truncated, "jpeg", stamp_ns, "cam1"))
+        report = _health(health, lambda h: h.counters["dropped_malformed"] >= 1)
+        assert report.counters["dropped_malformed"] == 1 and report.counters["images_malformed"] == 1
+        for cam, data in jpegs.items():
+            cameras[cam].put(compressed_image(data, "jpeg", stamp_ns, cam))
+        # The first tick may render before the last camera's frame is decoded: wait for all six.
+        deadline = time.monotonic() + WAIT_S
+        while True:
+            received = metadata.get(timeout_s=WAIT_S)
+            assert received is not None and time.monotonic() < deadline, "no BEV of all cameras"
+            if len(received.msg.cameras_used) == len(jpegs):
+                break
+        assert received.msg.stamp_ns == stamp_ns and received.msg.plane_mode == "flat"
+        image = images.get(timeout_s=WAIT_S)
+        assert image is not None
+        assert decode_image(image.msg.data).shape == (vehicle.bev.height, vehicle.bev.width, 3)
+    finally:
+        for publisher in cameras.values():
+            publisher.close()
+
+    signalled_at = time.monotonic()
+    renderer.send_signal(signal.SIGTERM)
+    returncode = renderer.wait(timeout=EXIT_WAIT_S)
+    stop_s = time.monotonic() - signalled_at
+    _, stderr = renderer.communicate(timeout=EXIT_WAIT_S)
+    assert returncode == 0, stderr[-2000:]
+    assert stop_s < STOP_BOUND_S
+    last = _health(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
+    assert last.counters["dropped_malformed"] == 1 and last.counters["renders"] >= 1
+    assert last.counters["renders_without_orientation"] == last.counters["renders"]
+    assert not _alive(observer)
+
+
+def test_a_bad_setting_is_one_line_and_status_2(tmp_path: Path) -> None:
+    settings = _settings_file(tmp_path, loopback_endpoint(), "jpeg_quality: 0\n")
+    process = _start(settings)
+    _, stderr = process.communicate(timeout=START_WAIT_S)
+    assert process.returncode == ERROR_EXIT_STATUS
+    lines = stderr.strip().splitlines()
+    assert lines == [
+        f"bev-renderer: error: {settings}: jpeg_quality: Input should be greater than or equal to 1"
+    ]
