@@ -296,8 +296,16 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
         assert counters["renders_orientation_nearest"] >= 1
         assert counters["published"] == counters["renders"]  # one per BEV frame (image + metadata)
 
+        # Health says why this BEV is less than whole, at its next report.
+        reports: list[ServiceHealth] = []
+
+        def degraded() -> bool:
+            reports.extend(r.msg for r in health.drain())
+            return any(h.status == ServiceHealth.STATUS_DEGRADED and "nearest" in h.message for h in reports)
+
+        assert wait_until(degraded, WAIT_S)
+
     # The reports over Zenoh say the same, the last one STOPPING; the latency is in one.
-    reports: list[ServiceHealth] = []
 
     def stopped() -> bool:
         reports.extend(r.msg for r in health.drain())
@@ -306,7 +314,6 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
     assert wait_until(stopped, WAIT_S)
     assert reports[-1].counters["dropped_malformed"] == 6
     assert any("latency_p50_ms" in h.metrics for h in reports)
-    assert any(h.status == ServiceHealth.STATUS_DEGRADED for h in reports)  # flat, nearest, a camera missing
 
 
 _IMAGE = encoding_for(CompressedImage)
