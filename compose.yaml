@@ -4,7 +4,7 @@
 # needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
 # endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
 # equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
-# step 7 (bev-renderer, recorder, sim, replay) join here.
+# step 7 (recorder, sim, replay) join here.
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
@@ -72,6 +72,18 @@ services:
     # orientation/fused and tf for the bev-renderer.
     entrypoint: ["python3", "services/orientation-fusion/main.py"]
     command: ["--settings", "services/orientation-fusion/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy
+
+  bev-renderer:
+    <<: *hitchview
+    # Renders the BEV from every camera's images (camera agents, the simulator or a replay) and the
+    # fused orientation (orientation-fusion; flat until it comes).
+    entrypoint: ["python3", "services/bev-renderer/main.py"]
+    command: ["--settings", "services/bev-renderer/settings.example.yaml"]
     environment:
       HITCHVIEW_ROUTER: *router_endpoint
     depends_on:

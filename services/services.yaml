@@ -43,3 +43,6 @@ services:
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam6}
+  - name: bev-renderer
+    main: services/bev-renderer/main.py
+    settings: services/bev-renderer/settings.example.yaml

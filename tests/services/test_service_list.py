@@ -34,6 +34,7 @@ def test_every_entry_is_a_complete_service_folder() -> None:
 def test_every_example_settings_file_loads() -> None:
     # The entry point names its service class; the settings file must load with that class's settings.
     # With the entry's own environment: what sets apart several entries of one folder applies.
+    from hitchview.nodes.bev_renderer.service import BevRendererService
     from hitchview.nodes.camera_agent.service import CameraAgentService
     from hitchview.nodes.can_gateway.service import CanGatewayService
     from hitchview.nodes.orientation_fusion.service import OrientationFusionService
@@ -46,6 +47,7 @@ def test_every_example_settings_file_loads() -> None:
             VisualEstimatorService,
             OrientationFusionService,
             CameraAgentService,
+            BevRendererService,
         )
     }
     for entry in load_service_list(SERVICE_LIST):
