@@ -54,3 +54,15 @@ services:
     depends_on:
       router:
         condition: service_healthy
+
+  sim:
+    <<: *hitchview
+    # The simulated vehicle in real time: camera images, the IMUs' raw frames on the remote bus can0
+    # (the can-gateway decodes them) and the ground truth. Leave it out on a real vehicle.
+    entrypoint: ["python3", "services/sim/main.py"]
+    command: ["--settings", "services/sim/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy

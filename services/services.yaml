@@ -9,3 +9,6 @@ services:
   - name: visual-estimator
     main: services/visual-estimator/main.py
     settings: services/visual-estimator/settings.example.yaml
+  - name: sim
+    main: services/sim/main.py
+    settings: services/sim/settings.example.yaml

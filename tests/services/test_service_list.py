@@ -34,10 +34,11 @@ def test_every_entry_is_a_complete_service_folder() -> None:
 def test_every_example_settings_file_loads() -> None:
     # The entry point names its service class; the settings file must load with that class's settings.
     from hitchview.nodes.can_gateway.service import CanGatewayService
+    from hitchview.nodes.sim.service import SimService
     from hitchview.nodes.visual_estimator.service import VisualEstimatorService
 
     classes: dict[str, type[Service]] = {
-        service.name: service for service in (CanGatewayService, VisualEstimatorService)
+        service.name: service for service in (CanGatewayService, VisualEstimatorService, SimService)
     }
     for entry in load_service_list(SERVICE_LIST):
         assert entry.name in classes, f"add {entry.name}'s service class to this test"

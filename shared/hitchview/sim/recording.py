@@ -53,6 +53,7 @@ from hitchview.core.vocabulary import (
 )
 from hitchview.msgs import codec
 from hitchview.recording.mcap_writer import McapWriter
+from hitchview.sim.motion import VehiclePose
 from hitchview.sim.scenario import Scenario, SimFrame
 from hitchview.transport import keys
 
@@ -67,14 +68,18 @@ CALIBRATION_PERIOD_NS = NS_PER_S
 
 def truth_transforms(frame: SimFrame) -> codec.FrameTransforms:
     """world->bev, bev->tractor, tractor->trailer (the articulation with the hitch offset) at the frame."""
-    pose = frame.pose
+    return truth_transforms_at(frame.pose, frame.stamp_ns)
+
+
+def truth_transforms_at(pose: VehiclePose, stamp_ns: int) -> codec.FrameTransforms:
+    """`truth_transforms` of a pose at `stamp_ns` (the live simulator's, between rendered frames)."""
     T_tractor_from_trailer = np.linalg.inv(pose.T_world_from_tractor) @ pose.T_world_from_trailer
     msg = codec.FrameTransforms()
     msg.transforms.extend(
         [
-            frame_transform(frame.stamp_ns, FRAME_WORLD, FRAME_BEV, pose.T_world_from_bev),
-            frame_transform(frame.stamp_ns, FRAME_BEV, FRAME_TRACTOR, pose.T_bev_from(FRAME_TRACTOR)),
-            frame_transform(frame.stamp_ns, FRAME_TRACTOR, FRAME_TRAILER, T_tractor_from_trailer),
+            frame_transform(stamp_ns, FRAME_WORLD, FRAME_BEV, pose.T_world_from_bev),
+            frame_transform(stamp_ns, FRAME_BEV, FRAME_TRACTOR, pose.T_bev_from(FRAME_TRACTOR)),
+            frame_transform(stamp_ns, FRAME_TRACTOR, FRAME_TRAILER, T_tractor_from_trailer),
         ]
     )
     return msg

@@ -1,0 +1,1 @@
+"""The sim service: a simulated drive in real time, published as the vehicle's sensors would."""

@@ -1,0 +1,157 @@
+"""The sim service in-process over a router on 127.0.0.1: camera JPEGs of the configured size stamped
+on the drive's timeline, calibrations, CAN batches that decode to both IMUs' samples at 20 Hz, truth
+on truth/tf and truth/bev/image; a finite drive ends by itself; bad settings are one line."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from hitchview.adapters.can import messages_from_batch
+from hitchview.adapters.images import image_from_compressed
+from hitchview.can.j1939 import ImuDecoder, imu_mounts
+from hitchview.config.vehicle import load_vehicle
+from hitchview.errors import ConfigError
+from hitchview.msgs import (
+    CameraCalibration,
+    CanFrameBatch,
+    CompressedImage,
+    FrameTransforms,
+    ns_from_timestamp,
+)
+from hitchview.nodes.sim.service import SimService, SimSettings, natural_lap_s
+from hitchview.service import load_settings, running_service
+from hitchview.testing import SIM_VEHICLE
+from hitchview.transport import QueueSubscriber, keys
+
+VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
+EXAMPLE = Path(__file__).resolve().parents[4] / "services" / "sim" / "settings.example.yaml"
+SIZE = (96, 80)  # small: a frame renders in a few ms
+FPS = 5.0
+DURATION_S = 2.0
+IMU_RATE_HZ = 20.0
+END_WAIT_S = 20.0  # the drive plus building the world, on a loaded machine
+MS = 1_000_000
+NS_PER_S = 1_000_000_000
+
+
+def _drain(sub: QueueSubscriber) -> list:
+    out = []
+    while (received := sub.get(timeout_s=0.0)) is not None:
+        out.append(received.msg)
+    return out
+
+
+def test_a_finite_drive_publishes_what_the_sensors_would(
+    router_endpoint: str, connect: Callable[[], zenoh.Session]
+) -> None:
+    session = connect()
+    subs = {
+        "image": QueueSubscriber(session, keys.camera_image(VEHICLE, "*"), CompressedImage, depth=1000),
+        "calibration": QueueSubscriber(
+            session, keys.camera_calibration(VEHICLE, "*"), CameraCalibration, depth=1000
+        ),
+        "can": QueueSubscriber(session, keys.can_frames(VEHICLE, "can0"), CanFrameBatch, depth=1000),
+        "truth": QueueSubscriber(session, keys.truth_tf(VEHICLE), FrameTransforms, depth=1000),
+        "truth_bev": QueueSubscriber(session, keys.truth_bev_image(VEHICLE), CompressedImage, depth=1000),
+    }
+    settings = SimSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        world="parking",
+        fps=FPS,
+        duration_s=DURATION_S,
+        size=SIZE,
+        render_threads=1,
+    )
+    with running_service(SimService, settings) as svc:
+        assert svc.join(END_WAIT_S), "a finite drive ends by itself"
+        counters = svc.ctx.health.counters()
+    got = {name: _drain(sub) for name, sub in subs.items()}
+    for sub in subs.values():
+        sub.close()
+
+    cameras = [cam.id for cam in load_vehicle(VEHICLE).cameras]
+    frames = int(DURATION_S * FPS) + 1
+    rendered = counters["frames_rendered"]
+    assert rendered + counters["frames_skipped"] == frames
+    assert rendered >= frames // 2
+    images = got["image"]
+    assert len(images) == rendered * len(cameras)
+    stamps = sorted({ns_from_timestamp(msg.timestamp) for msg in images})
+    start_ns = stamps[0]
+    # Every stamp lies on the frame grid of the drive's start.
+    for stamp_ns in stamps:
+        k = (stamp_ns - start_ns) * FPS / NS_PER_S
+        assert abs(k - round(k)) < 1e-6
+    stamp_ns, image = image_from_compressed(images[0])
+    assert image.shape == (SIZE[1], SIZE[0], 3)
+    assert {msg.frame_id for msg in images} == {f"{cam}_optical" for cam in cameras}
+    assert {msg.width for msg in got["calibration"]} == {SIZE[0]}
+    assert len(got["calibration"]) >= len(cameras) * int(DURATION_S)
+
+    decoder = ImuDecoder(imu_mounts(load_vehicle(VEHICLE)))
+    samples = [
+        sample
+        for batch in got["can"]
+        for frame in messages_from_batch(batch)
+        if (sample := decoder.feed(frame)) is not None
+    ]
+    per_imu = {sa: [s.stamp_ns for s in samples if s.source_address == sa] for sa in (0x80, 0x81)}
+    for stamps_ns in per_imu.values():
+        assert len(stamps_ns) == pytest.approx(DURATION_S * IMU_RATE_HZ, abs=2)
+        assert np.allclose(np.diff(stamps_ns), NS_PER_S / IMU_RATE_HZ, atol=MS)
+    assert counters["imu_samples"] == len(samples)
+    for batch in got["can"]:  # each batch holds one window's frames
+        assert batch.frame_id == "can0"
+        assert ns_from_batch_span(batch) < 10 * MS
+
+    truth = got["truth"]
+    assert len(truth) == frames
+    assert [(t.parent_frame_id, t.child_frame_id) for t in truth[0].transforms] == [
+        ("world", "bev"),
+        ("bev", "tractor"),
+        ("tractor", "trailer"),
+    ]
+    assert ns_from_timestamp(truth[0].transforms[0].timestamp) == start_ns
+    assert 1 <= len(got["truth_bev"]) <= int(DURATION_S) + 1  # 1 Hz, not every frame
+    assert got["truth_bev"][0].format == "png"
+
+
+def ns_from_batch_span(batch: CanFrameBatch) -> int:
+    stamps = [frame.stamp_ns for frame in batch.frames]
+    return max(stamps) - min(stamps)
+
+
+def test_until_stopped_it_laps_and_stops_within_2_s(router_endpoint: str) -> None:
+    settings = SimSettings(
+        vehicle=str(SIM_VEHICLE), router=router_endpoint, fps=FPS, size=SIZE, lap_s=0.5, render_threads=1
+    )
+    assert settings.drive_s == 0.5
+    svc = running_service(SimService, settings).start()
+    try:
+        assert svc.join(2.0) is False  # still running after more than a lap
+        assert svc.ctx.health.counters()["laps"] >= 1
+    finally:
+        svc.stop(timeout_s=2.0)
+
+
+def test_settings() -> None:
+    example = load_settings(SimSettings, EXAMPLE, {})
+    assert (example.world, example.manoeuvre, example.fps, example.duration_s) == (
+        "parking",
+        "figure8",
+        10.0,
+        0.0,
+    )
+    assert example.drive_s == natural_lap_s("figure8")
+    assert natural_lap_s("still") == 60.0
+    for field, value in (("world", "moon"), ("manoeuvre", "moonwalk"), ("size", [0, 10]), ("fps", 0)):
+        with pytest.raises(ConfigError, match=field):
+            load_settings(
+                SimSettings, None, {"HITCHVIEW_VEHICLE": VEHICLE, f"HITCHVIEW_{field.upper()}": str(value)}
+            )
