@@ -66,3 +66,33 @@ services:
     depends_on:
       router:
         condition: service_healthy
+
+  recorder:
+    <<: *hitchview
+    # Everything of the vehicle into recordings/ (a volume keeps it beyond the container).
+    entrypoint: ["python3", "services/recorder/main.py"]
+    command: ["--settings", "services/recorder/settings.example.yaml"]
+    volumes:
+      - ./recordings:/opt/hitchview/recordings
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy
+
+  replay:
+    <<: *hitchview
+    # Only on demand (`docker compose --profile replay up`, HITCHVIEW_PATH=recordings/FILE.mcap):
+    # a replay beside the sim would publish two drives on the same keys.
+    profiles: ["replay"]
+    restart: "no"
+    entrypoint: ["python3", "services/replay/main.py"]
+    command: ["--settings", "services/replay/settings.example.yaml"]
+    volumes:
+      - ./recordings:/opt/hitchview/recordings
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_PATH: ${HITCHVIEW_PATH:-recordings/drive.mcap}
+    depends_on:
+      router:
+        condition: service_healthy

@@ -12,3 +12,9 @@ services:
   - name: sim
     main: services/sim/main.py
     settings: services/sim/settings.example.yaml
+  - name: recorder
+    main: services/recorder/main.py
+    settings: services/recorder/settings.example.yaml
+  - name: replay
+    main: services/replay/main.py
+    settings: services/replay/settings.example.yaml

@@ -34,11 +34,14 @@ def test_every_entry_is_a_complete_service_folder() -> None:
 def test_every_example_settings_file_loads() -> None:
     # The entry point names its service class; the settings file must load with that class's settings.
     from hitchview.nodes.can_gateway.service import CanGatewayService
+    from hitchview.nodes.recorder.service import RecorderService
+    from hitchview.nodes.replay.service import ReplayService
     from hitchview.nodes.sim.service import SimService
     from hitchview.nodes.visual_estimator.service import VisualEstimatorService
 
     classes: dict[str, type[Service]] = {
-        service.name: service for service in (CanGatewayService, VisualEstimatorService, SimService)
+        service.name: service
+        for service in (CanGatewayService, VisualEstimatorService, SimService, RecorderService, ReplayService)
     }
     for entry in load_service_list(SERVICE_LIST):
         assert entry.name in classes, f"add {entry.name}'s service class to this test"

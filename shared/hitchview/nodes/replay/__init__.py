@@ -1,0 +1,1 @@
+"""The replay: an MCAP recording published back onto Zenoh on its original timeline."""
