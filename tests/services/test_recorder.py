@@ -1,0 +1,118 @@
+"""The recorder started from services/recorder/ as a process, against a router on 127.0.0.1.
+
+Its liveliness token and health appear, it records what is published, and SIGTERM stops it within
+2 s with exit status 0 and a finished MCAP file (summary and index) holding those messages.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from hitchview.msgs import ImuOrientation, ServiceHealth
+from hitchview.testing import SIM_VEHICLE
+from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
+from hitchview.transport.testing import local_router
+
+REPO = Path(__file__).resolve().parents[2]
+MAIN = REPO / "services" / "recorder" / "main.py"
+VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
+SERVICE = "recorder"
+T0_NS = 1_700_000_000_000_000_000
+N_MESSAGES = 10
+START_WAIT_S = 30.0  # a process start imports numpy and zenoh: generous on a loaded 2-core machine
+WAIT_S = 5.0
+STOP_BOUND_S = 2.0  # the requirement
+EXIT_WAIT_S = 10.0
+POLL_S = 0.05
+
+
+def _environment() -> dict[str, str]:
+    """This tree's library first on the path; no HITCHVIEW_* of the caller leaking into the settings."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HITCHVIEW_")}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "shared"), env.get("PYTHONPATH")) if p)
+    return env
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    with local_router() as endpoint:
+        yield endpoint
+
+
+@pytest.fixture
+def observer(router: str) -> Iterator[zenoh.Session]:
+    with open_session(client_config(router)) as session:
+        yield session
+
+
+def _alive(session: zenoh.Session) -> bool:
+    replies = session.liveliness().get(keys.alive(VEHICLE, "*"), timeout=1.0)
+    return any(r.ok is not None and str(r.ok.key_expr) == keys.alive(VEHICLE, SERVICE) for r in replies)
+
+
+def _wait(predicate: Callable[[], bool], process: subprocess.Popen[str], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert process.poll() is None, f"the recorder exited: {process.communicate()[1][-2000:]}"
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(POLL_S)
+
+
+def _health(sub: QueueSubscriber[ServiceHealth], done: Callable[[ServiceHealth], bool]) -> ServiceHealth:
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        received = sub.get(timeout_s=POLL_S)
+        if received is not None and done(received.msg):
+            return received.msg
+    raise AssertionError("no such health report")
+
+
+def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Path) -> None:
+    out = tmp_path / "drive.mcap"
+    settings = tmp_path / "recorder.yaml"
+    settings.write_text(f"vehicle: {SIM_VEHICLE}\nrouter: {router}\noutput: {out}\n")
+    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    process = subprocess.Popen(
+        [sys.executable, str(MAIN), "--settings", str(settings)],
+        env=_environment(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait(lambda: _alive(observer), process, START_WAIT_S)
+        first = _health(health, lambda h: True)
+        assert first.frame_id == SERVICE and first.pid == process.pid
+        key = keys.imu_orientation(VEHICLE, "tractor")
+        with Publisher(observer, key, ImuOrientation) as imu:
+            assert imu.wait_for_subscribers(WAIT_S)
+            for i in range(N_MESSAGES):
+                imu.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor", source_address=0x80))
+            _health(health, lambda h: h.counters["messages_written"] >= N_MESSAGES)
+        signalled_at = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        returncode = process.wait(timeout=EXIT_WAIT_S)
+        stop_s = time.monotonic() - signalled_at
+        _, stderr = process.communicate(timeout=EXIT_WAIT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate(timeout=EXIT_WAIT_S)
+    assert returncode == 0, stderr[-2000:]
+    assert stop_s < STOP_BOUND_S
+    assert not _alive(observer)
+    with out.open("rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_summary() is not None
+        recorded = [m for _, ch, m in reader.iter_messages() if ch.topic == key]
+    assert len(recorded) == N_MESSAGES
