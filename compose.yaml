@@ -78,12 +78,37 @@ services:
       router:
         condition: service_healthy
 
+  sim:
+    <<: *hitchview
+    # The simulated vehicle in real time: camera images, the IMUs' raw frames on the remote bus can0
+    # (the can-gateway decodes them) and the ground truth. Leave it out on a real vehicle.
+    entrypoint: ["python3", "services/sim/main.py"]
+    command: ["--settings", "services/sim/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy
+
   bev-renderer:
     <<: *hitchview
     # Renders the BEV from every camera's images (camera agents, the simulator or a replay) and the
     # fused orientation (orientation-fusion; flat until it comes).
     entrypoint: ["python3", "services/bev-renderer/main.py"]
     command: ["--settings", "services/bev-renderer/settings.example.yaml"]
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+    depends_on:
+      router:
+        condition: service_healthy
+
+  recorder:
+    <<: *hitchview
+    # Everything of the vehicle into recordings/ (a volume keeps it beyond the container).
+    entrypoint: ["python3", "services/recorder/main.py"]
+    command: ["--settings", "services/recorder/settings.example.yaml"]
+    volumes:
+      - ./recordings:/opt/hitchview/recordings
     environment:
       HITCHVIEW_ROUTER: *router_endpoint
     depends_on:
@@ -125,3 +150,20 @@ services:
     environment:
       HITCHVIEW_ROUTER: *router_endpoint
       HITCHVIEW_CAMERA: cam6
+
+  replay:
+    <<: *hitchview
+    # Only on demand (`docker compose --profile replay up`, HITCHVIEW_PATH=recordings/FILE.mcap):
+    # a replay beside the sim would publish two drives on the same keys.
+    profiles: ["replay"]
+    restart: "no"
+    entrypoint: ["python3", "services/replay/main.py"]
+    command: ["--settings", "services/replay/settings.example.yaml"]
+    volumes:
+      - ./recordings:/opt/hitchview/recordings
+    environment:
+      HITCHVIEW_ROUTER: *router_endpoint
+      HITCHVIEW_PATH: ${HITCHVIEW_PATH:-recordings/drive.mcap}
+    depends_on:
+      router:
+        condition: service_healthy

@@ -46,3 +46,12 @@ services:
   - name: bev-renderer
     main: services/bev-renderer/main.py
     settings: services/bev-renderer/settings.example.yaml
+  - name: sim
+    main: services/sim/main.py
+    settings: services/sim/settings.example.yaml
+  - name: recorder
+    main: services/recorder/main.py
+    settings: services/recorder/settings.example.yaml
+  - name: replay
+    main: services/replay/main.py
+    settings: services/replay/settings.example.yaml

@@ -38,6 +38,9 @@ def test_every_example_settings_file_loads() -> None:
     from hitchview.nodes.camera_agent.service import CameraAgentService
     from hitchview.nodes.can_gateway.service import CanGatewayService
     from hitchview.nodes.orientation_fusion.service import OrientationFusionService
+    from hitchview.nodes.recorder.service import RecorderService
+    from hitchview.nodes.replay.service import ReplayService
+    from hitchview.nodes.sim.service import SimService
     from hitchview.nodes.visual_estimator.service import VisualEstimatorService
 
     classes: dict[str, type[Service]] = {
@@ -48,6 +51,9 @@ def test_every_example_settings_file_loads() -> None:
             OrientationFusionService,
             CameraAgentService,
             BevRendererService,
+            SimService,
+            RecorderService,
+            ReplayService,
         )
     }
     for entry in load_service_list(SERVICE_LIST):
