@@ -83,9 +83,13 @@ def test_compose_runs_exactly_the_listed_services() -> None:
         service = compose[name]
         assert [*service["entrypoint"], *service["command"]] == entries[name].command(), name
         # The compose stack's router, not the settings file's, and only after the router is up; the
-        # entry's own variables, nothing else.
+        # entry's own variables, and beyond them only the deployment's (`${VARIABLE:-default}`).
         router = compose["router"]["command"][2]
-        assert service["environment"] == {"HITCHVIEW_ROUTER": router, **entries[name].environment}, name
+        expected = {"HITCHVIEW_ROUTER": router, **entries[name].environment}
+        environment = service["environment"]
+        assert {key: environment.get(key) for key in expected} == expected, name
+        extra = {key: value for key, value in environment.items() if key not in expected}
+        assert all(str(value).startswith("${") for value in extra.values()), (name, extra)
         assert service["depends_on"]["router"]["condition"] == "service_healthy", name
 
 
