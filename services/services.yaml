@@ -3,6 +3,8 @@
 # the project root, the folder above services/ (in the image: /opt/hitchview, its working directory).
 # Loaded by hitchview.service.load_service_list. Several entries may run one service folder
 # (`service`), each with the HITCHVIEW_<FIELD> variables that set it apart (`environment`).
+# `profiles`: where it runs (vehicle, sim, replay; default all), compose's profiles and the
+# launcher's modes: the camera agents on a vehicle, the simulator in its place, a replay instead of both.
 services:
   - name: can-gateway
     main: services/can-gateway/main.py
@@ -18,40 +20,48 @@ services:
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam1}
+    profiles: [vehicle]
   - name: camera-agent-cam2
     service: camera-agent
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam2}
+    profiles: [vehicle]
   - name: camera-agent-cam3
     service: camera-agent
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam3}
+    profiles: [vehicle]
   - name: camera-agent-cam4
     service: camera-agent
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam4}
+    profiles: [vehicle]
   - name: camera-agent-cam5
     service: camera-agent
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam5}
+    profiles: [vehicle]
   - name: camera-agent-cam6
     service: camera-agent
     main: services/camera-agent/main.py
     settings: services/camera-agent/settings.example.yaml
     environment: {HITCHVIEW_CAMERA: cam6}
+    profiles: [vehicle]
   - name: bev-renderer
     main: services/bev-renderer/main.py
     settings: services/bev-renderer/settings.example.yaml
   - name: sim
     main: services/sim/main.py
     settings: services/sim/settings.example.yaml
+    profiles: [sim]
   - name: recorder
     main: services/recorder/main.py
     settings: services/recorder/settings.example.yaml
   - name: replay
     main: services/replay/main.py
     settings: services/replay/settings.example.yaml
+    profiles: [replay]

@@ -8,15 +8,17 @@ Each entry: `name` (its health / alive name and compose service), `main` (the en
 the image's working directory), inside the entry's folder `services/<service>/`. `service` (default:
 the name) lets several entries run one service folder, and `environment` (HITCHVIEW_<FIELD>
 variables) sets what differs between them: the six camera agents are entries camera-agent-cam1..6
-of `services/camera-agent/`, each with its HITCHVIEW_CAMERA. A bad list is one ConfigError line
-naming the file and the field.
+of `services/camera-agent/`, each with its HITCHVIEW_CAMERA. `profiles` says where the entry runs
+(PROFILES: on a vehicle, with the simulated vehicle, replaying a recording; default all): compose's
+profiles and the launcher's modes are these. A bad list is one ConfigError line naming the file and
+the field.
 """
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -24,7 +26,18 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from hitchview.config.validation import describe_validation_error
 from hitchview.errors import ConfigError
 
-__all__ = ["PYTHON", "SERVICE_FILES", "ServiceEntry", "ServiceList", "load_service_list"]
+__all__ = [
+    "PROFILES",
+    "PYTHON",
+    "SERVICE_FILES",
+    "Profile",
+    "ServiceEntry",
+    "ServiceList",
+    "load_service_list",
+]
+
+Profile = Literal["vehicle", "sim", "replay"]
+PROFILES: tuple[Profile, ...] = ("vehicle", "sim", "replay")
 
 # The interpreter a service's command starts (the image's venv puts its own first on PATH).
 PYTHON = "python3"
@@ -45,6 +58,10 @@ class ServiceEntry(BaseModel):
     settings: str = Field(min_length=1)
     service: str | None = Field(default=None, pattern=_NAME)
     environment: dict[str, str] = Field(default_factory=dict)
+    profiles: tuple[Profile, ...] = PROFILES
+
+    def runs_in(self, profile: Profile) -> bool:
+        return profile in self.profiles
 
     @property
     def folder(self) -> str:
