@@ -1,0 +1,103 @@
+"""`hitchview up`: the whole stack as processes on this machine (`hitchview.stack.launcher`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from hitchview.config.vehicle import SIM_VEHICLE_NAME
+from hitchview.sim.motion import MANOEUVRES
+from hitchview.sim.worlds import WORLD_NAMES
+from hitchview.stack.launcher import DEFAULT_MANOEUVRE, DEFAULT_WORLD, Launcher, LaunchOptions
+from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "up",
+        help="run the router and every service on this machine (default: the simulated vehicle)",
+        description=(
+            "Starts the router and the services of services/services.yaml as processes, restarts a "
+            "crashed one with backoff, stops them all after --duration or Ctrl-C and prints a summary "
+            "(BEV fps, latency, fusion status, restarts, the articulation error against the "
+            "simulator's truth)."
+        ),
+    )
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
+        "--replay", type=Path, metavar="FILE.mcap", help="replay a recording instead of the simulator"
+    )
+    parser.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD, help="the simulator's world")
+    parser.add_argument(
+        "--manoeuvre", choices=MANOEUVRES, default=DEFAULT_MANOEUVRE, help="the simulator's drive"
+    )
+    parser.add_argument("--vehicle", default=SIM_VEHICLE_NAME, help="vehicle file: a path or a shipped name")
+    parser.add_argument(
+        "--duration", type=float, default=None, metavar="S", help="seconds to run (default: until Ctrl-C)"
+    )
+    parser.add_argument(
+        "--record", type=Path, metavar="FILE.mcap", help="record every key into this MCAP file"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/up"), help="folder for the logs and summary.json"
+    )
+    parser.add_argument("--listen", default=DEFAULT_ROUTER_ENDPOINT, help="the router's endpoint")
+    parser.add_argument("--root", type=Path, default=None, help="the project root (default: this checkout)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    options = LaunchOptions(
+        out=args.out,
+        vehicle=args.vehicle,
+        world=args.world,
+        manoeuvre=args.manoeuvre,
+        replay=args.replay,
+        duration_s=args.duration,
+        record=args.record,
+        listen=args.listen,
+        root=args.root,
+    )
+    launcher = Launcher(options)
+
+    def stop(signum: int, _frame: FrameType | None) -> None:
+        launcher.stop_event.set()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    names = ", ".join(entry.name for entry in launcher.entries)
+    print(
+        f"hitchview up: router on {options.listen}; {names}; logs in {options.out / 'logs'}", file=sys.stderr
+    )
+    try:
+        launcher.start()
+        launcher.run()
+    finally:
+        figures = launcher.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    options.out.mkdir(parents=True, exist_ok=True)
+    (options.out / "summary.json").write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
+    print(_summary_text(figures))
+    print(f"summary: {options.out / 'summary.json'}; logs: {options.out / 'logs'}")
+    if options.record is not None:
+        print(f"recording: {options.record}")
+    return 0
+
+
+def _summary_text(figures: dict[str, object]) -> str:
+    lines = [
+        f"hitchview up ({figures.get('mode')}, {figures.get('vehicle')}, {figures.get('run_s')} s)",
+        f"  BEV: {figures.get('bev_frames')} frames, {figures.get('bev_fps')} fps, "
+        f"latency p50 {figures.get('latency_ms_p50')} ms, p99 {figures.get('latency_ms_p99')} ms",
+        f"  fusion: {figures.get('fusion_status')}; articulation error against the truth: rms "
+        f"{figures.get('articulation_error_rms_deg')} deg, "
+        f"max {figures.get('articulation_error_max_deg')} deg "
+        f"({figures.get('articulation_compared')} outputs)",
+        f"  restarts: {figures.get('restarts')}",
+        f"  health: {figures.get('health')}",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""The stack on one machine: the launcher behind `hitchview up`, its supervisor and bus monitor."""
