@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 
 from pydantic import ValidationError
 
@@ -39,5 +41,11 @@ def run(args: argparse.Namespace) -> int:
     def ready(_session: object) -> None:
         print(f"router listening on {', '.join(config.listen)}", flush=True)
 
-    run_router(config, on_ready=ready)
+    # SIGTERM (docker stop, the launcher) stops it as Ctrl-C does: the session closes, exit status 0.
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda _signum, _frame: stop.set())
+    try:
+        run_router(config, stop=stop, on_ready=ready)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0

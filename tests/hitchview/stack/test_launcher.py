@@ -1,0 +1,92 @@
+"""`hitchview up` end to end: the whole simulated stack as processes over 127.0.0.1."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from hitchview.core.vocabulary import now_ns
+from hitchview.errors import ConfigError
+from hitchview.stack.launcher import Launcher, LaunchOptions, find_root
+
+# The stack's first BEV: every process imports numpy, OpenCV and Zenoh, the sim builds its world.
+FIRST_BEV_TIMEOUT_S = 90.0
+# The issue's bound: a killed service restarted and the BEV flowing again within this.
+RESUME_WITHIN_S = 5.0
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _wait(launcher: Launcher, condition, timeout_s: float) -> float:
+    start = time.monotonic()
+    while not condition():
+        assert time.monotonic() - start < timeout_s, "timed out"
+        launcher.step()
+        time.sleep(0.05)
+    return time.monotonic() - start
+
+
+def test_the_stack_runs_and_a_killed_service_is_restarted_and_the_bev_resumes(tmp_path: Path) -> None:
+    record = tmp_path / "drive.mcap"
+    launcher = Launcher(
+        LaunchOptions(out=tmp_path / "up", listen=_free_endpoint(), record=record, backoff_min_s=0.2)
+    )
+    assert [e.name for e in launcher.entries] == [
+        "can-gateway", "visual-estimator", "orientation-fusion", "bev-renderer", "sim", "recorder"
+    ]  # fmt: skip
+    launcher.start()
+    try:
+        _wait(
+            launcher,
+            lambda: launcher.monitor is not None and launcher.monitor.bev_frames_since(0) > 0,
+            FIRST_BEV_TIMEOUT_S,
+        )
+        pid = launcher.supervisor.pid("bev-renderer")
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        killed_ns = now_ns()
+        assert launcher.monitor is not None
+        monitor = launcher.monitor
+        resumed_s = _wait(launcher, lambda: monitor.bev_frames_since(killed_ns + 100_000_000) > 0, 30.0)
+        assert launcher.supervisor.restarts()["bev-renderer"] == 1
+        assert resumed_s <= RESUME_WITHIN_S, f"BEV resumed {resumed_s:.1f} s after the kill"
+        summary = launcher.summary()
+    finally:
+        stopped = launcher.stop()
+    assert summary["bev_frames"] > 0 and summary["restarts"]["bev-renderer"] == 1
+    assert summary["fusion_status"] in ("ok", "degraded", "initialising")
+    # Every process stopped cleanly on SIGTERM.
+    assert all(code == 0 for code in stopped["exit_codes"].values()), repr(stopped["exit_codes"])
+    assert record.is_file() and record.stat().st_size > 0
+
+
+def test_no_service_list_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"services\.yaml"):
+        find_root(tmp_path)
+
+
+def test_a_missing_replay_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="--replay"):
+        Launcher(LaunchOptions(out=tmp_path, replay=tmp_path / "none.mcap"))
+
+
+def test_replay_mode_runs_the_replay_instead_of_the_simulator(tmp_path: Path) -> None:
+    recording = tmp_path / "drive.mcap"
+    recording.write_bytes(b"")
+    launcher = Launcher(LaunchOptions(out=tmp_path, replay=recording))
+    names = [e.name for e in launcher.entries]
+    assert "replay" in names and "sim" not in names and "recorder" not in names
+    assert not any(name.startswith("camera-agent") for name in names)
+    replay = next(
+        child.spec for child in launcher.supervisor.children.values() if child.spec.name == "replay"
+    )
+    assert replay.environment["HITCHVIEW_PATH"] == str(recording.resolve())
