@@ -504,21 +504,34 @@ class PlaneTable:
         roi: Roi,
         strips: list[tuple[slice, slice]],
         map_step_px: int = 1,
+        per_strip: bool = False,
     ) -> StripMaps:
         """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map
         (or, for a camera projected onto another body's plane, the perspective one).
 
         The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
         samples every map_step_px-th pixel and cv2.resize interpolates the rest: the table is
-        smooth, and a resize costs a fraction of a warp.
+        smooth, and a resize costs a fraction of a warp. per_strip: the table is made strip by
+        strip (the same values: nodes lie on the grid's lattice), for strips that fill little of
+        their roi.
         """
         w, h = self.image_size
-        map_px = self._table_over(A_plane_from_bev_px, roi, map_step_px)
+        whole = None if per_strip else self._table_over(A_plane_from_bev_px, roi, map_step_px)
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
         for rows, cols in strips:
+            if whole is None:
+                strip = Roi(
+                    roi.col0 + cols.start,
+                    roi.row0 + rows.start,
+                    cols.stop - cols.start,
+                    rows.stop - rows.start,
+                )
+                map_px = self._table_over(A_plane_from_bev_px, strip, map_step_px)
+            else:
+                map_px = whole[rows, cols]
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)  # type: ignore[call-overload]  # cv2 takes map2=None, its stubs do not
+            map1, map2 = cv2.convertMaps(map_px, None, cv2.CV_16SC2)  # type: ignore[call-overload]  # cv2 takes map2=None, its stubs do not
             # map1 holds each sample point's pixel cell; bilinear interpolation reads the cell's
             # corner pixels, all inside the image for cells [0, w - 1) x [0, h - 1).
             cv2.inRange(map1, (0, 0), (w - 2, h - 2), dst=valid[rows, cols])

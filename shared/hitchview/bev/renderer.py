@@ -465,9 +465,10 @@ class BevRenderer(Closeable):
         A = self._table_from_bev_px(index, T_bev_from_camera, plane, T_bev_from_bodies, body_plane_px)
         if not own_plane:
             state.recomputed += 1
-        build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
         for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
+            # Fallback strips are scattered cell runs: their tables are made strip by strip.
+            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback)
             works.append(_CameraWork(index, image, None, parts, build, cache, fallback))
         return works
 
@@ -994,27 +995,26 @@ class BevRenderer(Closeable):
         if targets.fallback_ids is None:
             return overlaps
         for cam in cameras:
-            if not cam.fallback or (got := self._remap_part(b, cam)) is None:
-                continue
-            rows, cols = got.roi.slices
-            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
-            cv2.bitwise_and(fill, got.valid, dst=fill)
-            cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
-            cv2.copyTo(got.image, fill, targets.image[rows, cols])
-            cv2.bitwise_or(targets.valid[rows, cols], fill, dst=targets.valid[rows, cols])
-            np.copyto(targets.labels[rows, cols], np.uint8(cam.index + 1), where=fill > 0)
+            if cam.fallback and (maps := self._maps_part(b, cam)) is not None:
+                _fill_strips(cam, maps, targets)
         return overlaps
+
+    def _maps_part(self, b: int, cam: _CameraWork) -> StripMaps | None:
+        """The camera's remap tables in row block b (made first where needed); None where it has
+        no strips there."""
+        part = cam.parts[b]
+        if part is None:
+            return None
+        if cam.build is not None:
+            cam.cache.maps[b] = cam.build(*part)
+        return cam.cache.maps[b]
 
     def _remap_part(self, b: int, cam: _CameraWork) -> _Remapped | None:
         """The camera's strips in row block b remapped (tables made first where needed), gains
         applied; None where it has none there."""
-        part = cam.parts[b]
-        if part is None:
+        maps = self._maps_part(b, cam)
+        if maps is None:
             return None
-        maps = cam.cache.maps[b]
-        if cam.build is not None:
-            maps = cam.cache.maps[b] = cam.build(*part)
-        assert maps is not None
         image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
         maps.remap(cam.image, image)
         if cam.gain is not None:
@@ -1105,6 +1105,30 @@ def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
     )
     r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
     return fine[r : r + roi.height, c : c + roi.width]
+
+
+def _fill_strips(cam: _CameraWork, maps: StripMaps, targets: _FrameTargets) -> None:
+    """A fallback camera's strips (of one row block) remapped and copied where its cells are and it
+    sees and nothing else did; strip by strip, since they fill little of their roi."""
+    label = cam.index + 1
+    assert targets.fallback_ids is not None
+    for (rows, cols), (map1, map2) in zip(maps.strips, maps.maps, strict=True):
+        strip = Roi(
+            maps.roi.col0 + cols.start,
+            maps.roi.row0 + rows.start,
+            cols.stop - cols.start,
+            rows.stop - rows.start,
+        )
+        image = cv2.remap(cam.image, map1, map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        if cam.gain is not None:
+            cv2.transform(image, cam.gain, dst=image)
+        at = strip.slices
+        fill = cv2.compare(_cells_over(targets.fallback_ids, strip), label, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
+        cv2.bitwise_and(fill, maps.valid[rows, cols], dst=fill)
+        cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[at]), dst=fill)
+        cv2.copyTo(image, fill, targets.image[at])
+        cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
+        np.copyto(targets.labels[at], np.uint8(label), where=fill > 0)
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
