@@ -323,7 +323,7 @@ def compute_lut(
         )
     T_camera_from_bev = invert(T_bev_from_camera)
     # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
-    T_bev_from_pix = cast(NDArray[np.float64], np.linalg.inv(T_pix_from_bev))
+    T_bev_from_pix = cast("NDArray[np.float64]", np.linalg.inv(T_pix_from_bev))
 
     def exact(cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
         """Exact table values at full-grid BEV pixel coordinates (broadcastable arrays)."""
@@ -342,10 +342,11 @@ def compute_lut(
     fine_size = (nw * step_px, nh * step_px)
     # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
     map_fine = cast(
-        NDArray[np.float32], cv2.resize(pixels.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+        "NDArray[np.float32]",
+        cv2.resize(pixels.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR),
     )
     angle_fine = cast(
-        NDArray[np.float32], cv2.resize(angle.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
+        "NDArray[np.float32]", cv2.resize(angle.astype(np.float32), fine_size, interpolation=cv2.INTER_LINEAR)
     )  # as above
     # Where the bilinear table is off by more than the tolerance at a cell's centre (near the edge
     # of the field of view, where rays are clamped, or where a wide lens stretches the image),
@@ -479,16 +480,17 @@ class PlaneTable:
         to `size` (w, h), the sentinel beyond it and, for a perspective, where w <= 0."""
         border = (SENTINEL_PX, SENTINEL_PX)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        # cast: OpenCV's stubs return MatLike (no dtype); the warps keep the table's float32
+        # cast: OpenCV's stubs return MatLike (no dtype); the warps keep the table's float32 (types
+        # quoted in the per-frame casts: subscripting one costs microseconds at run time)
         if A.shape[0] == 2:
             return cast(
-                NDArray[np.float32],
+                "NDArray[np.float32]",
                 cv2.warpAffine(
                     self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
                 ),
             )
         out = cast(
-            NDArray[np.float32],
+            "NDArray[np.float32]",
             cv2.warpPerspective(
                 self.map_px, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=border
             ),
@@ -562,7 +564,7 @@ class PlaneTable:
         nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
         # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
         fine = cast(
-            NDArray[np.float32],
+            "NDArray[np.float32]",
             cv2.resize(nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR),
         )
         # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.

@@ -319,7 +319,7 @@ class BevRenderer(Closeable):
         self.grid = vehicle.bev
         self.T_pix_from_bev = vehicle.bev.T_pix_from_bev
         # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
-        self.T_bev_from_pix = cast(NDArray[np.float64], np.linalg.inv(self.T_pix_from_bev))
+        self.T_bev_from_pix = cast("NDArray[np.float64]", np.linalg.inv(self.T_pix_from_bev))
         self._cameras = [
             _CameraState(
                 cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
@@ -423,6 +423,7 @@ class BevRenderer(Closeable):
         planes: Mapping[BodyName, GroundPlane],
         T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
         body_plane_px: Mapping[BodyName, NDArray[np.float64]],
+        recomputed: set[int],
     ) -> list[_CameraWork]:
         """The camera's work over the strips covering its polygons (its region and blend zones),
         and over the cells it fills for other cameras.
@@ -432,7 +433,8 @@ class BevRenderer(Closeable):
         so that seams moving by less keep them. Kept tables are reused while the camera moved
         less than the threshold and they span the needed strips. T_bev_from_bodies: per body;
         body_plane_px: per body on its own plane, body_from_bev_pixels; scale: the image's
-        decode scale.
+        decode scale; recomputed: the cameras whose tables this frame has remade off their own
+        body's plane so far (counted once a frame).
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
@@ -463,8 +465,9 @@ class BevRenderer(Closeable):
         # plane, and perspectively onto another body's (plane to plane through its centre).
         table = self._plane_table(index, scale)
         A = self._table_from_bev_px(index, T_bev_from_camera, plane, T_bev_from_bodies, body_plane_px)
-        if not own_plane:
+        if not own_plane and index not in recomputed:
             state.recomputed += 1
+            recomputed.add(index)
         for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
             # Fallback strips are scattered cell runs: their tables are made strip by strip.
@@ -510,7 +513,7 @@ class BevRenderer(Closeable):
         padded[:Hc, 1:-1] = cells
         by_band = padded.reshape(bands, per_strip, Wc + 2)
         # cast: numpy's stubs type any(axis=...) as bool | array; on a 3-D array it is an array
-        in_band = cast(NDArray[np.bool_], by_band.any(axis=1))
+        in_band = cast("NDArray[np.bool_]", by_band.any(axis=1))
         # Runs of cells: where a band switches on and off (columns of the unpadded cells).
         band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
         _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
@@ -570,13 +573,20 @@ class BevRenderer(Closeable):
         ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
         return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
-    def _run(self, jobs: Sequence[Callable[[], _T]]) -> list[_T]:
-        """The jobs' results in order, run on the worker threads (or here, with a single worker)."""
+    def _submit(
+        self, jobs: Sequence[Callable[[], _T]], order: Sequence[int] | None = None
+    ) -> Callable[[], list[_T]]:
+        """The jobs started on the worker threads (in `order`, costliest first, so that the last
+        ones to finish are short; or run here, with a single worker): a function waiting for their
+        results, in the jobs' order."""
         if self.settings.worker_threads == 1 or len(jobs) < 2:
-            return [job() for job in jobs]
+            results = [job() for job in jobs]
+            return lambda: results
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.settings.worker_threads, thread_name_prefix="bev")
-        return [future.result() for future in [self._pool.submit(job) for job in jobs]]
+        pool = self._pool
+        futures = {k: pool.submit(jobs[k]) for k in (order if order is not None else range(len(jobs)))}
+        return lambda: [futures[k].result() for k in range(len(jobs))]
 
     def close(self) -> None:
         if self._pool is not None:
@@ -712,49 +722,64 @@ class BevRenderer(Closeable):
         for body, T_bev_from_body in T_bev_from_bodies.items():
             own_plane = GroundPlane.of_body(T_bev_from_body, body)
             own_body_px[body] = body_from_bev_pixels(T_bev_from_body, own_plane, self.T_bev_from_pix)
-        fallback_cells, unseen_cells = self._plan_fallback(
-            present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
+        frame_images: dict[int, NDArray[np.uint8]] = {}
+        for i in present:
+            image = images[self._cameras[i].config.id]
+            assert image is not None
+            frame_images[i] = image
+        plan = partial(
+            self._plan_camera,
+            T_bev_from_bodies=T_bev_from_bodies,
+            body_plane_px=own_body_px,
+            planes=planes,
+            recomputed=set(),
         )
         cameras: list[_CameraWork] = []
         for n, i in enumerate(present):
-            image = images[self._cameras[i].config.id]
-            assert image is not None
-            requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]] = []
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
             if needed is not None:
-                requests.append((False, needed, partial(self._widened_strips, camera_polys[n])))
-            cells = fallback_cells == i + 1 if fallback_cells is not None else None
-            if cells is not None and (fills := self._cell_strips(cells)) is not None:
-                # Not widened: at a constant pose the cells repeat exactly and the tables are
-                # kept; cameras that move change their cells with the seams anyway.
-                requests.append((True, fills, lambda: None))
-            cameras += self._plan_camera(
-                i, image, scales[i], requests, T_cams[i], planes, T_bev_from_bodies, own_body_px
-            )
-        fallback_ids = fallback_cells if any(cam.fallback for cam in cameras) else None
+                widened = partial(self._widened_strips, camera_polys[n])
+                cameras += plan(i, frame_images[i], scales[i], [(False, needed, widened)], T_cams[i])
 
         ones = np.ones((n_cams, 3))
-        compose = partial(
-            self._compose, zones=zones, labels=labels, zone_ids=zone_ids, fallback_ids=fallback_ids
-        )
+        compose = partial(self._compose, cameras, zones, labels, zone_ids)
+        # The overlaps of this frame's composition update the gains (the first frame's, below,
+        # have already).
+        update_gains = settings.gain_compensation and self._gains_estimated
         if not settings.gain_compensation:
             gains = ones
-            targets, _ = compose(cameras, gains=gains)
         elif self._gains_estimated:
             # Each camera's gains, estimated up to the frame before (and smoothed over time anyway),
             # are applied right after its remap, while its pixels are in cache.
             gains = self._gains.copy()
-            targets, overlaps = compose(cameras, gains=gains)
-            self._update_gains(overlaps, gains)
         else:
             # The first frame estimates its gains before it is composed with them; the second pass
             # reuses the remap tables the first one made.
-            _, overlaps = compose(cameras, gains=ones)
+            _, overlaps = compose(ones)()
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
-            kept = [replace(cam, build=None) for cam in cameras]
-            targets, _ = compose(kept, gains=gains)
+            cameras = [replace(cam, build=None) for cam in cameras]
+            compose = partial(self._compose, cameras, zones, labels, zone_ids)
+        composed = compose(gains)
+        # While the workers compose, the cells that the owners of their regions do not see are
+        # planned here: from the cameras that fill them, after the composition, what it left.
+        fallback_cells, unseen_cells = self._plan_fallback(
+            present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
+        )
+        fills: list[_CameraWork] = []
+        for i in present if fallback_cells is not None else ():
+            assert fallback_cells is not None
+            if (cells := self._cell_strips(np.equal(fallback_cells, i + 1))) is not None:
+                # Not widened: at a constant pose the cells repeat exactly and the tables are
+                # kept; cameras that move change their cells with the seams anyway.
+                fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
+        targets, overlaps = composed()
+        if fills:
+            assert fallback_cells is not None
+            self._fill_in(fills, targets, fallback_cells, gains)
+        if update_gains:
+            self._update_gains(overlaps, gains)
 
         if settings.draw_vehicle:
             self._draw_unseen(targets.image, unseen_cells)
@@ -950,31 +975,34 @@ class BevRenderer(Closeable):
         zones: list[_ZoneWork],
         labels: NDArray[np.uint8],
         zone_ids: NDArray[np.uint8],
-        fallback_ids: NDArray[np.uint8] | None,
         gains: NDArray[np.float64],
-    ) -> tuple[_FrameTargets, list[_Overlap]]:
-        """The frame's image and validity, and the blend zones' gain statistics, by row blocks."""
+    ) -> Callable[[], tuple[_FrameTargets, list[_Overlap]]]:
+        """The frame's image and validity over the cameras' regions and blend zones, and the blend
+        zones' gain statistics, by row blocks on the worker threads: a function waiting for them."""
         H, W = self.grid.height, self.grid.width
-        targets = _FrameTargets(
-            np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids, fallback_ids
+        targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
+        work = self._with_gains(cameras, gains)
+        blocks = range(len(self._row_bounds) - 1)
+        # A block costs about as much as the pixels its cameras remap.
+        cost = [sum(part[0].width * part[0].height for cam in work if (part := cam.parts[b])) for b in blocks]
+        wait = self._submit(
+            [partial(self._compose_block, b, work, zones, targets) for b in blocks],
+            sorted(blocks, key=lambda b: -cost[b]),
         )
-        work = [
+        return lambda: (targets, [overlap for block in wait() for overlap in block])
+
+    def _with_gains(self, cameras: list[_CameraWork], gains: NDArray[np.float64]) -> list[_CameraWork]:
+        return [
             replace(cam, gain=None if (gains[cam.index] == 1.0).all() else np.diag(gains[cam.index]))
             for cam in cameras
         ]
-        blocks = range(len(self._row_bounds) - 1)
-        jobs = [partial(self._compose_block, b, work, zones, targets) for b in blocks]
-        return targets, [overlap for block in self._run(jobs) for overlap in block]
 
     def _compose_block(
         self, b: int, cameras: list[_CameraWork], zones: list[_ZoneWork], targets: _FrameTargets
     ) -> list[_Overlap]:
-        """Row block b: each camera's strips remapped, its own region copied, then the blend zones,
-        then what no region owner saw from the cameras filling in for them."""
+        """Row block b: each camera's strips remapped, its own region copied, then the blend zones."""
         remapped: dict[int, _Remapped] = {}
         for cam in cameras:
-            if cam.fallback:
-                continue
             got = self._remap_part(b, cam)
             if got is None:
                 continue
@@ -992,12 +1020,26 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
-        if targets.fallback_ids is None:
-            return overlaps
-        for cam in cameras:
-            if cam.fallback and (maps := self._maps_part(b, cam)) is not None:
-                _fill_strips(cam, maps, targets)
         return overlaps
+
+    def _fill_in(
+        self,
+        cameras: list[_CameraWork],
+        targets: _FrameTargets,
+        fallback_ids: NDArray[np.uint8],
+        gains: NDArray[np.float64],
+    ) -> None:
+        """What no region owner saw, from the cameras filling in for them (fallback_ids: per cell,
+        1 + the camera that fills it), by row blocks on the worker threads."""
+        targets.fallback_ids = fallback_ids
+        work = self._with_gains(cameras, gains)
+
+        def fill_block(b: int) -> None:
+            for cam in work:
+                if (maps := self._maps_part(b, cam)) is not None:
+                    _fill_strips(cam, maps, targets)
+
+        self._submit([partial(fill_block, b) for b in range(len(self._row_bounds) - 1)])()
 
     def _maps_part(self, b: int, cam: _CameraWork) -> StripMaps | None:
         """The camera's remap tables in row block b (made first where needed); None where it has
@@ -1100,7 +1142,7 @@ def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
     block = cells[i0:i1, j0:j1]
     # cast: OpenCV's stubs return MatLike (no dtype); resize keeps uint8
     fine = cast(
-        NDArray[np.uint8],
+        "NDArray[np.uint8]",
         cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST),
     )
     r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
@@ -1172,8 +1214,9 @@ def _blend_zone(
         # Nearest-neighbour remap at integer points: a gather in OpenCV.
         at = cv2.add(points_int16, (roi.col0 - side.roi.col0, roi.row0 - side.roi.row0, 0, 0))
         # cast: OpenCV's stubs return MatLike (no dtype); remap keeps the uint8 of image and valid
-        colours.append(cast(NDArray[np.uint8], cv2.remap(side.image, at, None, cv2.INTER_NEAREST)))
-        valids.append(cast(NDArray[np.uint8], cv2.remap(side.valid, at, None, cv2.INTER_NEAREST)))
+        # (types quoted in the per-frame casts: subscripting one costs microseconds at run time)
+        colours.append(cast("NDArray[np.uint8]", cv2.remap(side.image, at, None, cv2.INTER_NEAREST)))
+        valids.append(cast("NDArray[np.uint8]", cv2.remap(side.valid, at, None, cv2.INTER_NEAREST)))
     # Both cameras' feather weights, clipped, each only where its camera sees: blendLinear
     # divides by the weights' sum. Both ramps come from one pass (OpenCV's 2 -> 2 channel
     # transform is its fast one).
@@ -1186,7 +1229,7 @@ def _blend_zone(
         for k, valid in enumerate(valids)
     ]
     # cast: OpenCV's stubs return MatLike (no dtype); blendLinear keeps the colours' uint8
-    colour = cast(NDArray[np.uint8], cv2.blendLinear(colours[0], colours[1], weights[0], weights[1]))
+    colour = cast("NDArray[np.uint8]", cv2.blendLinear(colours[0], colours[1], weights[0], weights[1]))
     flat = (points[0, :, 1] + roi.row0) * targets.image.shape[1] + (points[0, :, 0] + roi.col0)
     # Pixels as 3-byte items: one element per pixel for numpy's scatter.
     _as_pixels(targets.image)[flat] = _as_pixels(colour)
