@@ -495,11 +495,19 @@ class BevRenderer(Closeable):
             T_bev_from_bodies[body], T_bev_from_camera, plane, self.T_bev_from_pix
         )
 
-    def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
-        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
-        margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
-        c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
-        return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
+    def _widened_strips(
+        self,
+        groups: list[list[NDArray[np.float64]]],
+        spans: list[tuple[NDArray[np.int64], NDArray[np.int64]]],
+        n: int,
+    ) -> _Strips | None:
+        """Strips covering the polygons of groups[n] with REUSE_MARGIN_PX more margin than a frame
+        needs; the first call of a frame finds every group's spans (into `spans`) in one pass."""
+        if not spans:
+            margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
+            spans.append(polygon_spans(groups, self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX))
+        c0, c1 = spans[0]
+        return strips_from_spans(c0[n], c1[n], self.grid.height, STRIP_ROWS_PX)
 
     def _cell_strips(self, cells: NDArray[np.bool_]) -> _Strips | None:
         """Strips over cells (Hc, Wc): per band of STRIP_ROWS_PX rows, one strip per run of cells
@@ -735,10 +743,11 @@ class BevRenderer(Closeable):
             recomputed=set(),
         )
         cameras: list[_CameraWork] = []
+        widened_spans: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
         for n, i in enumerate(present):
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
             if needed is not None:
-                widened = partial(self._widened_strips, camera_polys[n])
+                widened = partial(self._widened_strips, camera_polys, widened_spans, n)
                 cameras += plan(i, frame_images[i], scales[i], [(False, needed, widened)], T_cams[i])
 
         ones = np.ones((n_cams, 3))
