@@ -306,7 +306,7 @@ class _FrameTargets:
     valid: NDArray[np.uint8]
     labels: NDArray[np.uint8]
     zone_ids: NDArray[np.uint8]
-    # Per FALLBACK_CELL_PX cell (Hc, Wc), not per pixel: blocks expand their own rows.
+    # (H, W), the value of each pixel's FALLBACK_CELL_PX cell; set once the fill is planned.
     fallback_ids: NDArray[np.uint8] | None = None
 
 
@@ -783,10 +783,13 @@ class BevRenderer(Closeable):
                 # Not widened: at a constant pose the cells repeat exactly and the tables are
                 # kept; cameras that move change their cells with the seams anyway.
                 fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
+        # Per pixel, made here while the workers compose: the fill's strips only slice it.
+        fallback_px = (
+            None if not fills or fallback_cells is None else _cells_over(fallback_cells, Roi(0, 0, W, H))
+        )
         targets, overlaps = composed()
-        if fills:
-            assert fallback_cells is not None
-            self._fill_in(fills, targets, fallback_cells, gains)
+        if fallback_px is not None:
+            self._fill_in(fills, targets, fallback_px, gains)
         if update_gains:
             self._update_gains(overlaps, gains)
 
@@ -1038,8 +1041,8 @@ class BevRenderer(Closeable):
         fallback_ids: NDArray[np.uint8],
         gains: NDArray[np.float64],
     ) -> None:
-        """What no region owner saw, from the cameras filling in for them (fallback_ids: per cell,
-        1 + the camera that fills it), by row blocks on the worker threads."""
+        """What no region owner saw, from the cameras filling in for them (fallback_ids: (H, W),
+        1 + the camera that fills each pixel's cell), by row blocks on the worker threads."""
         targets.fallback_ids = fallback_ids
         work = self._with_gains(cameras, gains)
 
@@ -1174,12 +1177,14 @@ def _fill_strips(cam: _CameraWork, maps: StripMaps, targets: _FrameTargets) -> N
         if cam.gain is not None:
             cv2.transform(image, cam.gain, dst=image)
         at = strip.slices
-        fill = cv2.compare(_cells_over(targets.fallback_ids, strip), label, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
+        fill = cv2.compare(targets.fallback_ids[at], label, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
         cv2.bitwise_and(fill, maps.valid[rows, cols], dst=fill)
-        cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[at]), dst=fill)
+        # Not where the composition left a pixel valid (255 - 255 saturates to 0).
+        cv2.subtract(fill, targets.valid[at], dst=fill)
         cv2.copyTo(image, fill, targets.image[at])
         cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
-        np.copyto(targets.labels[at], np.uint8(label), where=fill > 0)
+        # The label where filled is the filling camera's, as fallback_ids holds it there.
+        cv2.copyTo(targets.fallback_ids[at], fill, targets.labels[at])
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
