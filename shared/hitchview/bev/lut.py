@@ -506,47 +506,21 @@ class PlaneTable:
         roi: Roi,
         strips: list[tuple[slice, slice]],
         map_step_px: int = 1,
-        per_strip: bool = False,
     ) -> StripMaps:
         """The camera's remap tables over `strips` (roi-local), through the affine BEV -> plane map
         (or, for a camera projected onto another body's plane, the perspective one).
 
         The table, warped affinely, gives the roi's remap table. With map_step_px > 1 the warp
         samples every map_step_px-th pixel and cv2.resize interpolates the rest: the table is
-        smooth, and a resize costs a fraction of a warp. per_strip: the table is made strip by
-        strip (the same values: nodes lie on the grid's lattice), for strips that fill little of
-        their roi.
+        smooth, and a resize costs a fraction of a warp.
         """
         w, h = self.image_size
-        # One warp over the roi's nodes, and unless per_strip one resize over the roi: per-strip
-        # warps would cost more in overhead than the nodes between the strips.
-        nodes = None if map_step_px == 1 else self._nodes_over(A_plane_from_bev_px, roi, map_step_px)
-        whole = None
-        if not per_strip:
-            whole = (
-                self._table_over(A_plane_from_bev_px, roi, 1)
-                if nodes is None
-                else _resized(*nodes, roi, map_step_px)
-            )
+        map_px = self._table_over(A_plane_from_bev_px, roi, map_step_px)
         valid = np.zeros((roi.height, roi.width), np.uint8)
         maps = []
         for rows, cols in strips:
-            if whole is not None:
-                map_px = whole[rows, cols]
-            else:
-                strip = Roi(
-                    roi.col0 + cols.start,
-                    roi.row0 + rows.start,
-                    cols.stop - cols.start,
-                    rows.stop - rows.start,
-                )
-                map_px = (
-                    self._table_over(A_plane_from_bev_px, strip, 1)
-                    if nodes is None
-                    else _resized(*nodes, strip, map_step_px)
-                )
             # Fixed-point maps: their conversion and remap cost less than remap converting as it goes.
-            map1, map2 = cv2.convertMaps(map_px, None, cv2.CV_16SC2)  # type: ignore[call-overload]  # cv2 takes map2=None, its stubs do not
+            map1, map2 = cv2.convertMaps(map_px[rows, cols], None, cv2.CV_16SC2)  # type: ignore[call-overload]  # cv2 takes map2=None, its stubs do not
             # map1 holds each sample point's pixel cell; bilinear interpolation reads the cell's
             # corner pixels, all inside the image for cells [0, w - 1) x [0, h - 1).
             cv2.inRange(map1, (0, 0), (w - 2, h - 2), dst=valid[rows, cols])
@@ -558,52 +532,31 @@ class PlaneTable:
     ) -> NDArray[np.float32]:
         """(roi.height, roi.width, 2) remap table over `roi`, warped on every step-th pixel
         (A: 2x3 affine or 3x3 perspective, BEV pixel -> table pixel)."""
+        A = A_plane_from_bev_px.copy()
         if step == 1:
-            A = A_plane_from_bev_px.copy()
             A[:, 2] += A[:, :2] @ (roi.col0, roi.row0)
             return self._warp(A, (roi.width, roi.height))
-        return _resized(*self._nodes_over(A_plane_from_bev_px, roi, step), roi, step)
-
-    def _nodes_over(
-        self, A_plane_from_bev_px: NDArray[np.float64], roi: Roi, step: int
-    ) -> tuple[NDArray[np.float32], int, int]:
-        """The table warped on the nodes around `roi` (step > 1), and the first node's lattice
-        column and row.
-
-        Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
-        cv2.resize by `step` puts its samples: any roi gets the same table values, so that how the
-        grid is cut into rois never changes the picture. The roi's first and last pixels lie
-        between nodes (cv2.resize clamps beyond its outermost ones).
-        """
-        j0, i0, j1, i1 = _node_span(roi, step)
-        A = A_plane_from_bev_px.copy()
+        # Nodes sit on the grid's own lattice, grid pixel (j + 0.5) step - 0.5 for node j, where
+        # cv2.resize by `step` puts its samples: any roi gets the same table values, so that
+        # how the grid is cut into rois never changes the picture. The roi's first and last
+        # pixels lie between nodes (cv2.resize clamps beyond its outermost ones).
+        j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
+        i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
+        j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
+        i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
         A[:, 2] += A[:, :2] @ ((j0 + 0.5) * step - 0.5, (i0 + 0.5) * step - 0.5)
         A[:, :2] *= step
-        return self._warp(A, (j1 - j0 + 1, i1 - i0 + 1)), j0, i0
-
-
-def _node_span(roi: Roi, step: int) -> tuple[int, int, int, int]:
-    """The lattice columns and rows [j0, j1] x [i0, i1] of the nodes a table over `roi` needs."""
-    j0 = math.floor((roi.col0 + 0.5) / step - 0.5)
-    i0 = math.floor((roi.row0 + 0.5) / step - 0.5)
-    j1 = math.ceil((roi.col0 + roi.width - 0.5) / step - 0.5)
-    i1 = math.ceil((roi.row0 + roi.height - 0.5) / step - 0.5)
-    return j0, i0, j1, i1
-
-
-def _resized(nodes: NDArray[np.float32], j0: int, i0: int, roi: Roi, step: int) -> NDArray[np.float32]:
-    """(roi.height, roi.width, 2): the table over `roi`, resized from the nodes it needs among
-    `nodes` (whose first node is lattice column j0, row i0)."""
-    sj0, si0, sj1, si1 = _node_span(roi, step)
-    needed = nodes[si0 - i0 : si1 - i0 + 1, sj0 - j0 : sj1 - j0 + 1]
-    # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
-    fine = cast(
-        "NDArray[np.float32]",
-        cv2.resize(needed, (needed.shape[1] * step, needed.shape[0] * step), interpolation=cv2.INTER_LINEAR),
-    )
-    # Fine pixel f of the resized table is grid pixel f + the first needed node's lattice index x step.
-    c, r = roi.col0 - sj0 * step, roi.row0 - si0 * step
-    return fine[r : r + roi.height, c : c + roi.width]
+        # One warp and one resize over the whole roi: per-strip calls would cost more in
+        # overhead than the pixels between the strips.
+        nodes = self._warp(A, (j1 - j0 + 1, i1 - i0 + 1))
+        # cast: OpenCV's stubs return MatLike (no dtype); resize keeps float32
+        fine = cast(
+            "NDArray[np.float32]",
+            cv2.resize(nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR),
+        )
+        # Fine pixel f of the resized table is grid pixel f + node 0's lattice index x step.
+        c, r = roi.col0 - j0 * step, roi.row0 - i0 * step
+        return fine[r : r + roi.height, c : c + roi.width]
 
 
 def body_from_bev_pixels(

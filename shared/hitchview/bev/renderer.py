@@ -299,15 +299,13 @@ class _Overlap:
 @dataclass
 class _FrameTargets:
     """A frame's outputs that its row-block jobs fill (image, valid, labels where a fallback
-    camera fills: each job only its own rows) and the label images they read (regions, each blend
-    zone's number, and 1 + the camera filling what a region's owner does not see, or None)."""
+    camera fills: each job only its own rows) and the label images they read (regions, and each
+    blend zone's number)."""
 
     image: NDArray[np.uint8]
     valid: NDArray[np.uint8]
     labels: NDArray[np.uint8]
     zone_ids: NDArray[np.uint8]
-    # (H, W), the value of each pixel's FALLBACK_CELL_PX cell; set once the fill is planned.
-    fallback_ids: NDArray[np.uint8] | None = None
 
 
 class BevRenderer(Closeable):
@@ -470,8 +468,7 @@ class BevRenderer(Closeable):
             recomputed.add(index)
         for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
-            # Fallback strips are scattered cell runs: their tables are made strip by strip.
-            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px, per_strip=fallback)
+            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
             works.append(_CameraWork(index, image, None, parts, build, cache, fallback))
         return works
 
@@ -1043,13 +1040,21 @@ class BevRenderer(Closeable):
     ) -> None:
         """What no region owner saw, from the cameras filling in for them (fallback_ids: (H, W),
         1 + the camera that fills each pixel's cell), by row blocks on the worker threads."""
-        targets.fallback_ids = fallback_ids
         work = self._with_gains(cameras, gains)
 
         def fill_block(b: int) -> None:
             for cam in work:
-                if (maps := self._maps_part(b, cam)) is not None:
-                    _fill_strips(cam, maps, targets)
+                if (got := self._remap_part(b, cam)) is None:
+                    continue
+                at = got.roi.slices
+                fill = cv2.compare(fallback_ids[at], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
+                cv2.bitwise_and(fill, got.valid, dst=fill)
+                # Not where the composition left a pixel valid (255 - 255 saturates to 0).
+                cv2.subtract(fill, targets.valid[at], dst=fill)
+                cv2.copyTo(got.image, fill, targets.image[at])
+                cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
+                # The label where filled is the filling camera's, as fallback_ids holds it there.
+                cv2.copyTo(fallback_ids[at], fill, targets.labels[at])
 
         self._submit([partial(fill_block, b) for b in range(len(self._row_bounds) - 1)])()
 
@@ -1159,32 +1164,6 @@ def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
     )
     r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
     return fine[r : r + roi.height, c : c + roi.width]
-
-
-def _fill_strips(cam: _CameraWork, maps: StripMaps, targets: _FrameTargets) -> None:
-    """A fallback camera's strips (of one row block) remapped and copied where its cells are and it
-    sees and nothing else did; strip by strip, since they fill little of their roi."""
-    label = cam.index + 1
-    assert targets.fallback_ids is not None
-    for (rows, cols), (map1, map2) in zip(maps.strips, maps.maps, strict=True):
-        strip = Roi(
-            maps.roi.col0 + cols.start,
-            maps.roi.row0 + rows.start,
-            cols.stop - cols.start,
-            rows.stop - rows.start,
-        )
-        image = cv2.remap(cam.image, map1, map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        if cam.gain is not None:
-            cv2.transform(image, cam.gain, dst=image)
-        at = strip.slices
-        fill = cv2.compare(targets.fallback_ids[at], label, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
-        cv2.bitwise_and(fill, maps.valid[rows, cols], dst=fill)
-        # Not where the composition left a pixel valid (255 - 255 saturates to 0).
-        cv2.subtract(fill, targets.valid[at], dst=fill)
-        cv2.copyTo(image, fill, targets.image[at])
-        cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
-        # The label where filled is the filling camera's, as fallback_ids holds it there.
-        cv2.copyTo(targets.fallback_ids[at], fill, targets.labels[at])
 
 
 def _fill_polygon(image: NDArray[np.uint8], poly_px: NDArray[np.float64], value: int) -> None:
