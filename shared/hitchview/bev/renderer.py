@@ -580,18 +580,20 @@ class BevRenderer(Closeable):
 
     def _submit(
         self, jobs: Sequence[Callable[[], _T]], order: Sequence[int] | None = None
-    ) -> Callable[[], list[_T]]:
-        """The jobs started on the worker threads (in `order`, costliest first, so that the last
-        ones to finish are short; or run here, with a single worker): a function waiting for their
-        results, in the jobs' order."""
+    ) -> list[Callable[[], _T]]:
+        """The jobs started on the worker threads in `order` (or run here, with a single worker):
+        per job, in the jobs' order, a function waiting for its result.
+
+        The pool takes jobs first in first out: a job may wait for one submitted before it.
+        """
         if self.settings.worker_threads == 1 or len(jobs) < 2:
-            results = [job() for job in jobs]
-            return lambda: results
+            done = [job() for job in jobs]
+            return [partial(lambda result: result, result) for result in done]
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.settings.worker_threads, thread_name_prefix="bev")
         pool = self._pool
         futures = {k: pool.submit(jobs[k]) for k in (order if order is not None else range(len(jobs)))}
-        return lambda: [futures[k].result() for k in range(len(jobs))]
+        return [futures[k].result for k in range(len(jobs))]
 
     def close(self) -> None:
         if self._pool is not None:
@@ -761,7 +763,7 @@ class BevRenderer(Closeable):
         else:
             # The first frame estimates its gains before it is composed with them; the second pass
             # reuses the remap tables the first one made.
-            _, overlaps = compose(ones)()
+            overlaps = [overlap for wait in compose(ones)[1] for overlap in wait()]
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
@@ -784,9 +786,10 @@ class BevRenderer(Closeable):
         fallback_px = (
             None if not fills or fallback_cells is None else _cells_over(fallback_cells, Roi(0, 0, W, H))
         )
-        targets, overlaps = composed()
+        targets, waits, order = composed
         if fallback_px is not None:
-            self._fill_in(fills, targets, fallback_px, gains)
+            self._fill_in(fills, targets, fallback_px, gains, waits, order)
+        overlaps = [overlap for wait in waits for overlap in wait()]
         if update_gains:
             self._update_gains(overlaps, gains)
 
@@ -985,20 +988,20 @@ class BevRenderer(Closeable):
         labels: NDArray[np.uint8],
         zone_ids: NDArray[np.uint8],
         gains: NDArray[np.float64],
-    ) -> Callable[[], tuple[_FrameTargets, list[_Overlap]]]:
+    ) -> tuple[_FrameTargets, list[Callable[[], list[_Overlap]]], list[int]]:
         """The frame's image and validity over the cameras' regions and blend zones, and the blend
-        zones' gain statistics, by row blocks on the worker threads: a function waiting for them."""
+        zones' gain statistics, by row blocks on the worker threads: the targets, per block a
+        function waiting for its job (and its overlaps), and the order the jobs started in."""
         H, W = self.grid.height, self.grid.width
         targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
         work = self._with_gains(cameras, gains)
         blocks = range(len(self._row_bounds) - 1)
         # A block costs about as much as the pixels its cameras remap.
         cost = [sum(part[0].width * part[0].height for cam in work if (part := cam.parts[b])) for b in blocks]
-        wait = self._submit(
-            [partial(self._compose_block, b, work, zones, targets) for b in blocks],
-            sorted(blocks, key=lambda b: -cost[b]),
-        )
-        return lambda: (targets, [overlap for block in wait() for overlap in block])
+        # Costliest first, so that the last ones to finish are short.
+        order = sorted(blocks, key=lambda b: -cost[b])
+        waits = self._submit([partial(self._compose_block, b, work, zones, targets) for b in blocks], order)
+        return targets, waits, order
 
     def _with_gains(self, cameras: list[_CameraWork], gains: NDArray[np.float64]) -> list[_CameraWork]:
         return [
@@ -1037,13 +1040,20 @@ class BevRenderer(Closeable):
         targets: _FrameTargets,
         fallback_ids: NDArray[np.uint8],
         gains: NDArray[np.float64],
+        composed: list[Callable[[], list[_Overlap]]],
+        order: list[int],
     ) -> None:
         """What no region owner saw, from the cameras filling in for them (fallback_ids: (H, W),
-        1 + the camera that fills each pixel's cell), by row blocks on the worker threads."""
+        1 + the camera that fills each pixel's cell), by row blocks on the worker threads, each
+        block once its composition (`composed`, started in `order`) is done: a worker that has no
+        block left to compose fills in, instead of waiting for the last one."""
         work = self._with_gains(cameras, gains)
 
         def fill_block(b: int) -> None:
-            for cam in work:
+            # The tables first: they need no composition.
+            ready = [replace(cam, build=None) for cam in work if self._maps_part(b, cam) is not None]
+            composed[b]()
+            for cam in ready:
                 if (got := self._remap_part(b, cam)) is None:
                     continue
                 at = got.roi.slices
@@ -1056,7 +1066,8 @@ class BevRenderer(Closeable):
                 # The label where filled is the filling camera's, as fallback_ids holds it there.
                 cv2.copyTo(fallback_ids[at], fill, targets.labels[at])
 
-        self._submit([partial(fill_block, b) for b in range(len(self._row_bounds) - 1)])()
+        for wait in self._submit([partial(fill_block, b) for b in range(len(self._row_bounds) - 1)], order):
+            wait()
 
     def _maps_part(self, b: int, cam: _CameraWork) -> StripMaps | None:
         """The camera's remap tables in row block b (made first where needed); None where it has
