@@ -5,7 +5,9 @@ of the raw image over only the part of the grid it contributes to (lut.py, cache
 moves less than a threshold), photometric gains from the blend zones, one-camera copies outside
 the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines. The grid
 is rendered in row blocks, one job each on worker threads: a block remaps, copies and blends all
-its pixels while they are in cache, and no two jobs write the same rows.
+its pixels while they are in cache, and no two jobs write the same rows. Meanwhile the main thread
+plans what the cameras fill in for region owners that do not see (fallback), and a block's fill
+job follows once that block is composed.
 """
 
 from __future__ import annotations
@@ -257,10 +259,9 @@ class _CameraWork:
     gain: NDArray[np.float64] | None
     parts: list[_Strips | None]
     build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
-    # Where its tables are kept; whether it fills what other cameras' regions' owners do not see
-    # (else: its own region and blend zones).
+    # Where its tables are kept (those of its region and blend zones, or of what it fills for
+    # other cameras' regions' owners).
     cache: _MapCache
-    fallback: bool = False
 
 
 @dataclass(frozen=True)
@@ -439,14 +440,14 @@ class BevRenderer(Closeable):
         own_plane = plane.body == state.config.body
         threshold = math.radians(self.settings.recompute_threshold_deg)
         works: list[_CameraWork] = []
-        rebuilt: list[tuple[bool, _MapCache, _Strips]] = []
+        rebuilt: list[tuple[_MapCache, _Strips]] = []
         for fallback, needed, widened in requests:
             cache = state.fallback if fallback else state.primary
             source = cache.source if cache.scale == scale else None
             motion_rad = self._motion_rad(source, T_bev_from_camera, plane)
             if cache.strips is not None and motion_rad < threshold and strips_cover(*cache.strips, *needed):
                 parts = [None if m is None else (m.roi, m.strips) for m in cache.maps]
-                works.append(_CameraWork(index, image, None, parts, None, cache, fallback))
+                works.append(_CameraWork(index, image, None, parts, None, cache))
                 continue
             tiles = needed
             if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
@@ -456,7 +457,7 @@ class BevRenderer(Closeable):
             cache.maps = [None] * (len(self._row_bounds) - 1)
             cache.strips, cache.source, cache.scale = tiles, (T_bev_from_camera.copy(), plane), scale
             cache.built += 1
-            rebuilt.append((fallback, cache, tiles))
+            rebuilt.append((cache, tiles))
         if not rebuilt:
             return works
         # A camera's view of its own body's plane is fixed: its table moves affinely on that
@@ -466,10 +467,10 @@ class BevRenderer(Closeable):
         if not own_plane and index not in recomputed:
             state.recomputed += 1
             recomputed.add(index)
-        for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
+        for cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
             build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
-            works.append(_CameraWork(index, image, None, parts, build, cache, fallback))
+            works.append(_CameraWork(index, image, None, parts, build, cache))
         return works
 
     def _table_from_bev_px(
