@@ -5,7 +5,9 @@ of the raw image over only the part of the grid it contributes to (lut.py, cache
 moves less than a threshold), photometric gains from the blend zones, one-camera copies outside
 the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines. The grid
 is rendered in row blocks, one job each on worker threads: a block remaps, copies and blends all
-its pixels while they are in cache, and no two jobs write the same rows.
+its pixels while they are in cache, and no two jobs write the same rows. Meanwhile the main thread
+plans what the cameras fill in for region owners that do not see (fallback), and a block's fill
+job follows once that block is composed.
 """
 
 from __future__ import annotations
@@ -257,10 +259,9 @@ class _CameraWork:
     gain: NDArray[np.float64] | None
     parts: list[_Strips | None]
     build: Callable[[Roi, list[tuple[slice, slice]]], StripMaps] | None
-    # Where its tables are kept; whether it fills what other cameras' regions' owners do not see
-    # (else: its own region and blend zones).
+    # Where its tables are kept (those of its region and blend zones, or of what it fills for
+    # other cameras' regions' owners).
     cache: _MapCache
-    fallback: bool = False
 
 
 @dataclass(frozen=True)
@@ -299,15 +300,13 @@ class _Overlap:
 @dataclass
 class _FrameTargets:
     """A frame's outputs that its row-block jobs fill (image, valid, labels where a fallback
-    camera fills: each job only its own rows) and the label images they read (regions, each blend
-    zone's number, and 1 + the camera filling what a region's owner does not see, or None)."""
+    camera fills: each job only its own rows) and the label images they read (regions, and each
+    blend zone's number)."""
 
     image: NDArray[np.uint8]
     valid: NDArray[np.uint8]
     labels: NDArray[np.uint8]
     zone_ids: NDArray[np.uint8]
-    # Per FALLBACK_CELL_PX cell (Hc, Wc), not per pixel: blocks expand their own rows.
-    fallback_ids: NDArray[np.uint8] | None = None
 
 
 class BevRenderer(Closeable):
@@ -319,7 +318,7 @@ class BevRenderer(Closeable):
         self.grid = vehicle.bev
         self.T_pix_from_bev = vehicle.bev.T_pix_from_bev
         # cast: numpy's stubs type inv() as floating[Any]; float64 in, float64 out
-        self.T_bev_from_pix = cast(NDArray[np.float64], np.linalg.inv(self.T_pix_from_bev))
+        self.T_bev_from_pix = cast("NDArray[np.float64]", np.linalg.inv(self.T_pix_from_bev))
         self._cameras = [
             _CameraState(
                 cam, make_camera(cam.model, cam.K_matrix, cam.D_vector, cam.width, cam.height, cam.fov_deg)
@@ -423,6 +422,7 @@ class BevRenderer(Closeable):
         planes: Mapping[BodyName, GroundPlane],
         T_bev_from_bodies: Mapping[BodyName, NDArray[np.float64]],
         body_plane_px: Mapping[BodyName, NDArray[np.float64]],
+        recomputed: set[int],
     ) -> list[_CameraWork]:
         """The camera's work over the strips covering its polygons (its region and blend zones),
         and over the cells it fills for other cameras.
@@ -432,21 +432,22 @@ class BevRenderer(Closeable):
         so that seams moving by less keep them. Kept tables are reused while the camera moved
         less than the threshold and they span the needed strips. T_bev_from_bodies: per body;
         body_plane_px: per body on its own plane, body_from_bev_pixels; scale: the image's
-        decode scale.
+        decode scale; recomputed: the cameras whose tables this frame has remade off their own
+        body's plane so far (counted once a frame).
         """
         state = self._cameras[index]
         plane = planes[state.config.body]
         own_plane = plane.body == state.config.body
         threshold = math.radians(self.settings.recompute_threshold_deg)
         works: list[_CameraWork] = []
-        rebuilt: list[tuple[bool, _MapCache, _Strips]] = []
+        rebuilt: list[tuple[_MapCache, _Strips]] = []
         for fallback, needed, widened in requests:
             cache = state.fallback if fallback else state.primary
             source = cache.source if cache.scale == scale else None
             motion_rad = self._motion_rad(source, T_bev_from_camera, plane)
             if cache.strips is not None and motion_rad < threshold and strips_cover(*cache.strips, *needed):
                 parts = [None if m is None else (m.roi, m.strips) for m in cache.maps]
-                works.append(_CameraWork(index, image, None, parts, None, cache, fallback))
+                works.append(_CameraWork(index, image, None, parts, None, cache))
                 continue
             tiles = needed
             if not (own_plane and math.isfinite(motion_rad) and motion_rad >= MOVING_FACTOR * threshold):
@@ -456,19 +457,20 @@ class BevRenderer(Closeable):
             cache.maps = [None] * (len(self._row_bounds) - 1)
             cache.strips, cache.source, cache.scale = tiles, (T_bev_from_camera.copy(), plane), scale
             cache.built += 1
-            rebuilt.append((fallback, cache, tiles))
+            rebuilt.append((cache, tiles))
         if not rebuilt:
             return works
         # A camera's view of its own body's plane is fixed: its table moves affinely on that
         # plane, and perspectively onto another body's (plane to plane through its centre).
         table = self._plane_table(index, scale)
         A = self._table_from_bev_px(index, T_bev_from_camera, plane, T_bev_from_bodies, body_plane_px)
-        if not own_plane:
+        if not own_plane and index not in recomputed:
             state.recomputed += 1
-        build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
-        for fallback, cache, (tiles_roi, tiles_strips) in rebuilt:
+            recomputed.add(index)
+        for cache, (tiles_roi, tiles_strips) in rebuilt:
             parts = split_strips(tiles_roi, tiles_strips, self._row_bounds)
-            works.append(_CameraWork(index, image, None, parts, build, cache, fallback))
+            build = partial(table.strip_maps, A, map_step_px=self.settings.map_step_px)
+            works.append(_CameraWork(index, image, None, parts, build, cache))
         return works
 
     def _table_from_bev_px(
@@ -491,11 +493,19 @@ class BevRenderer(Closeable):
             T_bev_from_bodies[body], T_bev_from_camera, plane, self.T_bev_from_pix
         )
 
-    def _widened_strips(self, polys_px: list[NDArray[np.float64]]) -> _Strips | None:
-        """Strips covering polygons with REUSE_MARGIN_PX more margin than a frame needs."""
-        margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
-        c0, c1 = polygon_spans([polys_px], self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX)
-        return strips_from_spans(c0[0], c1[0], self.grid.height, STRIP_ROWS_PX)
+    def _widened_strips(
+        self,
+        groups: list[list[NDArray[np.float64]]],
+        spans: list[tuple[NDArray[np.int64], NDArray[np.int64]]],
+        n: int,
+    ) -> _Strips | None:
+        """Strips covering the polygons of groups[n] with REUSE_MARGIN_PX more margin than a frame
+        needs; the first call of a frame finds every group's spans (into `spans`) in one pass."""
+        if not spans:
+            margin_px = STRIP_MARGIN_PX + REUSE_MARGIN_PX
+            spans.append(polygon_spans(groups, self.grid.width, self.grid.height, margin_px, STRIP_ROWS_PX))
+        c0, c1 = spans[0]
+        return strips_from_spans(c0[n], c1[n], self.grid.height, STRIP_ROWS_PX)
 
     def _cell_strips(self, cells: NDArray[np.bool_]) -> _Strips | None:
         """Strips over cells (Hc, Wc): per band of STRIP_ROWS_PX rows, one strip per run of cells
@@ -509,7 +519,7 @@ class BevRenderer(Closeable):
         padded[:Hc, 1:-1] = cells
         by_band = padded.reshape(bands, per_strip, Wc + 2)
         # cast: numpy's stubs type any(axis=...) as bool | array; on a 3-D array it is an array
-        in_band = cast(NDArray[np.bool_], by_band.any(axis=1))
+        in_band = cast("NDArray[np.bool_]", by_band.any(axis=1))
         # Runs of cells: where a band switches on and off (columns of the unpadded cells).
         band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
         _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
@@ -569,13 +579,22 @@ class BevRenderer(Closeable):
         ramp = (float(n @ T[:2, 0]), float(n @ T[:2, 1]), float(0.5 + n @ (T[:2, 2] - seam.start_xy)))
         return _ZoneWork(seam.left_index, seam.right_index, k + 1, parts, ramp)
 
-    def _run(self, jobs: Sequence[Callable[[], _T]]) -> list[_T]:
-        """The jobs' results in order, run on the worker threads (or here, with a single worker)."""
+    def _submit(
+        self, jobs: Sequence[Callable[[], _T]], order: Sequence[int] | None = None
+    ) -> list[Callable[[], _T]]:
+        """The jobs started on the worker threads in `order` (or run here, with a single worker):
+        per job, in the jobs' order, a function waiting for its result.
+
+        The pool takes jobs first in first out: a job may wait for one submitted before it.
+        """
         if self.settings.worker_threads == 1 or len(jobs) < 2:
-            return [job() for job in jobs]
+            done = [job() for job in jobs]
+            return [partial(lambda result: result, result) for result in done]
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.settings.worker_threads, thread_name_prefix="bev")
-        return [future.result() for future in [self._pool.submit(job) for job in jobs]]
+        pool = self._pool
+        futures = {k: pool.submit(jobs[k]) for k in (order if order is not None else range(len(jobs)))}
+        return [futures[k].result for k in range(len(jobs))]
 
     def close(self) -> None:
         if self._pool is not None:
@@ -711,49 +730,69 @@ class BevRenderer(Closeable):
         for body, T_bev_from_body in T_bev_from_bodies.items():
             own_plane = GroundPlane.of_body(T_bev_from_body, body)
             own_body_px[body] = body_from_bev_pixels(T_bev_from_body, own_plane, self.T_bev_from_pix)
-        fallback_cells, unseen_cells = self._plan_fallback(
-            present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
-        )
-        cameras: list[_CameraWork] = []
-        for n, i in enumerate(present):
+        frame_images: dict[int, NDArray[np.uint8]] = {}
+        for i in present:
             image = images[self._cameras[i].config.id]
             assert image is not None
-            requests: list[tuple[bool, _Strips, Callable[[], _Strips | None]]] = []
+            frame_images[i] = image
+        plan = partial(
+            self._plan_camera,
+            T_bev_from_bodies=T_bev_from_bodies,
+            body_plane_px=own_body_px,
+            planes=planes,
+            recomputed=set(),
+        )
+        cameras: list[_CameraWork] = []
+        widened_spans: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
+        for n, i in enumerate(present):
             needed = strips_from_spans(c0[n], c1[n], H, STRIP_ROWS_PX)
             if needed is not None:
-                requests.append((False, needed, partial(self._widened_strips, camera_polys[n])))
-            cells = fallback_cells == i + 1 if fallback_cells is not None else None
-            if cells is not None and (fills := self._cell_strips(cells)) is not None:
-                # Not widened: at a constant pose the cells repeat exactly and the tables are
-                # kept; cameras that move change their cells with the seams anyway.
-                requests.append((True, fills, lambda: None))
-            cameras += self._plan_camera(
-                i, image, scales[i], requests, T_cams[i], planes, T_bev_from_bodies, own_body_px
-            )
-        fallback_ids = fallback_cells if any(cam.fallback for cam in cameras) else None
+                widened = partial(self._widened_strips, camera_polys, widened_spans, n)
+                cameras += plan(i, frame_images[i], scales[i], [(False, needed, widened)], T_cams[i])
 
         ones = np.ones((n_cams, 3))
-        compose = partial(
-            self._compose, zones=zones, labels=labels, zone_ids=zone_ids, fallback_ids=fallback_ids
-        )
+        compose = partial(self._compose, cameras, zones, labels, zone_ids)
+        # The overlaps of this frame's composition update the gains (the first frame's, below,
+        # have already).
+        update_gains = settings.gain_compensation and self._gains_estimated
         if not settings.gain_compensation:
             gains = ones
-            targets, _ = compose(cameras, gains=gains)
         elif self._gains_estimated:
             # Each camera's gains, estimated up to the frame before (and smoothed over time anyway),
             # are applied right after its remap, while its pixels are in cache.
             gains = self._gains.copy()
-            targets, overlaps = compose(cameras, gains=gains)
-            self._update_gains(overlaps, gains)
         else:
             # The first frame estimates its gains before it is composed with them; the second pass
             # reuses the remap tables the first one made.
-            _, overlaps = compose(cameras, gains=ones)
+            overlaps = [overlap for wait in compose(ones)[1] for overlap in wait()]
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
-            kept = [replace(cam, build=None) for cam in cameras]
-            targets, _ = compose(kept, gains=gains)
+            cameras = [replace(cam, build=None) for cam in cameras]
+            compose = partial(self._compose, cameras, zones, labels, zone_ids)
+        composed = compose(gains)
+        # While the workers compose, the cells that the owners of their regions do not see are
+        # planned here: from the cameras that fill them, after the composition, what it left.
+        fallback_cells, unseen_cells = self._plan_fallback(
+            present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
+        )
+        fills: list[_CameraWork] = []
+        for i in present if fallback_cells is not None else ():
+            assert fallback_cells is not None
+            if (cells := self._cell_strips(np.equal(fallback_cells, i + 1))) is not None:
+                # Not widened: at a constant pose the cells repeat exactly and the tables are
+                # kept; cameras that move change their cells with the seams anyway.
+                fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
+        # Per pixel, made here while the workers compose: the fill's strips only slice it.
+        fallback_px = (
+            None if not fills or fallback_cells is None else _cells_over(fallback_cells, Roi(0, 0, W, H))
+        )
+        targets, waits, order = composed
+        if fallback_px is not None:
+            self._fill_in(fills, targets, fallback_px, gains, waits, order)
+        overlaps = [overlap for wait in waits for overlap in wait()]
+        if update_gains:
+            self._update_gains(overlaps, gains)
 
         if settings.draw_vehicle:
             self._draw_unseen(targets.image, unseen_cells)
@@ -949,31 +988,34 @@ class BevRenderer(Closeable):
         zones: list[_ZoneWork],
         labels: NDArray[np.uint8],
         zone_ids: NDArray[np.uint8],
-        fallback_ids: NDArray[np.uint8] | None,
         gains: NDArray[np.float64],
-    ) -> tuple[_FrameTargets, list[_Overlap]]:
-        """The frame's image and validity, and the blend zones' gain statistics, by row blocks."""
+    ) -> tuple[_FrameTargets, list[Callable[[], list[_Overlap]]], list[int]]:
+        """The frame's image and validity over the cameras' regions and blend zones, and the blend
+        zones' gain statistics, by row blocks on the worker threads: the targets, per block a
+        function waiting for its job (and its overlaps), and the order the jobs started in."""
         H, W = self.grid.height, self.grid.width
-        targets = _FrameTargets(
-            np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids, fallback_ids
-        )
-        work = [
+        targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
+        work = self._with_gains(cameras, gains)
+        blocks = range(len(self._row_bounds) - 1)
+        # A block costs about as much as the pixels its cameras remap.
+        cost = [sum(part[0].width * part[0].height for cam in work if (part := cam.parts[b])) for b in blocks]
+        # Costliest first, so that the last ones to finish are short.
+        order = sorted(blocks, key=lambda b: -cost[b])
+        waits = self._submit([partial(self._compose_block, b, work, zones, targets) for b in blocks], order)
+        return targets, waits, order
+
+    def _with_gains(self, cameras: list[_CameraWork], gains: NDArray[np.float64]) -> list[_CameraWork]:
+        return [
             replace(cam, gain=None if (gains[cam.index] == 1.0).all() else np.diag(gains[cam.index]))
             for cam in cameras
         ]
-        blocks = range(len(self._row_bounds) - 1)
-        jobs = [partial(self._compose_block, b, work, zones, targets) for b in blocks]
-        return targets, [overlap for block in self._run(jobs) for overlap in block]
 
     def _compose_block(
         self, b: int, cameras: list[_CameraWork], zones: list[_ZoneWork], targets: _FrameTargets
     ) -> list[_Overlap]:
-        """Row block b: each camera's strips remapped, its own region copied, then the blend zones,
-        then what no region owner saw from the cameras filling in for them."""
+        """Row block b: each camera's strips remapped, its own region copied, then the blend zones."""
         remapped: dict[int, _Remapped] = {}
         for cam in cameras:
-            if cam.fallback:
-                continue
             got = self._remap_part(b, cam)
             if got is None:
                 continue
@@ -991,30 +1033,59 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
-        if targets.fallback_ids is None:
-            return overlaps
-        for cam in cameras:
-            if not cam.fallback or (got := self._remap_part(b, cam)) is None:
-                continue
-            rows, cols = got.roi.slices
-            fill = cv2.compare(_cells_over(targets.fallback_ids, got.roi), cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
-            cv2.bitwise_and(fill, got.valid, dst=fill)
-            cv2.bitwise_and(fill, cv2.bitwise_not(targets.valid[rows, cols]), dst=fill)
-            cv2.copyTo(got.image, fill, targets.image[rows, cols])
-            cv2.bitwise_or(targets.valid[rows, cols], fill, dst=targets.valid[rows, cols])
-            np.copyto(targets.labels[rows, cols], np.uint8(cam.index + 1), where=fill > 0)
         return overlaps
+
+    def _fill_in(
+        self,
+        cameras: list[_CameraWork],
+        targets: _FrameTargets,
+        fallback_ids: NDArray[np.uint8],
+        gains: NDArray[np.float64],
+        composed: list[Callable[[], list[_Overlap]]],
+        order: list[int],
+    ) -> None:
+        """What no region owner saw, from the cameras filling in for them (fallback_ids: (H, W),
+        1 + the camera that fills each pixel's cell), by row blocks on the worker threads, each
+        block once its composition (`composed`, started in `order`) is done: a worker that has no
+        block left to compose fills in, instead of waiting for the last one."""
+        work = self._with_gains(cameras, gains)
+
+        def fill_block(b: int) -> None:
+            # The tables first: they need no composition.
+            ready = [replace(cam, build=None) for cam in work if self._maps_part(b, cam) is not None]
+            composed[b]()
+            for cam in ready:
+                if (got := self._remap_part(b, cam)) is None:
+                    continue
+                at = got.roi.slices
+                fill = cv2.compare(fallback_ids[at], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
+                cv2.bitwise_and(fill, got.valid, dst=fill)
+                # Not where the composition left a pixel valid (255 - 255 saturates to 0).
+                cv2.subtract(fill, targets.valid[at], dst=fill)
+                cv2.copyTo(got.image, fill, targets.image[at])
+                cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
+                # The label where filled is the filling camera's, as fallback_ids holds it there.
+                cv2.copyTo(fallback_ids[at], fill, targets.labels[at])
+
+        for wait in self._submit([partial(fill_block, b) for b in range(len(self._row_bounds) - 1)], order):
+            wait()
+
+    def _maps_part(self, b: int, cam: _CameraWork) -> StripMaps | None:
+        """The camera's remap tables in row block b (made first where needed); None where it has
+        no strips there."""
+        part = cam.parts[b]
+        if part is None:
+            return None
+        if cam.build is not None:
+            cam.cache.maps[b] = cam.build(*part)
+        return cam.cache.maps[b]
 
     def _remap_part(self, b: int, cam: _CameraWork) -> _Remapped | None:
         """The camera's strips in row block b remapped (tables made first where needed), gains
         applied; None where it has none there."""
-        part = cam.parts[b]
-        if part is None:
+        maps = self._maps_part(b, cam)
+        if maps is None:
             return None
-        maps = cam.cache.maps[b]
-        if cam.build is not None:
-            maps = cam.cache.maps[b] = cam.build(*part)
-        assert maps is not None
         image = np.empty((maps.roi.height, maps.roi.width, 3), np.uint8)
         maps.remap(cam.image, image)
         if cam.gain is not None:
@@ -1100,7 +1171,7 @@ def _cells_over(cells: NDArray[np.uint8], roi: Roi) -> NDArray[np.uint8]:
     block = cells[i0:i1, j0:j1]
     # cast: OpenCV's stubs return MatLike (no dtype); resize keeps uint8
     fine = cast(
-        NDArray[np.uint8],
+        "NDArray[np.uint8]",
         cv2.resize(block, (block.shape[1] * F, block.shape[0] * F), interpolation=cv2.INTER_NEAREST),
     )
     r, c = roi.row0 - i0 * F, roi.col0 - j0 * F
@@ -1148,8 +1219,9 @@ def _blend_zone(
         # Nearest-neighbour remap at integer points: a gather in OpenCV.
         at = cv2.add(points_int16, (roi.col0 - side.roi.col0, roi.row0 - side.roi.row0, 0, 0))
         # cast: OpenCV's stubs return MatLike (no dtype); remap keeps the uint8 of image and valid
-        colours.append(cast(NDArray[np.uint8], cv2.remap(side.image, at, None, cv2.INTER_NEAREST)))
-        valids.append(cast(NDArray[np.uint8], cv2.remap(side.valid, at, None, cv2.INTER_NEAREST)))
+        # (types quoted in the per-frame casts: subscripting one costs microseconds at run time)
+        colours.append(cast("NDArray[np.uint8]", cv2.remap(side.image, at, None, cv2.INTER_NEAREST)))
+        valids.append(cast("NDArray[np.uint8]", cv2.remap(side.valid, at, None, cv2.INTER_NEAREST)))
     # Both cameras' feather weights, clipped, each only where its camera sees: blendLinear
     # divides by the weights' sum. Both ramps come from one pass (OpenCV's 2 -> 2 channel
     # transform is its fast one).
@@ -1162,11 +1234,12 @@ def _blend_zone(
         for k, valid in enumerate(valids)
     ]
     # cast: OpenCV's stubs return MatLike (no dtype); blendLinear keeps the colours' uint8
-    colour = cast(NDArray[np.uint8], cv2.blendLinear(colours[0], colours[1], weights[0], weights[1]))
+    colour = cast("NDArray[np.uint8]", cv2.blendLinear(colours[0], colours[1], weights[0], weights[1]))
     flat = (points[0, :, 1] + roi.row0) * targets.image.shape[1] + (points[0, :, 0] + roi.col0)
     # Pixels as 3-byte items: one element per pixel for numpy's scatter.
-    _as_pixels(targets.image)[flat] = _as_pixels(colour)
-    targets.valid.reshape(-1)[flat] = cv2.bitwise_or(valids[0], valids[1])[0]
+    # np.put: a third faster than an indexed assignment for 3-byte items.
+    np.put(_as_pixels(targets.image), flat, _as_pixels(colour))
+    np.put(targets.valid.reshape(-1), flat, cv2.bitwise_or(valids[0], valids[1])[0])
     both = cv2.bitwise_and(valids[0], valids[1])
     pixels = cv2.countNonZero(both)
     if pixels == 0:
