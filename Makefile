@@ -28,8 +28,10 @@ lint: setup
 schemas: setup
 	$(VENV)/bin/hitchview schemas
 
+# The whole stack (router and every service as processes) on the simulated vehicle for 30 s, recorded.
 demo: setup
-	$(VENV)/bin/hitchview demo --out $(DEMO_OUT)
+	rm -f $(DEMO_OUT)/drive.mcap
+	$(VENV)/bin/hitchview up --duration 30 --out $(DEMO_OUT) --record $(DEMO_OUT)/drive.mcap
 
 # A real `docker compose up` of compose.yaml, checked over 127.0.0.1 (installs Docker if needed).
 compose-test: setup

@@ -84,6 +84,9 @@ class Launcher:
         self.root = find_root(options.root)
         if options.replay is not None and not options.replay.is_file():
             raise ConfigError(f"--replay {options.replay}: no such file")
+        if options.record is not None and options.record.exists():
+            # The recorder never overwrites a recording; say so before anything starts.
+            raise ConfigError(f"--record {options.record}: exists already: expected a new file")
         entries = load_service_list(self.root / SERVICE_LIST)
         self.entries = [entry for entry in entries if self._runs(entry)]
         specs = [self._router_spec()] + [self._spec(entry) for entry in self.entries]

@@ -79,6 +79,14 @@ def test_a_missing_replay_file_is_a_clear_error(tmp_path: Path) -> None:
         Launcher(LaunchOptions(out=tmp_path, replay=tmp_path / "none.mcap"))
 
 
+def test_an_existing_recording_is_never_overwritten(tmp_path: Path) -> None:
+    existing = tmp_path / "drive.mcap"
+    existing.write_bytes(b"recorded")
+    with pytest.raises(ConfigError, match="exists already"):
+        Launcher(LaunchOptions(out=tmp_path, record=existing))
+    assert existing.read_bytes() == b"recorded"
+
+
 def test_replay_mode_runs_the_replay_instead_of_the_simulator(tmp_path: Path) -> None:
     recording = tmp_path / "drive.mcap"
     recording.write_bytes(b"")
