@@ -457,3 +457,33 @@ def test_free_running_imus_sampled_apart_do_not_bias_a_turning_vehicle(skew_ms: 
     assert out is not None
     assert abs(out.yaw_rel_deg) < 0.02
     assert abs(out.yaw_bias_deg) < 0.02
+
+
+def test_visual_updates_remove_a_drifting_imu_yaw() -> None:
+    # The seed's 4.1.1: the trailer IMU's yaw drifts (0.5 deg/min, the drift the filter is tuned
+    # for); the vehicle starts articulated at 30 deg and swings +-10 deg while turning.
+    drift_deg_per_s = 0.5 / 60.0
+    rng = np.random.default_rng(7)
+    fused = ArticulationFilter(FusionConfig(init_yaw_from_visual=True))
+    imu_only = ArticulationFilter(FusionConfig())
+    steps = 180 * 20  # three minutes at 20 Hz
+    out = out_imu = None
+    for k in range(steps):
+        stamp_ns = T0_NS + k * DT_NS
+        t_s = k * DT_NS / NS_PER_S
+        yaw_rel = 30.0 + 10.0 * math.sin(2.0 * math.pi * t_s / 20.0)
+        R_world_from_tractor = matrix_from_rpy_deg(0.0, 0.0, 5.0 * t_s)
+        R_rel = matrix_from_rpy_deg(0.0, 0.0, yaw_rel)
+        drift_deg = drift_deg_per_s * t_s
+        out = _feed_pair(fused, stamp_ns, R_world_from_tractor, R_rel, drift_deg) or out
+        out_imu = _feed_pair(imu_only, stamp_ns, R_world_from_tractor, R_rel, drift_deg) or out_imu
+        if k % 10 == 0:  # 2 Hz visual estimates, 0.3 deg noise
+            measured = matrix_from_rpy_deg(0.0, 0.0, yaw_rel + float(rng.normal(0.0, 0.3)))
+            fused.process_visual(VisualMeasurement(stamp_ns, measured, confidence=1.0))
+    assert out is not None and out_imu is not None
+    truth = 30.0 + 10.0 * math.sin(2.0 * math.pi * (steps - 1) * DT_NS / NS_PER_S / 20.0)
+    assert abs(out.yaw_rel_deg - truth) < 0.3
+    # Without the images the start was taken as straight and the drift stays in: far off.
+    assert abs(out_imu.yaw_rel_deg - truth) > 25.0
+    # The bias follows the drifted reference (1.5 deg after three minutes).
+    assert out.yaw_bias_deg == pytest.approx(drift_deg_per_s * (steps - 1) * DT_NS / NS_PER_S, abs=0.3)
