@@ -6,12 +6,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from hitchview.commands import bench, can, demo, render, router, schemas, sim, vehicle, visual
+from hitchview.commands import bench, can, demo, health, render, router, schemas, sim, vehicle, visual
 from hitchview.errors import HitchviewError
 
 # Each module exposes `register(subparsers)`, adding one subcommand whose parser sets `func`
 # (a callable taking the parsed args and returning an exit code).
-COMMANDS = (vehicle, render, visual, bench, demo, router, can, sim, schemas)
+COMMANDS = (vehicle, render, visual, bench, demo, router, health, can, sim, schemas)
 
 
 def build_parser() -> argparse.ArgumentParser:
