@@ -1,33 +1,66 @@
 # The HitchView stack. `deploy/docker/build-images.sh` builds the image offline first;
 # `make compose-test` brings it up for real and checks it over 127.0.0.1.
-# Host networking: Zenoh talks over the host's interfaces as in the tests, and a real vehicle
-# needs the host network for SocketCAN anyway. Multicast scouting is off in every service;
-# endpoints are explicit. Every service runs as services/services.yaml says (a test keeps the two
-# equal), a client of the router (HITCHVIEW_ROUTER overrides its settings' router). The services of
-# step 7 (recorder, sim, replay) join here.
+#
+#   docker compose --profile sim up -d        the simulated vehicle in place of the cameras and the CAN bus
+#   docker compose --profile vehicle up -d    a real vehicle: its six cameras, its CAN bus
+#   HITCHVIEW_PATH=recordings/FILE.mcap docker compose --profile replay up -d   a recording instead of both
+#
+# Every service runs as services/services.yaml says (tests/services/test_service_list.py keeps the
+# two equal): its command, its variables, and its profiles. An entry of every profile (the router,
+# the can-gateway, the estimators, the bev-renderer, the recorder) has no `profiles:` and runs in
+# each; the camera agents run only with --profile vehicle, the sim only with --profile sim, the
+# replay only with --profile replay. Without a --profile only the common services start.
+#
+# Host networking: Zenoh talks over the host's interfaces as in the tests, and a real vehicle needs
+# the host network for SocketCAN anyway. Multicast scouting is off in every service; endpoints are
+# explicit: every service is a client of the router (HITCHVIEW_ROUTER, default tcp/127.0.0.1:7447).
+#
+# The vehicle: one vehicle file for the whole stack, HITCHVIEW_VEHICLE_FILE on the host (default the
+# shipped sim-tractor-trailer, which the sim simulates), mounted read-only into every service at
+# /etc/hitchview/vehicle.yaml; HITCHVIEW_VEHICLE points every service's settings at it. On a vehicle
+# put the variables into a `.env` file beside this one, e.g.
+#   HITCHVIEW_VEHICLE_FILE=/etc/hitchview/wheel-loader.yaml
+#   HITCHVIEW_CAN_INPUT={kind: interface, interface: socketcan, channel: can0}
+#   HITCHVIEW_SOURCE=...   (see services/camera-agent/README.md)
+# (a missing HITCHVIEW_VEHICLE_FILE would be mounted as an empty folder: the services then stop with
+# a one-line error naming /etc/hitchview/vehicle.yaml).
+#
+# Health: every service reports a ServiceHealth on hitchview/<vehicle>/health/<name> each second;
+# its health check (`hitchview health NAME`, run as the module to start quickly) is healthy while a
+# report comes within 5 s saying STARTING, OK or DEGRADED. Restart: unless-stopped; the replay "no"
+# (it ends with its recording).
 name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
+x-vehicle-file: &vehicle_file "${HITCHVIEW_VEHICLE_FILE:-./shared/hitchview/config/vehicles/sim-tractor-trailer.yaml}:/etc/hitchview/vehicle.yaml:ro"
+
+# What every service of the list sets: the stack's router and the mounted vehicle file.
+x-environment: &environment
+  HITCHVIEW_ROUTER: *router_endpoint
+  HITCHVIEW_VEHICLE: /etc/hitchview/vehicle.yaml
+
+# When a service's health is checked (a check costs about 0.7 s of CPU). start_interval needs
+# Docker Engine 25 or later; older engines check every interval from the start.
+x-health-timing: &health_timing
+  interval: 30s
+  timeout: 15s
+  start_period: 120s
+  start_interval: 2s
+  retries: 3
 
 x-hitchview: &hitchview
   image: hitchview:0.1.0
   network_mode: host
   restart: unless-stopped
-
-# One camera agent per camera: one service folder, its camera set by HITCHVIEW_CAMERA (the services'
-# list's `environment`). Without cameras (the example source is an RTSP server on this host) each
-# keeps retrying and reports DEGRADED; a vehicle sets HITCHVIEW_SOURCE here.
-x-camera-agent: &camera_agent
-  <<: *hitchview
-  entrypoint: ["python3", "services/camera-agent/main.py"]
-  command: ["--settings", "services/camera-agent/settings.example.yaml"]
   depends_on:
     router:
       condition: service_healthy
 
 services:
   router:
-    <<: *hitchview
+    image: hitchview:0.1.0
+    network_mode: host
+    restart: unless-stopped
     command: ["router", "--listen", *router_endpoint]
     healthcheck:
       # Healthy once the router accepts TCP connections on its endpoint (tcp/HOST:PORT).
@@ -45,14 +78,19 @@ services:
   can-gateway:
     <<: *hitchview
     # Reads the remote bus can0 (CanFrameBatches on Zenoh: the simulator, a replay or an ECU's
-    # gateway), so it runs without CAN hardware; a vehicle with SocketCAN sets HITCHVIEW_INPUT here.
+    # gateway), so it runs without CAN hardware; on a vehicle with SocketCAN set HITCHVIEW_CAN_INPUT,
+    # e.g. '{kind: interface, interface: socketcan, channel: can0}' (the host network shows can0).
     entrypoint: ["python3", "services/can-gateway/main.py"]
     command: ["--settings", "services/can-gateway/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
-    depends_on:
-      router:
-        condition: service_healthy
+      <<: *environment
+      HITCHVIEW_INPUT: "${HITCHVIEW_CAN_INPUT:-{kind: remote, bus: can0}}"
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "can-gateway",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   visual-estimator:
     <<: *hitchview
@@ -60,11 +98,14 @@ services:
     # publishes the visual articulation estimate for orientation-fusion.
     entrypoint: ["python3", "services/visual-estimator/main.py"]
     command: ["--settings", "services/visual-estimator/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
-    depends_on:
-      router:
-        condition: service_healthy
+      <<: *environment
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "visual-estimator",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   orientation-fusion:
     <<: *hitchview
@@ -72,23 +113,14 @@ services:
     # orientation/fused and tf for the bev-renderer.
     entrypoint: ["python3", "services/orientation-fusion/main.py"]
     command: ["--settings", "services/orientation-fusion/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
-    depends_on:
-      router:
-        condition: service_healthy
-
-  sim:
-    <<: *hitchview
-    # The simulated vehicle in real time: camera images, the IMUs' raw frames on the remote bus can0
-    # (the can-gateway decodes them) and the ground truth. Leave it out on a real vehicle.
-    entrypoint: ["python3", "services/sim/main.py"]
-    command: ["--settings", "services/sim/settings.example.yaml"]
-    environment:
-      HITCHVIEW_ROUTER: *router_endpoint
-    depends_on:
-      router:
-        condition: service_healthy
+      <<: *environment
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "orientation-fusion",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   bev-renderer:
     <<: *hitchview
@@ -96,11 +128,14 @@ services:
     # fused orientation (orientation-fusion; flat until it comes).
     entrypoint: ["python3", "services/bev-renderer/main.py"]
     command: ["--settings", "services/bev-renderer/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
-    depends_on:
-      router:
-        condition: service_healthy
+      <<: *environment
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "bev-renderer",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   recorder:
     <<: *hitchview
@@ -108,62 +143,145 @@ services:
     entrypoint: ["python3", "services/recorder/main.py"]
     command: ["--settings", "services/recorder/settings.example.yaml"]
     volumes:
+      - *vehicle_file
       - ./recordings:/opt/hitchview/recordings
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
-    depends_on:
-      router:
-        condition: service_healthy
+      <<: *environment
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "recorder",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   camera-agent-cam1:
-    <<: *camera_agent
+    <<: *hitchview
+    # One camera agent per camera of the vehicle: one service folder, its camera set by
+    # HITCHVIEW_CAMERA (the list's `environment`). Only on a vehicle: it reads the camera that
+    # HITCHVIEW_SOURCE names (default: the example's RTSP server on this host; without it the agent
+    # keeps retrying and reports DEGRADED).
+    profiles: [vehicle]
+    entrypoint: ["python3", "services/camera-agent/main.py"]
+    command: ["--settings", "services/camera-agent/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_CAMERA: cam1
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "camera-agent-cam1",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   camera-agent-cam2:
-    <<: *camera_agent
+    <<: *hitchview
+    # As camera-agent-cam1, for cam2.
+    profiles: [vehicle]
+    entrypoint: ["python3", "services/camera-agent/main.py"]
+    command: ["--settings", "services/camera-agent/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_CAMERA: cam2
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "camera-agent-cam2",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   camera-agent-cam3:
-    <<: *camera_agent
+    <<: *hitchview
+    # As camera-agent-cam1, for cam3.
+    profiles: [vehicle]
+    entrypoint: ["python3", "services/camera-agent/main.py"]
+    command: ["--settings", "services/camera-agent/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_CAMERA: cam3
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "camera-agent-cam3",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   camera-agent-cam4:
-    <<: *camera_agent
+    <<: *hitchview
+    # As camera-agent-cam1, for cam4.
+    profiles: [vehicle]
+    entrypoint: ["python3", "services/camera-agent/main.py"]
+    command: ["--settings", "services/camera-agent/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_CAMERA: cam4
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "camera-agent-cam4",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   camera-agent-cam5:
-    <<: *camera_agent
+    <<: *hitchview
+    # As camera-agent-cam1, for cam5.
+    profiles: [vehicle]
+    entrypoint: ["python3", "services/camera-agent/main.py"]
+    command: ["--settings", "services/camera-agent/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_CAMERA: cam5
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "camera-agent-cam5",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   camera-agent-cam6:
-    <<: *camera_agent
+    <<: *hitchview
+    # As camera-agent-cam1, for cam6.
+    profiles: [vehicle]
+    entrypoint: ["python3", "services/camera-agent/main.py"]
+    command: ["--settings", "services/camera-agent/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_CAMERA: cam6
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "camera-agent-cam6",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
+
+  sim:
+    <<: *hitchview
+    # The simulated vehicle in real time, in place of the cameras and the CAN bus: camera images,
+    # the IMUs' raw frames on the remote bus can0 (the can-gateway decodes them) and the ground truth.
+    profiles: [sim]
+    entrypoint: ["python3", "services/sim/main.py"]
+    command: ["--settings", "services/sim/settings.example.yaml"]
+    volumes:
+      - *vehicle_file
+    environment:
+      <<: *environment
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "sim",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]
 
   replay:
     <<: *hitchview
-    # Only on demand (`docker compose --profile replay up`, HITCHVIEW_PATH=recordings/FILE.mcap):
-    # a replay beside the sim would publish two drives on the same keys.
-    profiles: ["replay"]
+    # A recording instead of the cameras and the sim (HITCHVIEW_PATH=recordings/FILE.mcap): a
+    # replay beside the sim would publish two drives on the same keys. It ends with the recording.
+    profiles: [replay]
     restart: "no"
     entrypoint: ["python3", "services/replay/main.py"]
     command: ["--settings", "services/replay/settings.example.yaml"]
     volumes:
+      - *vehicle_file
       - ./recordings:/opt/hitchview/recordings
     environment:
-      HITCHVIEW_ROUTER: *router_endpoint
+      <<: *environment
       HITCHVIEW_PATH: ${HITCHVIEW_PATH:-recordings/drive.mcap}
-    depends_on:
-      router:
-        condition: service_healthy
+    healthcheck:
+      <<: *health_timing
+      test: ["CMD", "python3", "-m", "hitchview.commands.health", "replay",
+             "--router", *router_endpoint, "--vehicle", /etc/hitchview/vehicle.yaml, "--timeout", "5"]

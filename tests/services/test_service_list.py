@@ -8,13 +8,15 @@ import yaml
 
 from hitchview.config.vehicle import load_vehicle
 from hitchview.service import load_service_list, load_settings
-from hitchview.service.catalog import SERVICE_FILES
+from hitchview.service.catalog import PROFILES, SERVICE_FILES
 from hitchview.service.runtime import Service
 
 REPO = Path(__file__).resolve().parents[2]
 SERVICE_LIST = REPO / "services" / "services.yaml"
 # compose services that are not services of the list (infrastructure).
 COMPOSE_INFRASTRUCTURE = {"router"}
+# Where compose mounts the stack's one vehicle file (HITCHVIEW_VEHICLE_FILE on the host), read-only.
+VEHICLE_IN_CONTAINER = "/etc/hitchview/vehicle.yaml"
 
 
 def _compose_services() -> dict[str, dict]:
@@ -85,12 +87,52 @@ def test_compose_runs_exactly_the_listed_services() -> None:
         # The compose stack's router, not the settings file's, and only after the router is up; the
         # entry's own variables, and beyond them only the deployment's (`${VARIABLE:-default}`).
         router = compose["router"]["command"][2]
-        expected = {"HITCHVIEW_ROUTER": router, **entries[name].environment}
+        expected = {
+            "HITCHVIEW_ROUTER": router,
+            "HITCHVIEW_VEHICLE": VEHICLE_IN_CONTAINER,
+            **entries[name].environment,
+        }
         environment = service["environment"]
         assert {key: environment.get(key) for key in expected} == expected, name
         extra = {key: value for key, value in environment.items() if key not in expected}
         assert all(str(value).startswith("${") for value in extra.values()), (name, extra)
         assert service["depends_on"]["router"]["condition"] == "service_healthy", name
+
+
+def test_compose_profiles_are_the_list_s() -> None:
+    # An entry of every profile runs in each (no `profiles:`); the others only in theirs.
+    compose = _compose_services()
+    for entry in load_service_list(SERVICE_LIST):
+        service = compose[entry.name]
+        if set(entry.profiles) == set(PROFILES):
+            assert "profiles" not in service, entry.name
+        else:
+            assert service["profiles"] == list(entry.profiles), entry.name
+    for name in COMPOSE_INFRASTRUCTURE:
+        assert "profiles" not in compose[name], name
+    by_profile = {p: {e.name for e in load_service_list(SERVICE_LIST) if e.runs_in(p)} for p in PROFILES}
+    assert {name for name in by_profile["vehicle"] if name.startswith("camera-agent-")} == {
+        f"camera-agent-cam{i}" for i in range(1, 7)
+    }
+    assert "sim" in by_profile["sim"] and "sim" not in by_profile["vehicle"] | by_profile["replay"]
+    assert "replay" in by_profile["replay"] and "replay" not in by_profile["vehicle"] | by_profile["sim"]
+
+
+def test_compose_mounts_the_vehicle_file_and_checks_each_service_s_health() -> None:
+    compose = _compose_services()
+    router = compose["router"]["command"][2]
+    for entry in load_service_list(SERVICE_LIST):
+        service = compose[entry.name]
+        mounts = [volume for volume in service["volumes"] if volume.endswith(f":{VEHICLE_IN_CONTAINER}:ro")]
+        assert len(mounts) == 1 and mounts[0].startswith("${HITCHVIEW_VEHICLE_FILE:-./"), entry.name
+        default = mounts[0].removeprefix("${HITCHVIEW_VEHICLE_FILE:-").split("}", 1)[0]
+        assert load_vehicle(REPO / default).name == "sim-tractor-trailer"  # the sim's vehicle
+        # `hitchview health NAME` (as its module: it starts faster) on the entry's health name.
+        check = service["healthcheck"]["test"]
+        assert check[:4] == ["CMD", "python3", "-m", "hitchview.commands.health"], entry.name
+        assert check[4:9] == [entry.name, "--router", router, "--vehicle", VEHICLE_IN_CONTAINER], entry.name
+        # What a replay is done with stays down; everything else comes back.
+        assert service["restart"] == ("no" if entry.name == "replay" else "unless-stopped"), entry.name
 
 
 def test_the_image_holds_the_services() -> None:
