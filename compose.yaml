@@ -144,7 +144,7 @@ services:
     command: ["--settings", "services/recorder/settings.example.yaml"]
     volumes:
       - *vehicle_file
-      - ./recordings:/opt/hitchview/recordings
+      - ${HITCHVIEW_RECORDINGS:-./recordings}:/opt/hitchview/recordings
     environment:
       <<: *environment
     healthcheck:
@@ -277,7 +277,7 @@ services:
     command: ["--settings", "services/replay/settings.example.yaml"]
     volumes:
       - *vehicle_file
-      - ./recordings:/opt/hitchview/recordings
+      - ${HITCHVIEW_RECORDINGS:-./recordings}:/opt/hitchview/recordings
     environment:
       <<: *environment
       HITCHVIEW_PATH: ${HITCHVIEW_PATH:-recordings/drive.mcap}

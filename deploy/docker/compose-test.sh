@@ -1,5 +1,8 @@
 #!/usr/bin/env bash
-# A real `docker compose up` of the stack, checked from the host over 127.0.0.1, then torn down.
+# A real `docker compose --profile sim up` of the stack, checked from the host over 127.0.0.1, then
+# torn down (`down -v`). The checks (tests/deploy, run with the host's .venv): the router relays
+# between host clients, every service of the sim profile answers `hitchview health`, and the
+# simulated drive comes out as BEV images (the first within 120 s) and fused orientations.
 # Sets up what it needs (../shared/docker.md): Debian's docker.io and debootstrap, a Docker
 # engine (started here and stopped again if none was running), the Compose v2 plugin built from
 # the Go module proxy, and the image (build-images.sh). Run by `make compose-test` and CI.
@@ -12,7 +15,17 @@ PLUGIN="${COMPOSE_PLUGIN:-/usr/local/lib/docker/cli-plugins/docker-compose}"
 export HOME
 # A port of its own, so that a router of a developer's stack on 7447 is left alone.
 export HITCHVIEW_ROUTER="${HITCHVIEW_ROUTER:-tcp/127.0.0.1:17447}"
+# The recorder's files go to a folder of its own, removed afterwards (not the checkout's recordings/).
+export HITCHVIEW_RECORDINGS="${HITCHVIEW_RECORDINGS:-$(mktemp -d)}"
+PROFILE=sim
+# The host's Python with the project (the .venv of `make setup`; HITCHVIEW_PYTHON overrides it).
+PY="${HITCHVIEW_PYTHON:-$ROOT/.venv/bin/python}"
+IMAGE="${IMAGE:-hitchview:0.1.0}"
 DOCKERD_WAIT_S=60
+# Bounds, so that CI stays short: every service healthy (health checks every 30 s on engines before
+# 25, which ignore start_interval), then the tests' own waits (the first BEV within 120 s).
+UP_WAIT_S=180
+started_s=$SECONDS
 
 log() { echo "compose-test: $*"; }
 
@@ -31,8 +44,17 @@ if ! docker info >/dev/null 2>&1; then
     docker info >/dev/null 2>&1 || { log "dockerd did not come up"; exit 1; }
 fi
 
+compose() { (cd "$ROOT" && docker compose --profile "$PROFILE" "$@"); }
+
 cleanup() {
-    (cd "$ROOT" && docker compose down --timeout 5 >/dev/null 2>&1) || true
+    status=$?
+    if [ "$status" -ne 0 ] && docker info >/dev/null 2>&1; then
+        log "failed: the stack's state and its last log lines"
+        compose ps -a || true
+        compose logs --no-color --tail 20 || true
+    fi
+    compose down -v --timeout 5 >/dev/null 2>&1 || true
+    rm -rf "$HITCHVIEW_RECORDINGS" 2>/dev/null || true
     if [ -n "$started_dockerd" ]; then
         log "stopping the dockerd it started"
         kill "$started_dockerd" 2>/dev/null || true
@@ -52,10 +74,16 @@ if ! docker compose version >/dev/null 2>&1; then
     rm -rf "$work"
 fi
 
-"$ROOT/deploy/docker/build-images.sh"
+IMAGE="$IMAGE" HITCHVIEW_PYTHON="$PY" "$ROOT/deploy/docker/build-images.sh"
 
 cd "$ROOT"
-log "docker compose up (router on $HITCHVIEW_ROUTER)"
-docker compose up -d --wait --wait-timeout 60
-HITCHVIEW_COMPOSE_ROUTER="$HITCHVIEW_ROUTER" "$ROOT/.venv/bin/python" -m pytest tests/deploy
-log "ok"
+log "docker compose --profile $PROFILE up (router on $HITCHVIEW_ROUTER)"
+up_s=$SECONDS
+compose up -d --wait --wait-timeout "$UP_WAIT_S"
+log "every service healthy after $((SECONDS - up_s)) s"
+HITCHVIEW_COMPOSE_ROUTER="$HITCHVIEW_ROUTER" "$PY" -m pytest tests/deploy
+log "docker compose --profile $PROFILE down -v"
+compose down -v --timeout 5
+size=$(docker image inspect -f '{{.Size}}' "$IMAGE")
+log "image $IMAGE: $size bytes ($((size / 1000000)) MB)"
+log "ok in $((SECONDS - started_s)) s"

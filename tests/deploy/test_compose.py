@@ -1,4 +1,8 @@
-"""compose.yaml: its shape always; the running stack when compose-test.sh has brought it up."""
+"""compose.yaml: its shape always; the running stack when compose-test.sh has brought it up.
+
+compose-test.sh runs `docker compose --profile sim up -d --wait` and then these tests from the host
+over 127.0.0.1: the router relays, every service of the sim profile answers `hitchview health`, and
+the simulated drive comes out of the stack as BEV images and fused orientations."""
 
 from __future__ import annotations
 
@@ -9,13 +13,22 @@ from pathlib import Path
 import pytest
 import yaml
 
+from hitchview.commands import health
 from hitchview.msgs import ServiceHealth
+from hitchview.service import load_service_list
 from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
 
 REPO = Path(__file__).resolve().parents[2]
 # Set by deploy/docker/compose-test.sh once `docker compose up` has started the stack.
 RUNNING_ROUTER = os.environ.get("HITCHVIEW_COMPOSE_ROUTER")
 WAIT_S = 10.0
+# The sim ray-casts six cameras on the host's cores (2 in CI): the first BEV may take a while, and
+# then comes at a few frames per second. Bounded, so that CI stays short.
+FIRST_BEV_WAIT_S = float(os.environ.get("HITCHVIEW_COMPOSE_FIRST_BEV_S", "120"))
+VEHICLE = "sim-tractor-trailer"  # the default HITCHVIEW_VEHICLE_FILE: the sim's vehicle
+needs_stack = pytest.mark.skipif(
+    RUNNING_ROUTER is None, reason="needs the stack up: deploy/docker/compose-test.sh"
+)
 
 
 def compose() -> dict:
@@ -37,7 +50,7 @@ def test_router_listens_on_loopback_by_default() -> None:
     assert default is not None and default.group(1).startswith("tcp/127.0.0.1:")
 
 
-@pytest.mark.skipif(RUNNING_ROUTER is None, reason="needs the stack up: deploy/docker/compose-test.sh")
+@needs_stack
 def test_running_router_relays_between_host_clients() -> None:
     assert RUNNING_ROUTER is not None
     key = keys.health("compose-test", "probe")
@@ -53,7 +66,7 @@ def test_running_router_relays_between_host_clients() -> None:
         assert received is not None and received.msg.frame_id == "probe"
 
 
-@pytest.mark.skipif(RUNNING_ROUTER is None, reason="needs the stack up: deploy/docker/compose-test.sh")
+@needs_stack
 def test_running_can_gateway_is_alive_and_reports_health() -> None:
     assert RUNNING_ROUTER is not None
     vehicle, service = "sim-tractor-trailer", "can-gateway"  # services/can-gateway/settings.example.yaml
@@ -65,3 +78,34 @@ def test_running_can_gateway_is_alive_and_reports_health() -> None:
         assert [str(r.ok.key_expr) for r in replies if r.ok is not None] == [keys.alive(vehicle, service)]
         received = sub.get(timeout_s=WAIT_S)  # 1 Hz
         assert received is not None and received.msg.frame_id == service
+
+
+@needs_stack
+def test_every_service_of_the_sim_profile_answers_hitchview_health(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert RUNNING_ROUTER is not None
+    names = [e.name for e in load_service_list(REPO / "services" / "services.yaml") if e.runs_in("sim")]
+    codes = {name: health.main([name, "--router", RUNNING_ROUTER, "--vehicle", VEHICLE]) for name in names}
+    assert codes == dict.fromkeys(names, 0), capsys.readouterr().out
+
+
+@needs_stack
+def test_the_sim_drive_comes_out_as_bev_images_and_fused_orientations() -> None:
+    assert RUNNING_ROUTER is not None
+    bev_key, fused_key = keys.bev_image(VEHICLE), keys.orientation_fused(VEHICLE)
+    with (
+        open_session(client_config(RUNNING_ROUTER)) as session,
+        QueueSubscriber(session, bev_key, keys.schema_for_key(bev_key)) as bev,
+        QueueSubscriber(session, fused_key, keys.schema_for_key(fused_key)) as fused,
+    ):
+        first = bev.get(timeout_s=FIRST_BEV_WAIT_S)
+        assert first is not None, f"no BEV image on {bev_key} within {FIRST_BEV_WAIT_S:g} s"
+        assert first.msg.frame_id == "bev" and first.msg.format in ("jpeg", "png") and first.msg.data
+        # The fused orientation comes at the IMUs' rate (tens of Hz) once the can-gateway decodes the
+        # sim's frames; by the first BEV it flows.
+        orientation = fused.get(timeout_s=WAIT_S)
+        assert orientation is not None, f"no fused orientation on {fused_key} within {WAIT_S:g} s"
+        assert orientation.msg.stamp_ns > 0
+        # Not a single frame: the BEV keeps coming (a few per second on 2 cores).
+        assert bev.get(timeout_s=30.0) is not None, "only one BEV image"
