@@ -31,6 +31,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     source.add_argument(
         "--replay", type=Path, metavar="FILE.mcap", help="replay a recording instead of the simulator"
     )
+    source.add_argument(
+        "--external-sensors",
+        action="store_true",
+        help="no simulator, replay or camera agents: another program publishes the camera and CAN keys",
+    )
     parser.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD, help="the simulator's world")
     parser.add_argument(
         "--manoeuvre", choices=MANOEUVRES, default=DEFAULT_MANOEUVRE, help="the simulator's drive"
@@ -57,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         world=args.world,
         manoeuvre=args.manoeuvre,
         replay=args.replay,
+        external_sensors=args.external_sensors,
         duration_s=args.duration,
         record=args.record,
         listen=args.listen,

@@ -1,7 +1,10 @@
 """`hitchview up`: the router and every service of the one service list, as processes on this machine.
 
 Which entries run follows their `profiles` (services/services.yaml): with the simulated vehicle
-(`sim`, the default) or replaying a recording (`replay`); the recorder only when a recording is
+(`sim`, the default), replaying a recording (`replay`), or with external sensors (`external`:
+`LaunchOptions.external_sensors`): only the entries every profile runs (the gateway, the estimators,
+the renderer, the recorder), no simulator, replay or camera agents, because something else publishes
+the camera and CAN keys (a benchmark's player, a bench rig). The recorder only when a recording is
 asked for. Every service gets the router's endpoint and the vehicle through its HITCHVIEW_<FIELD>
 variables, plus what the mode sets (the sim's world and manoeuvre, the replay's file and keys, the
 recorder's output). The supervisor restarts a crashed service with backoff; the monitor watches the
@@ -23,14 +26,14 @@ import zenoh
 import hitchview
 from hitchview.config.vehicle import SIM_VEHICLE_NAME
 from hitchview.errors import ConfigError
-from hitchview.service.catalog import ServiceEntry, load_service_list
+from hitchview.service.catalog import PROFILES, ServiceEntry, load_service_list
 from hitchview.stack.monitor import StackMonitor
 from hitchview.stack.supervisor import ProcessSpec, Supervisor
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
 
 __all__ = ["LaunchOptions", "Launcher", "find_root"]
 
-Mode = Literal["sim", "replay"]
+Mode = Literal["sim", "replay", "external"]
 ROUTER = "router"
 RECORDER = "recorder"
 SERVICE_LIST = Path("services") / "services.yaml"
@@ -58,7 +61,11 @@ def find_root(root: Path | None = None) -> Path:
 
 @dataclass(frozen=True)
 class LaunchOptions:
-    """What to run. duration_s None: until stopped. record: an MCAP path for the recorder."""
+    """What to run. duration_s None: until stopped. record: an MCAP path for the recorder.
+
+    external_sensors: run no sensor source (sim, replay, camera agents); the caller publishes the
+    camera images, calibrations, tf and CAN batches on the vehicle's keys. Not with `replay`.
+    """
 
     out: Path
     vehicle: str = SIM_VEHICLE_NAME
@@ -70,9 +77,12 @@ class LaunchOptions:
     listen: str = DEFAULT_ROUTER_ENDPOINT
     root: Path | None = None
     backoff_min_s: float = 0.5
+    external_sensors: bool = False
 
     @property
     def mode(self) -> Mode:
+        if self.external_sensors:
+            return "external"
         return "replay" if self.replay is not None else "sim"
 
 
@@ -82,6 +92,8 @@ class Launcher:
     def __init__(self, options: LaunchOptions) -> None:
         self.options = options
         self.root = find_root(options.root)
+        if options.external_sensors and options.replay is not None:
+            raise ConfigError("--replay with external sensors: expected one source of the sensor keys")
         if options.replay is not None and not options.replay.is_file():
             raise ConfigError(f"--replay {options.replay}: no such file")
         if options.record is not None and options.record.exists():
@@ -99,7 +111,11 @@ class Launcher:
     def _runs(self, entry: ServiceEntry) -> bool:
         if entry.name == RECORDER and self.options.record is None:
             return False
-        return entry.runs_in(self.options.mode)
+        mode = self.options.mode
+        if mode == "external":
+            # The sensor sources are the entries limited to a profile; the rest is the stack itself.
+            return all(entry.runs_in(profile) for profile in PROFILES)
+        return entry.runs_in(mode)
 
     def _router_spec(self) -> ProcessSpec:
         argv = (sys.executable, "-m", "hitchview.cli", "router", "--listen", self.options.listen)

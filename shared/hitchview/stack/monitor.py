@@ -25,7 +25,7 @@ from hitchview.transport import keys
 from hitchview.transport.config import client_config, open_session
 from hitchview.transport.pubsub import Received, Subscriber
 
-__all__ = ["StackMonitor"]
+__all__ = ["BevRecord", "StackMonitor"]
 
 # A fused output is compared with the truth within this of its stamp (the sim's frames are 0.1 s apart).
 TRUTH_MATCH_NS = 60 * NS_PER_MS
@@ -38,8 +38,18 @@ _FUSION_STATUS = {
 }
 
 
+@dataclass(frozen=True)
+class BevRecord:
+    """One BEV's metadata as it arrived: when, its stamp (oldest frame used), each used camera's stamp."""
+
+    received_ns: int
+    stamp_ns: int
+    camera_stamps_ns: dict[str, int]
+
+
 @dataclass
 class _State:
+    bev_records: list[BevRecord] = field(default_factory=list)
     bev_received_ns: list[int] = field(default_factory=list)
     bev_latency_ms: list[float] = field(default_factory=list)
     bev_cameras_missing: dict[str, int] = field(default_factory=dict)
@@ -73,6 +83,9 @@ class StackMonitor:
         msg = received.msg
         with self._lock:
             self._state.bev_received_ns.append(received.received_ns)
+            self._state.bev_records.append(
+                BevRecord(received.received_ns, msg.stamp_ns, dict(msg.camera_stamps_ns))
+            )
             self._state.bev_latency_ms.append((received.received_ns - msg.stamp_ns) / NS_PER_MS)
             for cam in msg.cameras_missing:
                 self._state.bev_cameras_missing[cam] = self._state.bev_cameras_missing.get(cam, 0) + 1
@@ -142,6 +155,11 @@ class StackMonitor:
             if best is not None and abs(stamps[best] - stamp_ns) <= TRUTH_MATCH_NS:
                 errors.append(wrap_deg(yaw - state.truth_yaw_deg[best]))
         return np.array(errors)
+
+    def bev_records(self, since_ns: int = 0) -> list[BevRecord]:
+        """The BEV metadata received at or after `since_ns` (wall clock), in arrival order."""
+        with self._lock:
+            return [record for record in self._state.bev_records if record.received_ns >= since_ns]
 
     def bev_frames_since(self, since_ns: int) -> int:
         with self._lock:

@@ -98,3 +98,18 @@ def test_replay_mode_runs_the_replay_instead_of_the_simulator(tmp_path: Path) ->
         child.spec for child in launcher.supervisor.children.values() if child.spec.name == "replay"
     )
     assert replay.environment["HITCHVIEW_PATH"] == str(recording.resolve())
+
+
+def test_external_sensors_mode_runs_no_sensor_source(tmp_path: Path) -> None:
+    launcher = Launcher(LaunchOptions(out=tmp_path, external_sensors=True, record=tmp_path / "r.mcap"))
+    assert launcher.options.mode == "external"
+    assert [e.name for e in launcher.entries] == [
+        "can-gateway", "visual-estimator", "orientation-fusion", "bev-renderer", "recorder"
+    ]  # fmt: skip
+
+
+def test_external_sensors_and_a_replay_are_a_clear_error(tmp_path: Path) -> None:
+    recording = tmp_path / "drive.mcap"
+    recording.write_bytes(b"")
+    with pytest.raises(ConfigError, match="external sensors"):
+        Launcher(LaunchOptions(out=tmp_path, external_sensors=True, replay=recording))
