@@ -1,0 +1,105 @@
+"""bench e2e's pieces: the clip cache key, the drop count from BEV metadata, the restamping player."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from hitchview.adapters.images import encode_jpeg
+from hitchview.benchmarks.e2e import (
+    CanRecord,
+    Clip,
+    E2eBenchOptions,
+    SensorPlayer,
+    clip_key,
+    count_dropped,
+    load_clip,
+    save_clip,
+)
+from hitchview.config.vehicle import WHEEL_LOADER_NAME, load_vehicle
+from hitchview.core.vocabulary import NS_PER_S, now_ns
+from hitchview.msgs import CanFrameBatch, CompressedImage, ns_from_timestamp
+from hitchview.stack.monitor import BevRecord
+from hitchview.transport import keys
+from hitchview.transport.config import client_config, open_session
+from hitchview.transport.pubsub import Received, Subscriber
+
+# Generous: the player's first frames and a CAN batch arrive well within this on a loaded host.
+ARRIVAL_TIMEOUT_S = 20.0
+# The vehicle's IMU source address is irrelevant here: the player sends the clip's frames as they are.
+VDS_ID = 0x18FEE880
+
+
+def test_the_clip_key_follows_the_scenario_parameters() -> None:
+    base = E2eBenchOptions()
+    assert clip_key(base) == clip_key(E2eBenchOptions(seconds=5.0, json=True))  # not clip parameters
+    assert clip_key(base) != clip_key(E2eBenchOptions(fps=10.0))
+    assert clip_key(base) != clip_key(E2eBenchOptions(clip_s=2.0))
+    assert clip_key(base) != clip_key(E2eBenchOptions(seed=1))
+
+
+def test_a_saved_clip_loads_back_and_a_partial_one_does_not(tmp_path: Path) -> None:
+    clip = Clip(15.0, [{"cam1": b"\xff\xd8a", "cam2": b"\xff\xd8b"}], [CanRecord(5, VDS_ID, b"\x01\x02")])
+    save_clip(clip, tmp_path / "key", {"fps": 15.0})
+    assert load_clip(tmp_path / "key") == clip
+    (tmp_path / "key" / "0000-cam2.jpg").unlink()
+    assert load_clip(tmp_path / "key") is None
+
+
+def test_dropped_frames_are_the_sent_stamps_no_bev_used() -> None:
+    sent = {"cam1": [1, 2, 3], "cam2": [1, 2, 3]}
+    records = [
+        BevRecord(10, 1, {"cam1": 1, "cam2": 1}),
+        BevRecord(20, 3, {"cam1": 3}),  # cam2's frame 3 was stale
+    ]
+    # cam1: 2 dropped; cam2: 2 and 3 dropped.
+    assert count_dropped(sent, records) == 3
+    assert count_dropped(sent, []) == 6
+
+
+def test_the_player_publishes_restamped_frames_and_can_batches(router_endpoint: str) -> None:
+    vehicle = load_vehicle(WHEEL_LOADER_NAME)
+    small = encode_jpeg(np.zeros((8, 8, 3), np.uint8), 90)
+    clip = Clip(
+        15.0,
+        [{camera.id: small for camera in vehicle.cameras}] * 2,
+        [CanRecord(0, VDS_ID, bytes(8)), CanRecord(NS_PER_S // 20, VDS_ID, bytes(8))],
+    )
+    images: list[int] = []
+    batches: list[int] = []
+    got = threading.Event()
+
+    def on_image(received: Received[CompressedImage]) -> None:
+        images.append(ns_from_timestamp(received.msg.timestamp))
+        if images and batches:
+            got.set()
+
+    def on_can(received: Received[CanFrameBatch]) -> None:
+        batches.append(received.msg.stamp_ns)
+        if images and batches:
+            got.set()
+
+    camera = vehicle.cameras[0].id
+    with (
+        open_session(client_config(router_endpoint)) as listener,
+        open_session(client_config(router_endpoint)) as session,
+    ):
+        subscribers = [
+            Subscriber(listener, keys.camera_image(vehicle.name, camera), CompressedImage, on_image),
+            Subscriber(listener, keys.can_frames(vehicle.name, "can0"), CanFrameBatch, on_can),
+        ]
+        started_ns = now_ns()
+        player = SensorPlayer(session, vehicle, clip)
+        player.start()
+        try:
+            assert got.wait(ARRIVAL_TIMEOUT_S)
+        finally:
+            player.stop()
+            for subscriber in subscribers:
+                subscriber.close()
+    # Restamped to the wall clock: the clip's own stamps are offsets, the sent ones are now.
+    assert images[0] >= started_ns and batches[0] >= started_ns
+    assert player.counters.frames_sent >= 1 and player.counters.calibrations >= 1
+    assert player.sent_stamps_ns()[camera][0] == images[0]
