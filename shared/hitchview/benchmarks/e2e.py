@@ -504,6 +504,13 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             and (t0 := ticks0.get(name)) is not None
             and pids.get(name) == pids_end.get(name)
         )
+        cpu_percent_by_service = {
+            name: round((t1 - t0) / hz / wall_s * 100.0, 1)
+            for name, t1 in ticks1.items()
+            if t1 is not None
+            and (t0 := ticks0.get(name)) is not None
+            and pids.get(name) == pids_end.get(name)
+        }
         latencies = [(r.received_ns - r.stamp_ns) / NS_PER_MS for r in in_window]
         received = [r.received_ns for r in in_window]
         bev_fps = (
@@ -519,6 +526,7 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             "dropped_frames": dropped,
             "cpu_percent": round(cpu_ticks / hz / wall_s * 100.0, 1),
             "rss_mb": round(rss_mb, 1),
+            "cpu_percent_by_service": cpu_percent_by_service,
             "cameras": len(sent),
             "input": f"{_size(vehicle)} jpeg q{options.jpeg_quality} x{len(sent)} @ {options.fps:g} fps",
             "shm": zenoh_shm_enabled(),
