@@ -29,6 +29,7 @@ __all__ = [
     "encode_png",
     "image_from_compressed",
     "is_jpeg",
+    "probe_image",
     "scaled_size",
 ]
 
@@ -63,6 +64,65 @@ def is_jpeg(data: bytes) -> bool:
 def scaled_size(width: int, height: int, scale: int) -> tuple[int, int]:
     """(width, height) of an image decoded at 1/scale: rounded up, as libjpeg's reduced decode does."""
     return -(-width // scale), -(-height // scale)
+
+
+# JPEG markers (ITU T.81 B.1.1): start and end of image, start of scan, and the start-of-frame
+# markers that carry the size (C0-CF but DHT C4, JPG C8 and DAC CC); markers without a length.
+_JPEG_EOI = b"\xff\xd9"
+_JPEG_SOS = 0xDA
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+_JPEG_NO_LENGTH = frozenset(range(0xD0, 0xD8)) | {0x01}
+# Some encoders pad a frame after its end-of-image marker; the marker is looked for this far back.
+_JPEG_EOI_TAIL_BYTES = 64
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"IEND"
+_PNG_IHDR_END = 24  # magic 8, length 4, "IHDR" 4, width 4, height 4
+
+
+def probe_image(data: bytes) -> tuple[int, int]:
+    """(width, height) px of JPEG or PNG bytes from their headers, without decoding the pixels.
+
+    Checks what a decode would otherwise find late and at full cost: the format, the size, and that
+    the data is whole (a JPEG's end-of-image marker, a PNG's IEND chunk). A consumer that decodes
+    only some of the frames it receives (the newest, at its own rate) probes each on arrival so that
+    malformed input is counted when it comes. ValueError naming what is wrong.
+    """
+    if data[: len(_JPEG_MAGIC)] == _JPEG_MAGIC:
+        return _probe_jpeg(data)
+    if data[: len(_PNG_MAGIC)] == _PNG_MAGIC:
+        if len(data) < _PNG_IHDR_END or data[12:16] != b"IHDR":
+            raise ValueError(f"image data: PNG of {len(data)} bytes without its IHDR header")
+        if _PNG_IEND not in data[-_JPEG_EOI_TAIL_BYTES:]:
+            raise ValueError(f"image data: PNG of {len(data)} bytes without its IEND chunk (truncated?)")
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    raise ValueError(f"image data: {len(data)} bytes are neither JPEG nor PNG")
+
+
+def _probe_jpeg(data: bytes) -> tuple[int, int]:
+    if _JPEG_EOI not in data[-_JPEG_EOI_TAIL_BYTES:]:
+        raise ValueError(f"image data: JPEG of {len(data)} bytes without its end marker (truncated?)")
+    at = 2  # after SOI
+    while at + 4 <= len(data):
+        if data[at] != 0xFF:
+            raise ValueError(f"image data: JPEG header broken at byte {at} (expected a marker)")
+        marker = data[at + 1]
+        if marker == 0xFF:  # fill byte
+            at += 1
+            continue
+        if marker in _JPEG_NO_LENGTH:
+            at += 2
+            continue
+        length = int.from_bytes(data[at + 2 : at + 4], "big")
+        if marker in _JPEG_SOF:
+            if at + 9 > len(data):
+                break
+            height = int.from_bytes(data[at + 5 : at + 7], "big")
+            width = int.from_bytes(data[at + 7 : at + 9], "big")
+            return width, height
+        if marker == _JPEG_SOS:
+            break
+        at += 2 + length
+    raise ValueError(f"image data: JPEG of {len(data)} bytes without a frame header (SOF)")
 
 
 def decode_image(data: bytes, scale: int = 1, *, grey: bool = False) -> NDArray[np.uint8]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from hitchview.adapters.images import (
     encode_jpeg,
     encode_png,
     image_from_compressed,
+    probe_image,
     scaled_size,
 )
 from hitchview.core.vocabulary import DECODE_SCALES
@@ -104,3 +107,42 @@ def test_png_keeps_an_alpha_channel() -> None:
     bgra = np.dstack([smooth_image(), np.full(smooth_image().shape[:2], 255, np.uint8)])
     decoded = cv2.imdecode(np.frombuffer(encode_png(bgra, compression=1), np.uint8), cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(decoded, bgra)
+
+
+@pytest.mark.parametrize("grey", [False, True])
+@pytest.mark.parametrize("encoding", ["jpeg", "png"])
+def test_probe_reads_the_size_from_the_header_as_a_decode_would(encoding: str, grey: bool) -> None:
+    image = smooth_image()[..., 0] if grey else smooth_image()
+    data = encode_jpeg(image, JPEG_QUALITY) if encoding == "jpeg" else encode_png(image)
+    assert probe_image(data) == (WIDTH, HEIGHT) == decode_image(data).shape[1::-1]
+    # A progressive JPEG has its frame header under another marker (SOF2).
+    if encoding == "jpeg":
+        ok, progressive = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])
+        assert ok and probe_image(progressive.tobytes()) == (WIDTH, HEIGHT)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda jpeg, png: jpeg[: len(jpeg) // 2], r"JPEG of \d+ bytes without its end marker"),
+        (lambda jpeg, png: png[: len(png) - 20], r"PNG of \d+ bytes without its IEND chunk"),
+        (lambda jpeg, png: jpeg[:4] + b"\x00" * 100 + b"\xff\xd9", r"JPEG header broken at byte \d+"),
+        (lambda jpeg, png: b"GIF89a" + bytes(100), r"neither JPEG nor PNG"),
+        (lambda jpeg, png: b"", r"0 bytes are neither JPEG nor PNG"),
+    ],
+)
+def test_probe_names_what_is_wrong_with_bytes_that_would_not_decode(
+    make: Callable[[bytes, bytes], bytes], message: str
+) -> None:
+    jpeg, png = encode_jpeg(smooth_image(), JPEG_QUALITY), encode_png(smooth_image())
+    data = make(jpeg, png)
+    with pytest.raises(ValueError, match=message):
+        probe_image(data)
+    # What the probe refuses, a decode refuses too (the probe only answers sooner).
+    with pytest.raises(ValueError):
+        decode_image(data)
+
+
+def test_probe_allows_padding_after_the_end_of_a_jpeg() -> None:
+    jpeg = encode_jpeg(smooth_image(), JPEG_QUALITY)
+    assert probe_image(jpeg + bytes(16)) == (WIDTH, HEIGHT)

@@ -4,17 +4,21 @@ the bird's-eye view and its metadata out.
     services/bev-renderer/main.py --settings services/bev-renderer/settings.example.yaml
 
 Inputs: `camera/<cam_id>/image` (foxglove.CompressedImage, latest wins) of every camera of the
-vehicle, and `orientation/fused` (hitchview.v1.FusedOrientation). One decoder thread per camera
-decodes each frame (BGR) at the decode scale the renderer chose for that camera and keeps the
-newest; an image that does not decode, has no capture stamp or is not the camera's size is dropped
-and counted (`dropped_malformed`), never raised. Each orientation is kept for
-`orientation_history_s` behind the newest (`orientation.OrientationHistory`); one that does not
-decode is dropped and counted, one of a filter still INITIALISING is skipped (the schema: not for
-rendering).
+vehicle, and `orientation/fused` (hitchview.v1.FusedOrientation). One intake thread per camera
+keeps the newest frame as it came, encoded, after checking its stamp and header (format, size,
+whole: `probe_image`, microseconds); an image that fails is dropped and counted
+(`dropped_malformed`), never raised. Frames are decoded only when a render uses them, the new ones
+of a render side by side, each at the decode scale the renderer chose for its camera: a renderer
+slower than the cameras decodes no frame it skips (six 1080p JPEGs cost more CPU than the render).
+Each orientation is kept for `orientation_history_s` behind the newest
+(`orientation.OrientationHistory`); one that does not decode is dropped and counted, one of a
+filter still INITIALISING is skipped (the schema: not for rendering).
 
-At `rate_hz` the service renders the newest frame of each camera, when some camera brought a new
-one since the last render (else the tick is skipped and counted). A frame older than the renderer's
-`max_age_ms` behind the newest is stale, as the renderer defines it, and left out. The bodies'
+A render is due when every camera of the last render has brought a newer frame (no sooner than
+RATE_SLACK of a period after the last render, so at most about `rate_hz`), or when a period has
+passed and some camera brought one (a camera that stopped does not hold the others back); it uses
+the newest frame of each camera. A frame older than the renderer's `max_age_ms` behind the newest
+is stale, as the renderer defines it, and left out. The bodies'
 orientation is interpolated on SO(3) to the mean capture stamp of the frames used, extrapolated at
 most `max_extrapolation_ms`, else the nearest output is used (counted, DEGRADED). With no
 orientation yet the BEV is still rendered, level and straight (plane mode `flat`,
@@ -22,17 +26,20 @@ orientation yet the BEV is still rendered, level and straight (plane mode `flat`
 
 Outputs: `bev/image` (JPEG by default) and `bev/metadata`, both stamped with the capture time of
 the oldest frame used (the schema's rule). The render runs on the service's own thread (the
-renderer's own worker threads inside), apart from the health thread and the decoders; OpenCV
-releases the GIL while it works. A stop waits for the render in flight (tens of milliseconds).
+renderer's own worker threads inside) and its decode pool, apart from the health thread and the
+intakes; OpenCV releases the GIL while it works. A stop waits for the render in flight (tens of
+milliseconds).
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import threading
 import time
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -48,6 +55,7 @@ from hitchview.adapters.images import (
     JPEG_QUALITY_MAX,
     ImageFormat,
     decode_image,
+    probe_image,
     scaled_size,
 )
 from hitchview.bev.poses import PlaneMode
@@ -75,6 +83,7 @@ __all__ = [
     "BevRendererService",
     "BevRendererServiceSettings",
     "Frame",
+    "Pending",
 ]
 
 _log = logging.getLogger(__name__)
@@ -88,8 +97,12 @@ DEFAULT_ORIENTATION_HISTORY_S = 2.0
 # How far the orientation may be carried past the outputs at their rate, ms: two periods of the
 # 20 Hz filter; at the articulation's 30 deg/s an error in the rate grows by little over that.
 DEFAULT_MAX_EXTRAPOLATION_MS = 100.0
-# Decoders wait this long for a frame before looking at the stop again, s.
+# Intake threads and the render loop wait this long for a frame before looking at the stop again, s.
 DECODE_POLL_S = 0.1
+# A render waits for every camera's next frame, but comes no sooner than this share of a period
+# after the last: cameras faster than rate_hz are rendered at rate_hz, and a frame that arrives a
+# little early (the cameras' own jitter) does not wait for the next tick.
+RATE_SLACK = 0.8
 # After images arrived, this long without a rendered frame is DEGRADED, s.
 STALE_S = 2.0
 # Log the first malformed input or failed render and then one in this many.
@@ -98,6 +111,14 @@ LOG_EVERY_N = 100
 FLAT: PlaneMode = "flat"
 
 _D = BevSettings()
+
+
+@dataclass(frozen=True, slots=True)
+class Pending:
+    """One camera frame as it arrived (encoded, its header checked) and its capture stamp."""
+
+    stamp_ns: int
+    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,8 +206,15 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         self.flat_poses = BodyPoses.from_relative(vehicle, (0.0, 0.0), np.eye(3))
         self.history = OrientationHistory(settings.orientation_history_ns)
         self._lock = threading.Lock()
+        # Intake threads put each camera's newest encoded frame here and notify; a render takes them.
+        self._arrived = threading.Condition()
+        self._pending: dict[str, Pending] = {}
+        self._keys: dict[str, str] = {}
+        self._last_used: set[str] = set()
+        self._last_tick_s: float | None = None
+        # The newest decoded frame of each camera (the render loop's own).
         self._frames: dict[str, Frame] = {}
-        self._new_frames = False
+        self._decoders = ThreadPoolExecutor(max(len(self.camera_ids), 1), thread_name_prefix="decode")
         self._counters = dict.fromkeys(
             (
                 "images_decoded",
@@ -254,71 +282,114 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         if n == 1 or n % LOG_EVERY_N == 0:
             _log.warning("%s: dropped malformed %s #%d: %s", key, what, n, exc)
 
-    def _decode_loop(self, cam: str, done: threading.Event) -> None:
+    def _intake_loop(self, cam: str, done: threading.Event) -> None:
+        """Checks each arriving image's header (cheap) and keeps the newest; decoding waits for a
+        render that uses it, so a renderer slower than the cameras decodes no frame it skips."""
         subscriber = self._images[cam]
         while not done.is_set():
             received = subscriber.wait_newer(DECODE_POLL_S)
             if received is None:
                 continue
             try:
-                frame = self.decode(cam, received.msg)
-            except (ValueError, cv2.error) as exc:  # input OpenCV cannot use: dropped, never raised
+                pending = self.check(cam, received.msg)
+            except ValueError as exc:  # input OpenCV could not use: dropped, never raised
                 self._drop_malformed(received.key, "image", exc)
                 continue
-            self._count("images_decoded")
+            with self._arrived:
+                self._pending[cam] = pending
+                self._keys[cam] = received.key
+                self._arrived.notify_all()
             with self._lock:
-                self._frames[cam] = frame
-                self._new_frames = True
                 if self._first_image_s is None:
                     self._first_image_s = time.monotonic()
 
-    def decode(self, cam: str, msg: CompressedImage) -> Frame:
-        """The frame of one received image; ValueError when it is no usable image of `cam`."""
+    def check(self, cam: str, msg: CompressedImage) -> Pending:
+        """The encoded frame of one received image; ValueError when it is no usable image of `cam`
+        by its stamp and header (a frame whose pixels do not decode is caught at its render)."""
         stamp_ns = ns_from_timestamp(msg.timestamp)
         if stamp_ns <= 0:
             raise ValueError("no capture stamp")
-        image = decode_image(msg.data, self.scales[cam])
+        width, height = probe_image(msg.data)
+        camera = self.vehicle.camera(cam)
+        if (width, height) != (camera.width, camera.height):
+            raise ValueError(
+                f"image of {width}x{height} px: expected {camera.width}x{camera.height} px (camera {cam})"
+            )
+        return Pending(stamp_ns, msg.data)
+
+    def decode(self, cam: str, pending: Pending) -> Frame:
+        """The frame (BGR at the camera's decode scale); ValueError when its pixels do not decode."""
+        image = decode_image(pending.data, self.scales[cam])
         width, height = self.sizes[cam]
         if image.shape != (height, width, 3):
             raise ValueError(
                 f"image of {image.shape[1]}x{image.shape[0]} px at 1/{self.scales[cam]}: "
                 f"expected {width}x{height} px (camera {cam})"
             )
-        return Frame(stamp_ns, image)
+        return Frame(pending.stamp_ns, image)
 
     # --- rendering ----------------------------------------------------------------------------------
     def run(self, ctx: ServiceContext, stop: threading.Event) -> None:
         done = threading.Event()
-        decoders = [
-            threading.Thread(target=self._decode_loop, args=(cam, done), name=f"decode-{cam}", daemon=True)
+        intakes = [
+            threading.Thread(target=self._intake_loop, args=(cam, done), name=f"intake-{cam}", daemon=True)
             for cam in self.camera_ids
         ]
-        for decoder in decoders:
-            decoder.start()
+        for intake in intakes:
+            intake.start()
         try:
-            period_s = 1.0 / self.settings.rate_hz
-            next_s = time.monotonic()
-            while not stop.wait(max(0.0, next_s - time.monotonic())):
-                # No burst to catch up after a slow render: the next tick is one period on.
-                next_s = max(next_s + period_s, time.monotonic())
-                self.tick(ctx)
+            while not stop.is_set():
+                if self._wait_for_frames(stop):
+                    self.tick(ctx)
         finally:
             done.set()
-            for decoder in decoders:
-                decoder.join()
+            with self._arrived:
+                self._arrived.notify_all()
+            for intake in intakes:
+                intake.join()
+
+    def _wait_for_frames(self, stop: threading.Event) -> bool:
+        """Waits until a render is due: every camera of the last render has a newer frame (at most
+        1 / (RATE_SLACK rate_hz) after the last render), or one period passed and some frame is new
+        (a camera that stopped does not hold the others back). False when stopped meanwhile."""
+        period_s = 1.0 / self.settings.rate_hz
+        with self._arrived:
+            while not stop.is_set():
+                now_s = time.monotonic()
+                since_s = math.inf if self._last_tick_s is None else now_s - self._last_tick_s
+                fresh = set(self._pending)
+                if fresh and (
+                    (fresh >= self._last_used and since_s >= RATE_SLACK * period_s) or since_s >= period_s
+                ):
+                    return True
+                wait_s = (RATE_SLACK if fresh >= self._last_used else 1.0) * period_s - since_s
+                self._arrived.wait(min(max(wait_s, 0.0), DECODE_POLL_S) if fresh else DECODE_POLL_S)
+        return False
 
     def tick(self, ctx: ServiceContext) -> Rendered | None:
-        """One BEV from the newest frame of each camera, published; None when nothing new came."""
-        with self._lock:
-            if not self._new_frames:
-                frames = None
-            else:
-                frames, self._new_frames = dict(self._frames), False
-        if frames is None:
+        """One BEV from the newest frame of each camera, published; None when nothing new came.
+
+        The frames that arrived since the last render are decoded here, side by side (OpenCV
+        releases the GIL); the others are the ones decoded before."""
+        with self._arrived:
+            pending, self._pending = self._pending, {}
+            received_keys = dict(self._keys)
+            self._last_tick_s = time.monotonic()
+        if not pending:
             self._count("ticks_without_new_frames")
             return None
+        cams = list(pending)
+        results = list(self._decoders.map(self._try_decode, cams, [pending[cam] for cam in cams]))
+        for cam, result in zip(cams, results, strict=True):
+            if isinstance(result, Frame):
+                self._frames[cam] = result
+                self._count("images_decoded")
+            else:
+                self._drop_malformed(received_keys.get(cam, cam), "image", result)
+        if not self._frames:
+            return None
         try:
-            return self._render(ctx, frames)
+            return self._render(ctx, dict(self._frames))
         except Exception as exc:  # a bug or an OpenCV failure on one frame set: counted, not fatal
             n = self._count("render_errors")
             ctx.record_error(f"render failed: {exc}")
@@ -326,13 +397,22 @@ class BevRendererService(Service[BevRendererServiceSettings]):
                 _log.exception("render #%d failed", n)
             return None
 
+    def _try_decode(self, cam: str, pending: Pending) -> Frame | Exception:
+        try:
+            return self.decode(cam, pending)
+        except (ValueError, cv2.error) as exc:
+            return exc
+
     def _render(self, ctx: ServiceContext, frames: Mapping[str, Frame]) -> Rendered:
         images = {cam: frame.image for cam, frame in frames.items()}
         stamps = {cam: frame.stamp_ns for cam, frame in frames.items()}
         # The renderer's own rule for which frames count (present / stale): the orientation is
         # wanted at the time of those it will use.
         status, _ = self.renderer.camera_status(images, stamps)
-        used = [stamps[cam] for cam, said in status.items() if said == "present"] or list(stamps.values())
+        present = {cam for cam, said in status.items() if said == "present"}
+        with self._arrived:
+            self._last_used = present
+        used = [stamps[cam] for cam in present] or list(stamps.values())
         capture_ns = round(sum(used) / len(used))
         orientation = self.history.at(capture_ns, self.settings.max_extrapolation_ns)
         if orientation is None:
@@ -413,4 +493,5 @@ class BevRendererService(Service[BevRendererServiceSettings]):
                 with contextlib.suppress(zenoh.ZError):
                     publisher.close()
         self._image_out = self._metadata_out = None
+        self._decoders.shutdown(wait=True)
         self.renderer.close()

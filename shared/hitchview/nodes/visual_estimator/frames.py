@@ -1,8 +1,9 @@
-"""Decoded camera frames kept per camera, and the choice of one frame set to estimate from.
+"""Camera frames kept per camera, and the choice of one frame set to estimate from.
 
 The cameras are not synchronised: each pair's two frames must be captured within `max_skew_ns` of
 each other, and the whole set within it, so that one stamp stands for all of them. A few frames
-per camera are kept so that a set can be found when the cameras' phases drift apart.
+per camera are kept so that a set can be found when the cameras' phases drift apart. They are
+kept as they arrived (encoded, `Pending`); only the chosen set is decoded.
 """
 
 from __future__ import annotations
@@ -11,14 +12,31 @@ import collections
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["HISTORY_FRAMES", "Frame", "FrameSet", "FrameStore", "select_stamps"]
+__all__ = ["HISTORY_FRAMES", "Frame", "FrameSet", "FrameStore", "Pending", "select_stamps"]
 
-# Decoded frames kept per camera: about 270 ms at 15 Hz, more than one tick of the estimator at 5 Hz.
+# Frames kept per camera: about 270 ms at 15 Hz, more than one tick of the estimator at 5 Hz.
 HISTORY_FRAMES = 4
+
+
+class Stamped(Protocol):
+    @property
+    def stamp_ns(self) -> int: ...
+
+
+S = TypeVar("S", bound=Stamped)
+
+
+@dataclass(frozen=True, slots=True)
+class Pending:
+    """One camera frame as it arrived (encoded, its header checked) and its capture stamp."""
+
+    stamp_ns: int
+    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,30 +99,28 @@ def select_stamps(
     return best
 
 
-class FrameStore:
-    """The newest `HISTORY_FRAMES` decoded frames of each camera (thread-safe: decoders add, the
-    estimator takes)."""
+class FrameStore(Generic[S]):
+    """The newest `HISTORY_FRAMES` frames of each camera (thread-safe: intakes add, the estimator
+    takes)."""
 
     def __init__(self, camera_ids: Sequence[str], history: int = HISTORY_FRAMES) -> None:
         self._lock = threading.Lock()
-        self._frames: dict[str, collections.deque[Frame]] = {
+        self._frames: dict[str, collections.deque[S]] = {
             cam: collections.deque(maxlen=history) for cam in camera_ids
         }
 
-    def add(self, camera_id: str, frame: Frame) -> None:
+    def add(self, camera_id: str, frame: S) -> None:
         with self._lock:
             self._frames[camera_id].append(frame)
 
     def take(
         self, pairs: Sequence[tuple[str, str]], max_skew_ns: int, newer_than_ns: int | None
-    ) -> FrameSet | None:
-        """The frame set `select_stamps` chooses, or None."""
+    ) -> dict[str, S] | None:
+        """The frames of the set `select_stamps` chooses, by camera, or None."""
         with self._lock:
             frames = {cam: list(deque) for cam, deque in self._frames.items()}
         stamps = {cam: [f.stamp_ns for f in cam_frames] for cam, cam_frames in frames.items()}
         chosen = select_stamps(stamps, pairs, max_skew_ns, newer_than_ns)
         if chosen is None:
             return None
-        return FrameSet(
-            {cam: next(f for f in frames[cam] if f.stamp_ns == stamp) for cam, stamp in chosen.items()}
-        )
+        return {cam: next(f for f in frames[cam] if f.stamp_ns == stamp) for cam, stamp in chosen.items()}

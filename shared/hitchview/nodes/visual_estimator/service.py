@@ -3,18 +3,20 @@
     services/visual-estimator/main.py --settings services/visual-estimator/settings.example.yaml
 
 Inputs: `camera/<cam_id>/image` (foxglove.CompressedImage, latest wins) of the cameras in the
-vehicle file's `visual_pairs` only. One decoder thread per camera decodes each frame grey at the
-estimator's decode scale and keeps the newest few (`frames.FrameStore`); an image that does not
-decode, has no capture stamp or is not the camera's size is dropped and counted
-(`dropped_malformed`), never raised. At `rate_hz` the service takes the newest frame set whose
-capture stamps lie within `max_skew_ms` of each other (the most complete pairs first, never the
-same set twice), estimates, and publishes `ArticulationEstimate` on `articulation/visual` when
+vehicle file's `visual_pairs` only. One intake thread per camera checks each frame's stamp and
+header (format, size, whole: `probe_image`, microseconds) and keeps the newest few as they came
+(`frames.FrameStore`); an image that fails, or whose pixels do not decode when its set is chosen,
+is dropped and counted (`dropped_malformed`), never raised. At `rate_hz` the service takes the
+newest frame set whose capture stamps lie within `max_skew_ms` of each other (the most complete
+pairs first, never the same set twice), decodes only those frames (grey, at the estimator's decode
+scale, side by side: at 5 Hz against 15 Hz cameras two frames in three are never decoded),
+estimates, and publishes `ArticulationEstimate` on `articulation/visual` when
 some pair gave a measurement. Its stamp is the mean capture stamp of the frames used (within
 `max_skew_ms / 2` of each of them), as the filter applies it at capture time.
 
-The estimate runs on the service's own thread (`run`), apart from the health thread and the
-decoders; OpenCV releases the GIL while it works. A stop waits for the estimate in flight (tens of
-milliseconds at the vehicles' sizes).
+The estimate runs on the service's own thread (`run`) and its decode pool, apart from the health
+thread and the intakes; OpenCV releases the GIL while it works. A stop waits for the estimate in
+flight (tens of milliseconds at the vehicles' sizes).
 
 Settings (`VisualEstimatorServiceSettings`, each overridable by `HITCHVIEW_<FIELD>`): the base fields
 (vehicle, router, connect_timeout_s, service_name), `rate_hz`, `max_skew_ms`, and every field of
@@ -30,11 +32,12 @@ import math
 import threading
 import time
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 from pydantic import Field, field_validator, model_validator
 
-from hitchview.adapters.images import decode_image, scaled_size
+from hitchview.adapters.images import decode_image, probe_image, scaled_size
 from hitchview.adapters.visual import articulation_estimate
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.vocabulary import DECODE_SCALES, NS_PER_MS
@@ -46,7 +49,7 @@ from hitchview.msgs import (
     ServiceHealth,
     ns_from_timestamp,
 )
-from hitchview.nodes.visual_estimator.frames import Frame, FrameSet, FrameStore
+from hitchview.nodes.visual_estimator.frames import Frame, FrameSet, FrameStore, Pending
 from hitchview.service import HealthStatus, LatestSubscriber, Service, ServiceContext, ServiceSettings
 from hitchview.transport import Publisher, keys
 from hitchview.visual.estimator import VisualEstimate, VisualEstimator, VisualEstimatorSettings
@@ -69,7 +72,7 @@ DEFAULT_RATE_HZ = 5.0
 # Two frames further apart than this are not one view of the vehicle: at the articulation rate the
 # estimator allows (30 deg/s) 50 ms is 1.5 deg, and 15 Hz cameras are at most 33 ms out of phase.
 DEFAULT_MAX_SKEW_MS = 50.0
-# Decoders wait this long for a frame before looking at the stop again, s.
+# Intake threads wait this long for a frame before looking at the stop again, s.
 DECODE_POLL_S = 0.1
 # After images arrived, this long without a published estimate is DEGRADED, s.
 STALE_S = 2.0
@@ -161,7 +164,8 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
             cam: scaled_size(vehicle.camera(cam).width, vehicle.camera(cam).height, self.scales[cam])
             for cam in self.camera_ids
         }
-        self.store = FrameStore(self.camera_ids)
+        self.store: FrameStore[Pending] = FrameStore(self.camera_ids)
+        self._decoders = ThreadPoolExecutor(max(len(self.camera_ids), 1), thread_name_prefix="decode")
         self._lock = threading.Lock()
         self._counters = dict.fromkeys(
             (
@@ -198,52 +202,71 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
             self.settings.max_skew_ms,
         )
 
-    # --- the decoders -------------------------------------------------------------------------------
-    def _decode_loop(self, ctx: ServiceContext, cam: str, done: threading.Event) -> None:
+    # --- the intakes -------------------------------------------------------------------------------
+    def _intake_loop(self, ctx: ServiceContext, cam: str, done: threading.Event) -> None:
         subscriber = self._images[cam]
         while not done.is_set():
             received = subscriber.wait_newer(DECODE_POLL_S)
             if received is None:
                 continue
             try:
-                frame = self.decode(cam, received.msg)
-            except (ValueError, cv2.error) as exc:  # input OpenCV cannot use: dropped, never raised
-                ctx.count_malformed()
-                n = self._count("images_malformed")
-                if n == 1 or n % LOG_EVERY_N == 0:
-                    _log.warning("%s: dropped malformed image #%d: %s", received.key, n, exc)
+                pending = self.check(cam, received.msg)
+            except ValueError as exc:  # input OpenCV could not use: dropped, never raised
+                self._drop_malformed(ctx, received.key, exc)
                 continue
-            self._count("images_decoded")
-            self.store.add(cam, frame)
+            self.store.add(cam, pending)
 
-    def decode(self, cam: str, msg: CompressedImage) -> Frame:
-        """The frame of one received image; ValueError when it is no usable image of `cam`."""
+    def _drop_malformed(self, ctx: ServiceContext, key: str, exc: Exception) -> None:
+        ctx.count_malformed()
+        n = self._count("images_malformed")
+        if n == 1 or n % LOG_EVERY_N == 0:
+            _log.warning("%s: dropped malformed image #%d: %s", key, n, exc)
+
+    def check(self, cam: str, msg: CompressedImage) -> Pending:
+        """The encoded frame of one received image; ValueError when it is no usable image of `cam`
+        by its stamp and header (a frame whose pixels do not decode is caught when it is used)."""
         stamp_ns = ns_from_timestamp(msg.timestamp)
         if stamp_ns <= 0:
             raise ValueError("no capture stamp")
-        image = decode_image(msg.data, self.scales[cam], grey=True)
+        width, height = probe_image(msg.data)
+        camera = self.vehicle.camera(cam)
+        if (width, height) != (camera.width, camera.height):
+            raise ValueError(
+                f"image of {width}x{height} px: expected {camera.width}x{camera.height} px (camera {cam})"
+            )
+        with self._lock:
+            if self._first_image_s is None:
+                self._first_image_s = time.monotonic()
+        return Pending(stamp_ns, msg.data)
+
+    def decode(self, cam: str, pending: Pending) -> Frame:
+        """The frame, grey at the camera's decode scale; ValueError when its pixels do not decode."""
+        image = decode_image(pending.data, self.scales[cam], grey=True)
         width, height = self.sizes[cam]
         if image.shape != (height, width):
             raise ValueError(
                 f"image of {image.shape[1]}x{image.shape[0]} px at 1/{self.scales[cam]}: "
                 f"expected {width}x{height} px (camera {cam})"
             )
-        with self._lock:
-            if self._first_image_s is None:
-                self._first_image_s = time.monotonic()
-        return Frame(stamp_ns, image)
+        return Frame(pending.stamp_ns, image)
+
+    def _try_decode(self, cam: str, pending: Pending) -> Frame | Exception:
+        try:
+            return self.decode(cam, pending)
+        except (ValueError, cv2.error) as exc:
+            return exc
 
     # --- the estimator ------------------------------------------------------------------------------
     def run(self, ctx: ServiceContext, stop: threading.Event) -> None:
         done = threading.Event()
-        decoders = [
+        intakes = [
             threading.Thread(
-                target=self._decode_loop, args=(ctx, cam, done), name=f"decode-{cam}", daemon=True
+                target=self._intake_loop, args=(ctx, cam, done), name=f"intake-{cam}", daemon=True
             )
             for cam in self.camera_ids
         ]
-        for decoder in decoders:
-            decoder.start()
+        for intake in intakes:
+            intake.start()
         try:
             period_s = 1.0 / self.settings.rate_hz
             next_s = time.monotonic()
@@ -253,18 +276,34 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
                 self.tick(ctx)
         finally:
             done.set()
-            for decoder in decoders:
-                decoder.join()
+            for intake in intakes:
+                intake.join()
 
     def tick(self, ctx: ServiceContext) -> ArticulationEstimate | None:
         """One estimate from the newest usable frame set, published; None when there was none."""
-        frame_set = self.store.take(self.pairs, self.settings.max_skew_ns, self._last_newest_ns)
-        if frame_set is None:
+        chosen = self.store.take(self.pairs, self.settings.max_skew_ns, self._last_newest_ns)
+        if chosen is None:
             self._count("ticks_without_frame_set")
             with self._lock:
                 self._last_reason = f"no new frame set within max_skew_ms {self.settings.max_skew_ms:g}"
             return None
-        self._last_newest_ns = frame_set.newest_ns
+        self._last_newest_ns = max(pending.stamp_ns for pending in chosen.values())
+        cams = list(chosen)
+        decoded: dict[str, Frame] = {}
+        for cam, result in zip(
+            cams, self._decoders.map(self._try_decode, cams, [chosen[c] for c in cams]), strict=True
+        ):
+            if isinstance(result, Frame):
+                decoded[cam] = result
+                self._count("images_decoded")
+            else:
+                self._drop_malformed(ctx, keys.camera_image(ctx.vehicle_name, cam), result)
+        # Only pairs whose two frames decoded.
+        frames = {cam: decoded[cam] for pair in self.pairs if set(pair) <= decoded.keys() for cam in pair}
+        if not frames:
+            self._count("ticks_without_frame_set")
+            return None
+        frame_set = FrameSet(frames)
         self._count("frame_sets")
         try:
             estimate = self.estimator.estimate(
@@ -341,3 +380,6 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
         if last_s is None:
             return HealthStatus(ServiceHealth.STATUS_STARTING, "images arriving, no estimate yet")
         return HealthStatus(ServiceHealth.STATUS_OK)
+
+    def close(self) -> None:
+        self._decoders.shutdown(wait=True)
