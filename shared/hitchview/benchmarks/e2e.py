@@ -17,9 +17,11 @@ Figures, over the measurement window (after the first BEV and a warm-up):
   utime + stime over the window / wall time * 100 (200 is both cores); the bench's own process (the
   player and the monitor) is left out and reported apart as bench_process_cpu_percent;
 - rss_mb: the stack's processes' VmRSS summed at the end of the window;
-- shm: whether the sessions' zenoh configuration enables shared memory. hitchview.transport.config
-  sets nothing about it: it is zenoh's default (on, large payloads copied into shared memory), and
-  whether a given message used it is not observed.
+- shm: whether the images travelled through zenoh's shared memory: the bev-renderer's process maps
+  a shared-memory segment (/dev/shm/*.zenoh) of the bench's own process, the images' publisher (a
+  subscriber maps a publisher's segment only to read buffers it received in it).
+  shm_config_enabled: whether the sessions' configuration enables it (hitchview.transport.config
+  sets nothing about it: zenoh's default, on for payloads of a few kB and more).
 """
 
 from __future__ import annotations
@@ -85,12 +87,16 @@ DRAIN_S = 1.5
 # The player's camera thread looks at its stop at least this often, s.
 POLL_S = 0.05
 JOIN_TIMEOUT_S = 2.0
+BEV_RENDERER = "bev-renderer"
 KB_PER_MB = 1024
 PERCENTILES = (50.0, 99.0)
 # Targets of issue 14, reported beside the figures.
 TARGET_BEV_FPS = 15.0
 TARGET_LATENCY_MS_P99 = 150.0
 TARGET_DROPPED_FRACTION = 0.01
+# Where zenoh's POSIX shared-memory provider keeps its segments, and their names' ending.
+SHM_FOLDER = "/dev/shm/"
+ZENOH_SHM_SUFFIX = ".zenoh"
 
 
 @dataclass(frozen=True)
@@ -431,6 +437,19 @@ def _percentile(values: list[float], q: float) -> float | None:
     return round(float(np.percentile(values, q)), 1) if values else None
 
 
+def shm_segments(pid: int) -> set[str]:
+    """The zenoh shared-memory segments (/dev/shm/<id>.zenoh) a process maps; empty when it is gone."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return set()
+    return {
+        line.rsplit(None, 1)[-1]
+        for line in maps.splitlines()
+        if SHM_FOLDER in line and line.endswith(ZENOH_SHM_SUFFIX)
+    }
+
+
 def zenoh_shm_enabled() -> bool:
     """Whether the services' client configuration (with zenoh's defaults) enables shared memory."""
     config = client_config().to_zenoh()
@@ -487,6 +506,10 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
         ticks1 = {name: _cpu_ticks(pid) for name, pid in pids_end.items()}
         own1 = _cpu_ticks(os.getpid())
         rss_mb = sum(_rss_mb(pid) for pid in pids_end.values())
+        renderer_pid = pids_end.get(BEV_RENDERER)
+        shared_segments = shm_segments(os.getpid()) & (
+            shm_segments(renderer_pid) if renderer_pid is not None else set()
+        )
         player.stop()
         _step_for(launcher, DRAIN_S)
         assert launcher.monitor is not None
@@ -529,7 +552,7 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             "cpu_percent_by_service": cpu_percent_by_service,
             "cameras": len(sent),
             "input": f"{_size(vehicle)} jpeg q{options.jpeg_quality} x{len(sent)} @ {options.fps:g} fps",
-            "shm": zenoh_shm_enabled(),
+            "shm": bool(shared_segments),
             "frames_sent": frames_sent,
             "dropped_fraction": round(dropped / frames_sent, 4) if frames_sent else None,
             "frames_skipped_by_player": player.counters.frames_skipped,
@@ -542,7 +565,8 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             "restarts": summary.get("restarts"),
             "fusion_status": summary.get("fusion_status"),
             "clip_frames": len(clip.frames),
-            "shm_source": "zenoh default; hitchview.transport.config sets none; per-message use not observed",
+            "shm_config_enabled": zenoh_shm_enabled(),
+            "shm_segments_shared_with_renderer": len(shared_segments),
         }
         figures["meets_target"] = {
             "bev_fps": bev_fps is not None and bev_fps >= TARGET_BEV_FPS,

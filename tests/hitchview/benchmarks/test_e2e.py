@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -17,6 +20,7 @@ from hitchview.benchmarks.e2e import (
     count_dropped,
     load_clip,
     save_clip,
+    shm_segments,
 )
 from hitchview.config.vehicle import WHEEL_LOADER_NAME, load_vehicle
 from hitchview.core.vocabulary import NS_PER_S, now_ns
@@ -25,6 +29,7 @@ from hitchview.stack.monitor import BevRecord
 from hitchview.transport import keys
 from hitchview.transport.config import client_config, open_session
 from hitchview.transport.pubsub import Received, Subscriber
+from hitchview.transport.testing import local_router, wait_until
 
 # Generous: the player's first frames and a CAN batch arrive well within this on a loaded host.
 ARRIVAL_TIMEOUT_S = 20.0
@@ -103,3 +108,51 @@ def test_the_player_publishes_restamped_frames_and_can_batches(router_endpoint: 
     assert images[0] >= started_ns and batches[0] >= started_ns
     assert player.counters.frames_sent >= 1 and player.counters.calibrations >= 1
     assert player.sent_stamps_ns()[camera][0] == images[0]
+
+
+# A subscriber in another process: prints one line per sample received, exits when stdin closes.
+_SUBSCRIBER = """
+import sys
+from hitchview.transport.config import client_config, open_session
+session = open_session(client_config(sys.argv[1]))
+sub = session.declare_subscriber("bench/shm", lambda sample: print(len(sample.payload), flush=True))
+print("ready", flush=True)
+sys.stdin.read()
+sub.undeclare()
+session.close()
+"""
+# Above zenoh's shared-memory threshold (a few kB): an image's size.
+SHM_PAYLOAD_BYTES = 1_000_000
+
+
+def test_a_subscriber_in_another_process_maps_the_publisher_s_shared_memory_segment() -> None:
+    assert shm_segments(os.getpid() + 10**7) == set()  # no such process: nothing, no error
+    with local_router() as endpoint:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+        child = subprocess.Popen(
+            [sys.executable, "-c", _SUBSCRIBER, endpoint],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        assert child.stdin is not None and child.stdout is not None
+        try:
+            assert child.stdout.readline().strip() == "ready"
+            session = open_session(client_config(endpoint))
+            try:
+                publisher = session.declare_publisher("bench/shm")
+                assert wait_until(lambda: publisher.matching_status.matching, ARRIVAL_TIMEOUT_S)
+                publisher.put(bytes(SHM_PAYLOAD_BYTES))
+                assert child.stdout.readline().strip() == str(SHM_PAYLOAD_BYTES)
+                shared = shm_segments(os.getpid()) & shm_segments(child.pid)
+                assert shared and all(name.endswith(".zenoh") for name in shared)
+            finally:
+                session.close()
+        finally:
+            child.stdin.close()
+            try:
+                child.wait(timeout=ARRIVAL_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                raise
