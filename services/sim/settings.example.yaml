@@ -34,3 +34,6 @@ truth_bev_hz: 1.0
 imu_dropout_probability: 0.0
 # Threads of the ray caster.
 render_threads: 2
+# Render and publish the cameras (images, calibrations, mountings); false: only the IMUs' CAN
+# frames and the truth, while camera agents publish the cameras (e.g. frames rendered beforehand).
+cameras: true

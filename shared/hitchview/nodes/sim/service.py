@@ -11,6 +11,9 @@ What it publishes, under `hitchview/<vehicle>/`, exactly as the vehicle's sensor
 - `truth/tf` (world->bev, bev->tractor, tractor->trailer) at every camera frame time, and
   `truth/bev/image` (PNG, alpha = ground mask) at `truth_bev_hz` (0: never; it costs ~50 ms a frame).
 
+`cameras: false` leaves the cameras to camera agents (e.g. reading frames rendered beforehand): no
+images, calibrations or mountings, no ray caster; the IMUs' CAN frames and the truth go on as before.
+
 Time: the drive's t = 0 is the wall clock when the service starts running; every stamp is that
 start plus the simulated time, and every message goes out when the wall clock reaches its stamp
 (an image once rendered: its latency is the render time).
@@ -126,6 +129,7 @@ class SimSettings(ServiceSettings):
     truth_bev_hz: float = Field(default=1.0, ge=0.0)
     imu_dropout_probability: float = Field(default=0.0, ge=0.0, le=1.0)
     render_threads: int = Field(default=2, ge=1)
+    cameras: bool = True
 
     @field_validator("world")
     @classmethod
@@ -164,7 +168,7 @@ class SimService(Service[SimSettings]):
 
     def __init__(self, settings: SimSettings, vehicle: VehicleConfig) -> None:
         super().__init__(settings, vehicle)
-        if not vehicle.cameras:
+        if settings.cameras and not vehicle.cameras:
             raise ConfigError(f"{settings.vehicle}: cameras: none configured (expected at least one)")
         self._lock = threading.Lock()
         self._counters = dict.fromkeys(
@@ -188,7 +192,8 @@ class SimService(Service[SimSettings]):
     # --- runtime hooks ------------------------------------------------------------------------------
     def setup(self, ctx: ServiceContext) -> None:
         vehicle = ctx.vehicle_name
-        cam_ids = [camera.id for camera in self.vehicle.cameras]
+        # Without the cameras (camera agents publish them) nothing of theirs is declared.
+        cam_ids = [camera.id for camera in self.vehicle.cameras] if self.settings.cameras else []
         self._images = {
             cam: ctx.publisher(keys.camera_image(vehicle, cam), CompressedImage) for cam in cam_ids
         }
@@ -220,7 +225,8 @@ class SimService(Service[SimSettings]):
         except ValueError as exc:  # e.g. a site the world does not have
             raise ConfigError(f"{s.world}: {exc}") from None
         self._scenario = scenario
-        _ = scenario.raycaster  # built now, before t = 0
+        if s.cameras:
+            _ = scenario.raycaster  # built now, before t = 0
         if stop.is_set():
             return
         clock = _Clock(now_ns(), time.monotonic_ns())
@@ -255,6 +261,8 @@ class SimService(Service[SimSettings]):
         last_s = self._last_render_s
         if last_s is None:
             return HealthStatus(ServiceHealth.STATUS_STARTING, "building the world / first frame")
+        if not self.settings.cameras:
+            return None  # nothing is rendered that could go stale
         if time.monotonic() - last_s >= RENDER_STALE_S:
             return HealthStatus(
                 ServiceHealth.STATUS_DEGRADED, f"no frame rendered for {RENDER_STALE_S:.0f} s"
@@ -285,7 +293,7 @@ class SimService(Service[SimSettings]):
 
     def _render_loop(self, ctx: ServiceContext, drive: _Drive, stop: threading.Event) -> None:
         s = self.settings
-        cameras = {cam.config.id: cam.config for cam in drive.scenario.raycaster.cameras}
+        cameras = {cam.config.id: cam.config for cam in drive.scenario.raycaster.cameras} if s.cameras else {}
         frame_ns = NS_PER_S / s.fps
         truth_bev_ns = None if s.truth_bev_hz == 0.0 else NS_PER_S / s.truth_bev_hz
         next_truth_bev_ns = 0.0
@@ -307,7 +315,7 @@ class SimService(Service[SimSettings]):
             started_s = time.monotonic()
             stamp_ns = drive.clock.stamp_ns(sim_ns)
             pose = drive.pose(sim_ns)
-            images = drive.scenario.raycaster.render(pose)
+            images = drive.scenario.raycaster.render(pose) if s.cameras else {}
             for cam_id, image in images.items():
                 msg = encode_compressed_image(
                     image, "jpeg", stamp_ns, camera_frame_id(cameras[cam_id]), s.jpeg_quality
@@ -322,7 +330,7 @@ class SimService(Service[SimSettings]):
                 next_truth_bev_ns = sim_ns + truth_bev_ns - frame_ns / 2  # the first frame at or after
             self._last_render_s = time.monotonic()
             with self._lock:
-                self._counters["frames_rendered"] += 1
+                self._counters["frames_rendered"] += 1 if s.cameras else 0
                 self._counters["render_ms_last"] = round((self._last_render_s - started_s) * 1e3)
             index += 1
 
@@ -330,7 +338,7 @@ class SimService(Service[SimSettings]):
         self, ctx: ServiceContext, drive: _Drive, stop: threading.Event, done: threading.Event
     ) -> None:
         s = self.settings
-        cameras = [cam.config for cam in drive.scenario.raycaster.cameras]
+        cameras = [cam.config for cam in drive.scenario.raycaster.cameras] if s.cameras else []
         frame_ns = NS_PER_S / s.fps
         next_calibration_ns = 0
         truth_index = 0
@@ -342,7 +350,7 @@ class SimService(Service[SimSettings]):
                 finished = drive.ended(sim_ns - CAN_BATCH_PERIOD_NS)
                 if finished:
                     sim_ns = drive.end_ns  # the last frames and truth, then nothing
-                if sim_ns >= next_calibration_ns:
+                if cameras and sim_ns >= next_calibration_ns:
                     stamp_ns = drive.clock.stamp_ns(sim_ns)
                     for camera in cameras:
                         self._put(ctx, self._calibrations[camera.id], camera_calibration(camera, stamp_ns))

@@ -127,6 +127,34 @@ def ns_from_batch_span(batch: CanFrameBatch) -> int:
     return max(stamps) - min(stamps)
 
 
+def test_without_cameras_it_publishes_only_the_can_frames_and_the_truth(
+    router_endpoint: str, connect: Callable[[], zenoh.Session]
+) -> None:
+    # Camera agents publish the cameras then: nothing of theirs may come from the sim.
+    session = connect()
+    camera_keys = (
+        (keys.camera_image(VEHICLE, "*"), CompressedImage),
+        (keys.camera_calibration(VEHICLE, "*"), CameraCalibration),
+        (keys.tf(VEHICLE), FrameTransforms),
+    )
+    cameras = [QueueSubscriber(session, key, schema, depth=1000) for key, schema in camera_keys]
+    can_sub = QueueSubscriber(session, keys.can_frames(VEHICLE, "can0"), CanFrameBatch, depth=1000)
+    truth_sub = QueueSubscriber(session, keys.truth_tf(VEHICLE), FrameTransforms, depth=1000)
+    settings = SimSettings(
+        vehicle=str(SIM_VEHICLE), router=router_endpoint, fps=FPS, duration_s=DURATION_S, cameras=False
+    )
+    with running_service(SimService, settings) as svc:
+        assert svc.join(END_WAIT_S), "a finite drive ends by itself"
+        counters = svc.ctx.health.counters()
+    assert [len(_drain(sub)) for sub in cameras] == [0, 0, 0]
+    assert counters["frames_rendered"] == 0
+    assert counters["imu_samples"] == pytest.approx(2 * DURATION_S * IMU_RATE_HZ, abs=4)
+    assert sum(len(batch.frames) for batch in _drain(can_sub)) == counters["can_frames"] > 0
+    assert len(_drain(truth_sub)) == int(DURATION_S * FPS) + 1
+    for sub in (*cameras, can_sub, truth_sub):
+        sub.close()
+
+
 def test_until_stopped_it_laps_and_stops_within_2_s(router_endpoint: str) -> None:
     settings = SimSettings(
         vehicle=str(SIM_VEHICLE), router=router_endpoint, fps=FPS, size=SIZE, lap_s=0.5, render_threads=1
@@ -149,6 +177,7 @@ def test_settings() -> None:
         0.0,
     )
     assert example.drive_s == natural_lap_s("figure8")
+    assert example.cameras is True
     assert natural_lap_s("still") == 60.0
     for field, value in (("world", "moon"), ("manoeuvre", "moonwalk"), ("size", [0, 10]), ("fps", 0)):
         with pytest.raises(ConfigError, match=field):
