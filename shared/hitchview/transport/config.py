@@ -29,6 +29,13 @@ DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 Mode = Literal["peer", "client", "router"]
 
+# A session that lost its router (a cut cable, a restarted router ECU) tries its connect endpoints
+# again after this, doubling up to the longest wait, ms. zenoh's own default (1 s up to 4 s) would
+# leave the BEV blank for up to 4 s after the link is back; an attempt costs one TCP connect.
+DEFAULT_RECONNECT_MIN_MS = 250
+DEFAULT_RECONNECT_MAX_MS = 1000
+RECONNECT_FACTOR = 2.0
+
 # "<protocol>/<address>[#<metadata>]", e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream/path.
 _ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 
@@ -38,6 +45,8 @@ class ZenohConfig(BaseModel):
 
     connect_timeout_ms: how long opening a session keeps trying its connect endpoints, ms; -1 retries
     forever, None keeps zenoh's default (a client fails at once when no endpoint answers).
+    reconnect_min_ms, reconnect_max_ms: after a session lost its router, the first and the longest
+    wait between attempts to connect again (zenoh's connect retry), ms.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -48,6 +57,8 @@ class ZenohConfig(BaseModel):
     multicast_scouting: bool = False
     gossip_scouting: bool = False
     connect_timeout_ms: int | None = Field(default=None, ge=-1)
+    reconnect_min_ms: int = Field(default=DEFAULT_RECONNECT_MIN_MS, gt=0)
+    reconnect_max_ms: int = Field(default=DEFAULT_RECONNECT_MAX_MS, gt=0)
 
     @field_validator("connect", "listen")
     @classmethod
@@ -67,11 +78,20 @@ class ZenohConfig(BaseModel):
             raise ValueError("mode 'client' cannot listen; use mode 'peer' or 'router'")
         if self.mode == "router" and not self.listen:
             raise ValueError("mode 'router' needs at least one listen endpoint")
+        if self.reconnect_max_ms < self.reconnect_min_ms:
+            raise ValueError("reconnect_max_ms must be at least reconnect_min_ms")
         return self
 
     def to_json(self) -> dict[str, Any]:
         """The zenoh configuration (JSON object) this model stands for."""
-        connect: dict[str, Any] = {"endpoints": list(self.connect)}
+        connect: dict[str, Any] = {
+            "endpoints": list(self.connect),
+            "retry": {
+                "period_init_ms": self.reconnect_min_ms,
+                "period_max_ms": self.reconnect_max_ms,
+                "period_increase_factor": RECONNECT_FACTOR,
+            },
+        }
         if self.connect_timeout_ms is not None:
             connect["timeout_ms"] = self.connect_timeout_ms
         return {

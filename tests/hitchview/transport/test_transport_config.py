@@ -50,6 +50,18 @@ def test_connect_timeout_is_passed_through() -> None:
     assert "timeout_ms" not in ZenohConfig().to_json()["connect"]
 
 
+def test_a_lost_router_is_tried_again_within_a_second() -> None:
+    # zenoh's default waits up to 4 s between attempts; a vehicle wants its BEV back sooner.
+    retry = _get(client_config().to_zenoh(), "connect/retry")
+    assert retry == {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
+    config = ZenohConfig(reconnect_min_ms=100, reconnect_max_ms=500)
+    assert _get(config.to_zenoh(), "connect/retry") == {
+        "period_init_ms": 100,
+        "period_max_ms": 500,
+        "period_increase_factor": 2.0,
+    }
+
+
 def test_opt_in_scouting() -> None:
     config = ZenohConfig(mode="peer", connect=[], multicast_scouting=True, gossip_scouting=True)
     assert _get(config.to_zenoh(), "scouting/multicast/enabled") is True
@@ -66,6 +78,8 @@ def test_opt_in_scouting() -> None:
         ({"mode": "router", "listen": []}, "needs at least one listen endpoint"),
         ({"connect": ["127.0.0.1:7447"]}, "is not '<protocol>/<address>'"),
         ({"connect_timeout_ms": -2}, "greater than or equal to -1"),
+        ({"reconnect_min_ms": 0}, "greater than 0"),
+        ({"reconnect_min_ms": 500, "reconnect_max_ms": 100}, "at least reconnect_min_ms"),
     ],
 )
 def test_invalid_configs_are_rejected(fields: dict[str, object], message: str) -> None:
