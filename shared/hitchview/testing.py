@@ -6,7 +6,14 @@ pixel's ray intersected with a plane), never produced through the BEV projection
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import shutil
+import subprocess
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,6 +21,7 @@ from typing import Any
 import can
 import cv2
 import numpy as np
+import zenoh
 from numpy.typing import NDArray
 
 from hitchview.config.vehicle import (
@@ -24,10 +32,14 @@ from hitchview.config.vehicle import (
     resolve_vehicle,
     shipped_vehicles_dir,
 )
+from hitchview.core.vocabulary import now_ns
 from hitchview.geometry.camera import make_camera
+from hitchview.msgs import codec
 
-# Re-exported: the tests' reference poses, and the simulator's plane scenes the benchmarks share.
+# Re-exported (the `name as name` imports): the tests' reference poses, and the simulator's plane
+# scenes the benchmarks share.
 from hitchview.seed import SEED_ORIENTATIONS_DEG as SEED_ORIENTATIONS_DEG
+from hitchview.service.runtime import stop_on_signals
 from hitchview.sim.plane_scenes import BACKGROUND_GREY as BACKGROUND_GREY
 from hitchview.sim.plane_scenes import MARKER_GREY as MARKER_GREY
 from hitchview.sim.plane_scenes import MarkerScene as MarkerScene
@@ -35,6 +47,8 @@ from hitchview.sim.plane_scenes import RaycastImage as RaycastImage
 from hitchview.sim.plane_scenes import marker_grid as marker_grid
 from hitchview.sim.plane_scenes import raycast_plane_image as raycast_plane_image
 from hitchview.sim.plane_scenes import true_body_transforms as true_body_transforms
+from hitchview.sim.scenario import Scenario, ScenarioConfig
+from hitchview.transport import Subscriber, client_config, keys, open_session
 
 # The shipped vehicles' files, resolved on first use (module __getattr__) as the CLI resolves them.
 _SHIPPED_FILES = {"SIM_VEHICLE": SIM_VEHICLE_NAME, "WHEEL_LOADER": WHEEL_LOADER_NAME}
@@ -235,3 +249,163 @@ def projected_pair_points(
         pixels.append(px)
         seen &= valid
     return pixels[0][seen], pixels[1][seen]
+
+
+# The frame grid of write_camera_folders (only the stills' spacing in the drive; agents set their own pace).
+CAMERA_FOLDER_FPS = 10.0
+
+
+def write_camera_folders(vehicle: VehicleConfig, folder: Path, world: str, frames: int = 1) -> Path:
+    """The simulator's first `frames` frames of the vehicle standing still at the world's start
+    (seed 0), one image folder per camera (`<folder>/<cam_id>/000000.jpg`, ...), as camera agents
+    with a folder source read them; returns `folder`."""
+    fps = CAMERA_FOLDER_FPS
+    scenario = Scenario(ScenarioConfig(world=world, vehicle=vehicle, duration_s=(frames - 1) / fps, fps=fps))
+    try:
+        for frame in scenario.frames():
+            for cam_id, image in frame.images.items():
+                (folder / cam_id).mkdir(parents=True, exist_ok=True)
+                if not cv2.imwrite(str(folder / cam_id / f"{frame.index:06d}.jpg"), image):
+                    raise OSError(f"{folder / cam_id}: cannot write a JPEG there")
+    finally:
+        scenario.close()
+    return folder
+
+
+# ---- network namespaces: a stack split across two hosts on one machine -----------------------------
+
+# The /30 between the two namespaces. It exists only inside them (the host's own network never sees
+# it), so concurrent tests may all use it; their namespace and interface names carry their pid.
+VETH_ADDRESSES = ("10.200.0.1", "10.200.0.2")
+VETH_PREFIX_LENGTH = 30
+# How often print_stack_outputs looks at its stop, s.
+_STOP_POLL_S = 0.1
+# How long one `ip` command may take, s.
+IP_COMMAND_TIMEOUT_S = 10.0
+
+
+class NetnsError(RuntimeError):
+    """An `ip` command failed (its argv and stderr in the text)."""
+
+
+def _ip(*args: str) -> None:
+    argv = ["ip", *args]
+    try:
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=IP_COMMAND_TIMEOUT_S, check=False)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise NetnsError(f"{' '.join(argv)}: {exc}") from None
+    if done.returncode != 0:
+        raise NetnsError(f"{' '.join(argv)}: {done.stderr.strip() or f'exit status {done.returncode}'}")
+
+
+def netns_unavailable() -> str | None:
+    """Why this process cannot make network namespaces (not root, no `ip`), or None when it may try."""
+    if os.geteuid() != 0:
+        return f"needs root to create network namespaces (uid {os.geteuid()})"
+    if shutil.which("ip") is None:
+        return "needs iproute2's `ip` command for network namespaces"
+    return None
+
+
+@dataclass(frozen=True)
+class VethPair:
+    """Two network namespaces joined by a veth pair: side 0 and side 1, each its end and address."""
+
+    namespaces: tuple[str, str]
+    interfaces: tuple[str, str]
+    addresses: tuple[str, str] = VETH_ADDRESSES
+
+    def exec_argv(self, side: int, argv: Sequence[str]) -> tuple[str, ...]:
+        """`argv` run inside side's namespace (`ip netns exec` execs it: the pid is the command's)."""
+        return ("ip", "netns", "exec", self.namespaces[side], *argv)
+
+    def set_link(self, side: int, up: bool) -> None:
+        """Bring side's end of the pair up or down (down: the cable is cut; the other end loses carrier)."""
+        _ip("-n", self.namespaces[side], "link", "set", self.interfaces[side], "up" if up else "down")
+
+
+@contextmanager
+def veth_namespaces(tag: str) -> Iterator[VethPair]:
+    """Two fresh namespaces `hv-<pid>-<tag>-0/1`, loopback up in each, joined by a veth pair with
+    VETH_ADDRESSES in one /30; deleted on exit, also when the body or the setup fails.
+
+    NetnsError when they cannot be made (e.g. no CAP_SYS_ADMIN in a container): the caller skips.
+    Stop the processes run inside first: a namespace lives on while a process is in it.
+    """
+    pid = os.getpid()
+    pair = VethPair(
+        namespaces=(f"hv-{pid}-{tag}-0", f"hv-{pid}-{tag}-1"),
+        interfaces=(f"hv{pid}v0", f"hv{pid}v1"),  # <= 15 characters: the kernel's limit
+    )
+    made: list[str] = []
+    try:
+        for namespace in pair.namespaces:
+            _ip("netns", "add", namespace)
+            made.append(namespace)
+        _ip("link", "add", pair.interfaces[0], "type", "veth", "peer", "name", pair.interfaces[1])
+        for side, namespace in enumerate(pair.namespaces):
+            _ip("link", "set", pair.interfaces[side], "netns", namespace)
+            address = f"{pair.addresses[side]}/{VETH_PREFIX_LENGTH}"
+            _ip("-n", namespace, "addr", "add", address, "dev", pair.interfaces[side])
+            _ip("-n", namespace, "link", "set", "lo", "up")
+            pair.set_link(side, up=True)
+        yield pair
+    finally:
+        # Still in this namespace when a move failed; deleting one end deletes both.
+        for interface in pair.interfaces:
+            if Path("/sys/class/net", interface).exists():
+                _ip("link", "del", interface)
+        for namespace in made:
+            _ip("netns", "del", namespace)
+
+
+def netns_exists(name: str) -> bool:
+    """Whether a named network namespace exists (`ip netns add` makes /run/netns/<name>)."""
+    return Path("/run/netns", name).exists()
+
+
+def print_stack_outputs(router: str, vehicle: str) -> None:
+    """Print what a stack puts out, one JSON object a line, until SIGTERM or SIGINT: for a test that
+    watches a stack from a process of its own (e.g. inside a network namespace it made).
+
+    {"kind": "bev", "received_ns", "stamp_ns", "cameras", "orientation_stamp_ns"} per BEV metadata;
+    {"kind": "fused", "received_ns", "stamp_ns", "status"} per fused orientation (status: ok,
+    degraded, stale, initialising); {"kind": "alive", "received_ns", "service", "alive"} when a
+    service's liveliness token appears or goes (the router dropped or regained its session).
+    """
+    lock = threading.Lock()
+
+    def emit(record: dict[str, Any]) -> None:
+        with lock:
+            print(json.dumps({"received_ns": now_ns(), **record}), flush=True)
+
+    statuses = {
+        value: name.removeprefix("STATUS_").lower() for name, value in codec.FusedOrientation.Status.items()
+    }
+    alive_prefix = keys.alive(vehicle, keys.WILDCARD).removesuffix(keys.WILDCARD)
+
+    def on_bev(received: Any) -> None:
+        msg = received.msg
+        record = {"stamp_ns": msg.stamp_ns, "cameras": sorted(msg.cameras_used)}
+        emit({"kind": "bev", **record, "orientation_stamp_ns": msg.orientation_stamp_ns})
+
+    def on_fused(received: Any) -> None:
+        emit({"kind": "fused", "stamp_ns": received.msg.stamp_ns, "status": statuses[received.msg.status]})
+
+    def on_alive(sample: Any) -> None:
+        service = str(sample.key_expr).removeprefix(alive_prefix)
+        emit({"kind": "alive", "service": service, "alive": sample.kind == zenoh.SampleKind.PUT})
+
+    stop = threading.Event()
+    with (
+        stop_on_signals(stop),
+        open_session(client_config(router, connect_timeout_ms=-1)) as session,
+        Subscriber(session, keys.bev_metadata(vehicle), codec.BevFrameMetadata, on_bev),
+        Subscriber(session, keys.orientation_fused(vehicle), codec.FusedOrientation, on_fused),
+    ):
+        token_key = keys.alive(vehicle, keys.WILDCARD)
+        tokens = session.liveliness().declare_subscriber(token_key, on_alive, history=True)
+        emit({"kind": "ready"})
+        while not stop.wait(_STOP_POLL_S):
+            pass
+        tokens.undeclare()
