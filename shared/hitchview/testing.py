@@ -351,12 +351,18 @@ def veth_namespaces(tag: str) -> Iterator[VethPair]:
             pair.set_link(side, up=True)
         yield pair
     finally:
-        # Still in this namespace when a move failed; deleting one end deletes both.
-        for interface in pair.interfaces:
-            if Path("/sys/class/net", interface).exists():
-                _ip("link", "del", interface)
-        for namespace in made:
-            _ip("netns", "del", namespace)
+        # Every step is tried, the first failure raised after. An end is still in this namespace
+        # when a move failed (deleting one end deletes both).
+        steps = [("link", "del", i) for i in pair.interfaces if Path("/sys/class/net", i).exists()]
+        steps += [("netns", "del", namespace) for namespace in made]
+        failures: list[NetnsError] = []
+        for step in steps:
+            try:
+                _ip(*step)
+            except NetnsError as exc:
+                failures.append(exc)
+        if failures:
+            raise failures[0]
 
 
 def netns_exists(name: str) -> bool:
