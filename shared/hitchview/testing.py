@@ -48,7 +48,7 @@ from hitchview.sim.plane_scenes import marker_grid as marker_grid
 from hitchview.sim.plane_scenes import raycast_plane_image as raycast_plane_image
 from hitchview.sim.plane_scenes import true_body_transforms as true_body_transforms
 from hitchview.sim.scenario import Scenario, ScenarioConfig
-from hitchview.transport import Subscriber, client_config, keys, open_session
+from hitchview.transport import Received, Subscriber, client_config, keys, open_session
 
 # The shipped vehicles' files, resolved on first use (module __getattr__) as the CLI resolves them.
 _SHIPPED_FILES = {"SIM_VEHICLE": SIM_VEHICLE_NAME, "WHEEL_LOADER": WHEEL_LOADER_NAME}
@@ -259,6 +259,8 @@ def write_camera_folders(vehicle: VehicleConfig, folder: Path, world: str, frame
     """The simulator's first `frames` frames of the vehicle standing still at the world's start
     (seed 0), one image folder per camera (`<folder>/<cam_id>/000000.jpg`, ...), as camera agents
     with a folder source read them; returns `folder`."""
+    if frames < 1:
+        raise ValueError(f"frames: expected at least 1, got {frames}")
     fps = CAMERA_FOLDER_FPS
     scenario = Scenario(ScenarioConfig(world=world, vehicle=vehicle, duration_s=(frames - 1) / fps, fps=fps))
     try:
@@ -377,7 +379,8 @@ def print_stack_outputs(router: str, vehicle: str) -> None:
     {"kind": "bev", "received_ns", "stamp_ns", "cameras", "orientation_stamp_ns"} per BEV metadata;
     {"kind": "fused", "received_ns", "stamp_ns", "status"} per fused orientation (status: ok,
     degraded, stale, initialising); {"kind": "alive", "received_ns", "service", "alive"} when a
-    service's liveliness token appears or goes (the router dropped or regained its session).
+    service's liveliness token appears or goes (the router dropped or regained its session);
+    {"kind": "ready", "received_ns"} once everything is subscribed.
     """
     lock = threading.Lock()
 
@@ -390,15 +393,15 @@ def print_stack_outputs(router: str, vehicle: str) -> None:
     }
     alive_prefix = keys.alive(vehicle, keys.WILDCARD).removesuffix(keys.WILDCARD)
 
-    def on_bev(received: Any) -> None:
+    def on_bev(received: Received[codec.BevFrameMetadata]) -> None:
         msg = received.msg
         record = {"stamp_ns": msg.stamp_ns, "cameras": sorted(msg.cameras_used)}
         emit({"kind": "bev", **record, "orientation_stamp_ns": msg.orientation_stamp_ns})
 
-    def on_fused(received: Any) -> None:
+    def on_fused(received: Received[codec.FusedOrientation]) -> None:
         emit({"kind": "fused", "stamp_ns": received.msg.stamp_ns, "status": statuses[received.msg.status]})
 
-    def on_alive(sample: Any) -> None:
+    def on_alive(sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).removeprefix(alive_prefix)
         emit({"kind": "alive", "service": service, "alive": sample.kind == zenoh.SampleKind.PUT})
 

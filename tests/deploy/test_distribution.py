@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 import hitchview
 from hitchview.config.vehicle import load_vehicle
@@ -59,13 +60,13 @@ SENSOR_SERVICES = (
 )
 REST_SERVICES = ("visual-estimator", "orientation-fusion", "bev-renderer")
 CAMERA_FPS = 10.0  # the sim vehicle's cameras
-# Twelve Python processes start on a 2-core machine, and the fusion waits for a confident visual
+# Thirteen Python processes start on a 2-core machine, and the fusion waits for a confident visual
 # estimate (at most its visual_init_timeout_s, 10 s) before the BEV is oriented.
 FIRST_BEV_TIMEOUT_S = 90.0
-# zenoh's lease (transport/link/tx/lease, 10 s): a session not heard from for this long is closed,
-# checked once a lease, so 10 to 20 s after the cut (either side on its own timer). The cut lasts
-# until the router has closed one of the sensor side's sessions.
-ZENOH_LEASE_S = 10.0
+# zenoh's lease (transport/link/tx/lease, 10 s; the stack keeps zenoh's default): a session not
+# heard from for a lease is closed, checked once a lease on each side's own timer, so within two
+# leases of the cut. The cut lasts until the router has closed one of the sensor side's sessions.
+ZENOH_LEASE_S = json.loads(zenoh.Config().get_json("transport/link/tx/lease")) / 1000.0
 CUT_OBSERVED_WITHIN_S = 2 * ZENOH_LEASE_S + 10.0
 # The fusion says stale after imu_stale_after_s (1 s) without an IMU sample.
 STALE_WITHIN_S = 10.0

@@ -330,7 +330,8 @@ class SimService(Service[SimSettings]):
                 next_truth_bev_ns = sim_ns + truth_bev_ns - frame_ns / 2  # the first frame at or after
             self._last_render_s = time.monotonic()
             with self._lock:
-                self._counters["frames_rendered"] += 1 if s.cameras else 0
+                if images:  # none without the cameras
+                    self._counters["frames_rendered"] += 1
                 self._counters["render_ms_last"] = round((self._last_render_s - started_s) * 1e3)
             index += 1
 
