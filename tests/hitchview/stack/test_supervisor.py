@@ -30,7 +30,9 @@ def test_a_crashing_process_is_restarted_with_doubling_backoff(tmp_path: Path) -
     supervisor = Supervisor([_python(tmp_path, "crasher", code)], tmp_path / "logs", backoff_min_s=0.2)
     supervisor.start()
     try:
-        _poll_until(supervisor, lambda: supervisor.restarts()["crasher"] >= 3)
+        # Four starts written (a restart is counted when it is scheduled, before its process runs).
+        _poll_until(supervisor, lambda: starts.exists() and len(starts.read_text().split()) >= 4)
+        assert supervisor.restarts()["crasher"] >= 3
     finally:
         supervisor.stop()
     times = [float(line) for line in starts.read_text().split()]
