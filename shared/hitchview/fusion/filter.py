@@ -41,10 +41,9 @@ import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from hitchview.core.samples import ImuSample, VisualMeasurement
@@ -62,6 +61,9 @@ from hitchview.geometry.rotations import (
     so3_log,
     wrap_deg,
 )
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
@@ -348,6 +350,10 @@ class ArticulationFilter:
 
     def __init__(self, config: FusionConfig | None = None) -> None:
         self.config = config or FusionConfig()
+        # Imported here: filterpy imports scipy.stats (1-2 s), which the services that only read the
+        # filter's outputs (FusionOutput, via the adapters) should not pay at every (re)start.
+        from filterpy.kalman import KalmanFilter
+
         self.kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z)
         self._R_imu = imu_measurement_noise(self.config)
         self._history: deque[_Event] = deque()
