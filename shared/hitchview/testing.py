@@ -7,6 +7,8 @@ pixel's ray intersected with a plane), never produced through the BEV projection
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -235,3 +237,44 @@ def projected_pair_points(
         pixels.append(px)
         seen &= valid
     return pixels[0][seen], pixels[1][seen]
+
+
+# --- what a service subscribes to ---------------------------------------------------------------------
+class RecordingSession:
+    """A zenoh session that notes the key expression of every subscriber declared on it (whatever
+    declares it: the service context, a library class, the service's own code); everything else is
+    the session's own."""
+
+    def __init__(self, session: Any, subscribed: list[str]) -> None:
+        self._session = session
+        self.subscribed = subscribed
+
+    def declare_subscriber(self, key_expr: Any, *args: Any, **kwargs: Any) -> Any:
+        self.subscribed.append(str(key_expr))
+        return self._session.declare_subscriber(key_expr, *args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._session, name)
+
+
+# The name under which the runtime opens its sessions (`hitchview.service.runtime.connect`).
+_RUNTIME_OPENER = "open_zenoh_session"
+
+
+@contextmanager
+def recording_subscriptions() -> Iterator[list[str]]:
+    """While inside, every session the service runtime opens (`running_service`, `serve`) records the
+    key expressions its service subscribes to into the yielded list, in order of declaration."""
+    from hitchview.service import runtime  # here, not at the top: the runtime imports zenoh
+
+    original = getattr(runtime, _RUNTIME_OPENER)
+    subscribed: list[str] = []
+
+    def opener(config: Any) -> Any:
+        return RecordingSession(original(config), subscribed)
+
+    setattr(runtime, _RUNTIME_OPENER, opener)
+    try:
+        yield subscribed
+    finally:
+        setattr(runtime, _RUNTIME_OPENER, original)

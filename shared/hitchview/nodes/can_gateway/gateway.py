@@ -18,8 +18,11 @@ Outputs, all under `hitchview/<vehicle>/`:
   gateway built on a bare session makes its own, reporting while `run` runs and a last STOPPING report after.
 
 Frames become batches and back through `hitchview.adapters.can`, exactly (identifier, flags, data,
-integer ns stamps; received frames are `StampedMessage`s). Bad input is counted, never raised: a
-malformed sample on the frames key, a frame the schema cannot carry.
+integer ns stamps; received frames are `StampedMessage`s). Bad input is counted, never raised, and
+goes into health's `dropped_malformed`: a malformed sample on the frames key, an invalid frame in a
+batch (`frames_malformed`), an IMU group too short for its signals or a malformed identifier
+(`rejected_short`, `rejected_malformed`). Frames of other PGNs or addresses are normal bus traffic,
+`ignored`, not malformed.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -99,7 +102,12 @@ class ZenohBus(Closeable):
         self.key = keys.can_frames(vehicle, bus)
         self._counts = BatchCounts()
         self._batches_received = 0
+        self._on_malformed_frames: Callable[[int], None] | None = None
         self._subscriber = QueueSubscriber(session, self.key, CanFrameBatch, depth=depth)
+
+    def count_malformed_frames_into(self, count: Callable[[int], None]) -> None:
+        """Also report each batch's invalid frames to `count` (a gateway's `Health.count_malformed`)."""
+        self._on_malformed_frames = count
 
     @property
     def subscription(self) -> QueueSubscriber[CanFrameBatch]:
@@ -119,7 +127,12 @@ class ZenohBus(Closeable):
                 continue
             idle_since = time.monotonic()
             self._batches_received += 1
-            yield from messages_from_batch(received.msg, self._counts)
+            malformed_before = self._counts.frames_malformed
+            messages = messages_from_batch(received.msg, self._counts)
+            malformed = self._counts.frames_malformed - malformed_before
+            if malformed and self._on_malformed_frames is not None:
+                self._on_malformed_frames(malformed)
+            yield from messages
 
     def counters(self) -> dict[str, int]:
         """Counters for the gateway's health: batches received / malformed / overflowed, bad frames."""
@@ -272,6 +285,7 @@ class CanGateway(Closeable):
             if source not in self._remote_buses:
                 self._remote_buses.append(source)
                 self.health.watch(source.subscription)
+                source.count_malformed_frames_into(self.health.count_malformed)
             frames: Iterable[can.Message] = source.messages(reader_stop)
         else:
             frames = source
@@ -340,7 +354,11 @@ class CanGateway(Closeable):
         if self._count_frames_as_input:
             self.health.count_input()
         self._last_frame_monotonic_s = time.monotonic()
+        counts = self.decoder.counts
+        malformed_before = counts.rejected_short + counts.rejected_malformed
         sample = self.decoder.feed(message)
+        if counts.rejected_short + counts.rejected_malformed != malformed_before:
+            self.health.count_malformed()
         if sample is not None:
             self._publish_sample(sample)
         if not publish_frames:

@@ -7,7 +7,10 @@ sample's payload, byte for byte, through `hitchview.recording.McapWriter`: topic
 schema = the key's in the layout (`keys.find_spec`); a key outside the layout is recorded with the
 protobuf schema its zenoh encoding names when that schema is registered, else dropped and counted
 (`unknown_dropped`). A sample whose encoding names another schema than its key's is dropped and
-counted (`wrong_schema_dropped`): one schema per channel. log_time = publish_time = the local
+counted (`wrong_schema_dropped`): one schema per channel. A payload that does not decode as its
+schema (`hitchview.msgs.decode`: protobuf, then the schema's checks) is dropped and counted
+(`malformed_dropped`, and `dropped_malformed` in health): a recording holds only messages its
+readers can decode. The bytes written are still the payload's own. log_time = publish_time = the local
 receive time (the replay's timeline); the message's own stamps are inside the payload.
 
 Zenoh's callbacks only queue a sample; one writer thread writes them (a slow disk never blocks the
@@ -37,7 +40,7 @@ from pydantic import Field, field_validator
 
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.vocabulary import now_ns
-from hitchview.errors import ConfigError
+from hitchview.errors import ConfigError, DecodeError
 from hitchview.msgs import codec
 from hitchview.recording.mcap_writer import DEFAULT_CHUNK_SIZE_BYTES, Compression, McapWriter
 from hitchview.service import HealthStatus, Service, ServiceContext, ServiceSettings
@@ -138,6 +141,7 @@ class RecorderService(Service[RecorderSettings]):
                 "messages_written",
                 "bytes_written",
                 "write_errors",
+                "malformed_dropped",
                 "unknown_dropped",
                 "wrong_schema_dropped",
                 "queue_overflow",
@@ -248,6 +252,15 @@ class RecorderService(Service[RecorderSettings]):
         ctx.count_input()
         writer = self._writer
         assert writer is not None, "setup() runs before run()"
+        try:  # decoded on the writer thread, not zenoh's: a check only, the payload is written as is
+            codec.decode(sample.schema, sample.payload)
+        except DecodeError as exc:
+            self._count("malformed_dropped")
+            ctx.count_malformed()
+            n = self._counters["malformed_dropped"]
+            if n == 1 or n % LOG_EVERY_N == 0:
+                _log.warning("%s: dropped malformed sample #%d: %s", sample.key, n, exc)
+            return
         try:
             writer.write_encoded(sample.key, sample.schema, sample.payload, sample.received_ns)
         except (OSError, ValueError) as exc:  # a full disk, a key that changed its schema

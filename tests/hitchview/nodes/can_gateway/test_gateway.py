@@ -18,6 +18,7 @@ from hitchview.can.inputs import bus_messages, open_bus
 from hitchview.can.j1939 import (
     ANGLE_DEG_PER_BIT,
     PGN_ARI,
+    PGN_VDS,
     ImuMount,
     encode_identifier,
     stamp_ns_from_timestamp,
@@ -302,6 +303,26 @@ def test_garbage_on_the_frames_key_is_counted(stack: _Stack, remote) -> None:
     _assert_samples_equal(_drain_until(stack.imu, len(samples)), samples)
     counters = running.stop()
     assert counters["batches_malformed"] >= 2 and counters["frames_malformed"] == 2
+
+
+def test_invalid_and_short_frames_count_as_malformed_unknown_groups_do_not(stack: _Stack, remote) -> None:
+    bus, gateway, publisher, _running = remote
+    before = gateway.counters()
+    ignored_before = before["ignored"]
+    batch = CanFrameBatch(stamp_ns=T0_NS, frame_id=BUS)
+    # DLC 9: more than a classic CAN frame carries.
+    batch.frames.add(stamp_ns=T0_NS, arbitration_id=1, is_extended_id=True, data=bytes(9))
+    vds = encode_identifier(PGN_VDS, TRACTOR_SA)
+    batch.frames.add(stamp_ns=T0_NS, arbitration_id=vds, is_extended_id=True, data=bytes(3))  # VDS needs 6+
+    unknown = encode_identifier(0xFEEE, TRACTOR_SA)  # a PGN the gateway does not decode: normal traffic
+    batch.frames.add(stamp_ns=T0_NS, arbitration_id=unknown, is_extended_id=True, data=bytes(8))
+    publisher.put(batch)
+    assert wait_until(lambda: gateway.counters()["ignored"] == ignored_before + 1, WAIT_S)
+    counters = gateway.counters()
+    assert counters["frames_malformed"] - before["frames_malformed"] == 1
+    assert counters["rejected_short"] - before["rejected_short"] == 1
+    assert counters["dropped_malformed"] - before["dropped_malformed"] == 2  # not the unknown group
+    assert bus.counters()["frames_malformed"] == counters["frames_malformed"]
 
 
 # ---- (d) the CLI ----------------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from hitchview.msgs import CanFrameBatch, ImuOrientation, encode
 from hitchview.nodes.recorder.service import RecorderService, RecorderSettings, output_path
 from hitchview.service import load_settings, running_service
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, keys
+from hitchview.transport import Publisher, encoding_for, keys
 from hitchview.transport.testing import wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
@@ -75,6 +75,38 @@ def test_records_what_was_published(
     assert names[imu_key] == "hitchview.v1.ImuOrientation" and names[can_key] == "hitchview.v1.CanFrameBatch"
     assert payloads[0] == encode(can_msg)  # the bytes as published
     assert not any("other-vehicle" in topic or "scratch" in topic for topic in by_topic)
+
+
+def test_a_payload_that_does_not_decode_is_dropped_not_recorded(
+    router_endpoint: str, connect: Callable[[], zenoh.Session], examples: dict[str, Message], tmp_path: Path
+) -> None:
+    out = tmp_path / "rec.mcap"
+    imu_key = keys.imu_orientation(VEHICLE, "tractor")
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE), router=router_endpoint, output=str(out), keys=[imu_key]
+    )
+    session = connect()
+    good = examples["hitchview.v1.ImuOrientation"]
+    assert isinstance(good, ImuOrientation)
+    with (
+        running_service(RecorderService, settings) as svc,
+        Publisher(session, imu_key, ImuOrientation) as imu,
+    ):
+        assert imu.wait_for_subscribers(WAIT_S)
+        session.put(imu_key, b"\xff\x00 not protobuf", encoding=encoding_for(ImuOrientation))
+        session.put(
+            imu_key,
+            encode(ImuOrientation(frame_id="tractor"), validate=False),
+            encoding=encoding_for(ImuOrientation),
+        )
+        imu.put(good)  # no capture stamp above: protobuf, but not a well-formed ImuOrientation
+        health = svc.ctx.health
+        assert wait_until(lambda: health.counters()["messages_written"] == 1, WAIT_S)
+        assert wait_until(lambda: health.counters()["malformed_dropped"] == 2, WAIT_S)
+        assert health.counters()["dropped_malformed"] == 2
+    with out.open("rb") as stream:
+        payloads = [m.data for _, _, m in make_reader(stream).iter_messages(topics=[imu_key])]
+    assert payloads == [encode(good)]
 
 
 def test_output_and_settings(tmp_path: Path) -> None:
