@@ -15,18 +15,21 @@ from hitchview.sim.worlds import WORLD_NAMES
 from hitchview.stack.launcher import DEFAULT_MANOEUVRE, DEFAULT_WORLD, Launcher, LaunchOptions
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
 
+UP_HELP = "run the router and every service on this machine (default: the simulated vehicle)"
+UP_DESCRIPTION = (
+    "Starts the router and the services of services/services.yaml as processes, restarts a "
+    "crashed one with backoff, stops them all after --duration or Ctrl-C and prints a summary "
+    "(BEV fps, latency, fusion status, restarts, the articulation error against the "
+    "simulator's truth)."
+)
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    parser = subparsers.add_parser(
-        "up",
-        help="run the router and every service on this machine (default: the simulated vehicle)",
-        description=(
-            "Starts the router and the services of services/services.yaml as processes, restarts a "
-            "crashed one with backoff, stops them all after --duration or Ctrl-C and prints a summary "
-            "(BEV fps, latency, fusion status, restarts, the articulation error against the "
-            "simulator's truth)."
-        ),
-    )
+    add_arguments(subparsers.add_parser("up", help=UP_HELP, description=UP_DESCRIPTION))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """`hitchview up`'s options and its `run` on `parser` (`hitchview demo` is the same command)."""
     source = parser.add_mutually_exclusive_group()
     source.add_argument(
         "--replay", type=Path, metavar="FILE.mcap", help="replay a recording instead of the simulator"

@@ -1,6 +1,6 @@
 """The BEV against the simulator's ground truth: image metrics and the position error of ground marks.
 
-What `hitchview bench quality` (`hitchview.benchmarks.quality`) and the demo score with. Against the
+What `hitchview bench quality` (`hitchview.benchmarks.quality`) scores with. Against the
 ground-truth BEV, on the pixels that are ground (mask) and that the renderer covers:
 - mae: mean absolute error of the grey levels (0-255); psnr (dB) from their mean squared error;
 - ssim: mean SSIM (Gaussian window, sigma 1.5 px) over those pixels;

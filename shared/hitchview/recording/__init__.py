@@ -1,1 +1,1 @@
-"""Recording: the MCAP files that the recorder, `sim render` and the demo write, and replay reads."""
+"""Recording: the MCAP files that the recorder and `sim render` write, and replay reads."""

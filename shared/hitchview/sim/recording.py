@@ -22,7 +22,7 @@ from __future__ import annotations
 import heapq
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -139,7 +139,6 @@ def write_mcap(
     *,
     bus: str = DEFAULT_CAN_BUS,
     progress: bool | None = None,
-    on_frame: Callable[[SimFrame], None] | None = None,
 ) -> WriteStats:
     """Render the scenario into `path` (see the module docstring). progress None: only on a tty."""
     show = sys.stderr.isatty() if progress is None else progress
@@ -192,8 +191,6 @@ def write_mcap(
                 compressed_image(png, "png", frame.stamp_ns, FRAME_BEV),
                 frame.stamp_ns,
             )
-            if on_frame is not None:
-                on_frame(frame)
             if show:
                 _progress(frame.index + 1, total, sys.stderr)
         while pending_keys:

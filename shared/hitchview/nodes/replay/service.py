@@ -2,7 +2,7 @@
 
     services/replay/main.py --settings services/replay/settings.example.yaml
 
-Reads a file of `hitchview sim render`, the recorder or the demo, and puts every message of the
+Reads a file of `hitchview sim render` or the recorder, and puts every message of the
 channels whose topic intersects one of `keys` (zenoh key expressions) on that topic, the recorded
 bytes as they are, with the zenoh encoding `application/protobuf;<the channel's schema>` (what the
 live publisher declared). Nothing is transcoded: the messages' stamps stay the recorded ones, and
