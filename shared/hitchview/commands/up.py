@@ -19,8 +19,8 @@ UP_HELP = "run the router and every service on this machine (default: the simula
 UP_DESCRIPTION = (
     "Starts the router and the services of services/services.yaml as processes, restarts a "
     "crashed one with backoff, stops them all after --duration or Ctrl-C and prints a summary "
-    "(BEV fps, latency, fusion status, restarts, the articulation error against the "
-    "simulator's truth)."
+    "(BEV fps, latency, fusion status, restarts; on the simulator, the articulation error against "
+    "its truth and the share of its ground marks found in the BEV)."
 )
 
 
@@ -106,7 +106,13 @@ def _summary_text(figures: dict[str, object]) -> str:
         f"{figures.get('articulation_error_rms_deg')} deg, "
         f"max {figures.get('articulation_error_max_deg')} deg "
         f"({figures.get('articulation_compared')} outputs)",
+        f"  ground marks found in the BEV: {_share(figures.get('marks_found_share'))}, median error "
+        f"{figures.get('marks_error_cm_median')} cm ({figures.get('marks_frames')} BEVs checked)",
         f"  restarts: {figures.get('restarts')}",
         f"  health: {figures.get('health')}",
     ]
     return "\n".join(lines)
+
+
+def _share(value: object) -> str:
+    return f"{value:.0%}" if isinstance(value, float) else str(value)

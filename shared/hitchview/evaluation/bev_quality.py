@@ -1,6 +1,7 @@
 """The BEV against the simulator's ground truth: image metrics and the position error of ground marks.
 
-What `hitchview bench quality` (`hitchview.benchmarks.quality`) scores with. Against the
+What `hitchview bench quality` (`hitchview.benchmarks.quality`) scores with, and `find_marks` what
+`hitchview up`'s monitor does on the live BEV. Against the
 ground-truth BEV, on the pixels that are ground (mask) and that the renderer covers:
 - mae: mean absolute error of the grey levels (0-255); psnr (dB) from their mean squared error;
 - ssim: mean SSIM (Gaussian window, sigma 1.5 px) over those pixels;
@@ -113,6 +114,9 @@ SSIM_SIGMA_PX = 1.5
 SSIM_C1 = (0.01 * 255) ** 2
 SSIM_C2 = (0.03 * 255) ** 2
 PEAK = 255.0
+# A BEV that went through JPEG: uncovered pixels are black but for the codec's ringing at the
+# coverage's edge; brighter than this (any channel) counts as covered (the ground is far brighter).
+COVERED_MIN_LEVEL = 8
 
 
 @dataclass(frozen=True)
@@ -600,6 +604,40 @@ def score(
         coverage=float(both.sum() / max(int(ground.sum()), 1)),
         mark_errors_cm=mark_errors_cm(rendered, valid, truth, truth_mask, marks_px, m_per_px, predictions),
     )
+
+
+@dataclass(frozen=True)
+class MarksFound:
+    """The ground marks searched for in one BEV: how many were candidates, the errors of those found."""
+
+    candidates: int
+    errors_cm: FloatArray  # (found,) |found - true| in the BEV plane, cm
+
+    @property
+    def found(self) -> int:
+        return len(self.errors_cm)
+
+
+def covered_pixels(rendered: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """(h, w) 255 where a decoded BEV image shows ground, 0 where no camera covered it."""
+    return np.where(rendered.max(axis=2) > COVERED_MIN_LEVEL, 255, 0).astype(np.uint8)
+
+
+def find_marks(
+    world: World,
+    vehicle: VehicleConfig,
+    pose: VehiclePose,
+    rendered: NDArray[np.uint8],
+    truth: NDArray[np.uint8],
+    truth_mask: NDArray[np.uint8],
+) -> MarksFound:
+    """The world's marks near the vehicle at its true `pose`, searched blind in a BEV image as the
+    stack published it (no poses of the renderer's: its coverage read from the image itself)."""
+    marks = mark_pixels(world, vehicle, pose)
+    errors = mark_errors_cm(
+        rendered, covered_pixels(rendered), truth, truth_mask, marks, vehicle.bev.m_per_px
+    )
+    return MarksFound(len(errors), errors[np.isfinite(errors)])
 
 
 def ideal_poses(vehicle: VehicleConfig, pose: VehiclePose) -> BodyPoses:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import IO
 
 import can
+import cv2
 import numpy as np
 import yaml
 from numpy.typing import NDArray
@@ -40,7 +41,7 @@ from hitchview.adapters.images import (
     encode_compressed_image,
     encode_png,
 )
-from hitchview.adapters.transforms import camera_transforms, frame_transform
+from hitchview.adapters.transforms import camera_transforms, frame_transform, transforms_by_frames
 from hitchview.can.j1939 import frame_stamp_ns
 from hitchview.core.vocabulary import (
     CAN_BATCH_PERIOD_NS,
@@ -51,6 +52,7 @@ from hitchview.core.vocabulary import (
     FRAME_WORLD,
     NS_PER_S,
 )
+from hitchview.errors import DecodeError
 from hitchview.msgs import codec
 from hitchview.recording.mcap_writer import McapWriter
 from hitchview.sim.motion import VehiclePose
@@ -62,6 +64,9 @@ JPEG_QUALITY = DEFAULT_JPEG_QUALITY
 # Fast PNG compression: the truth BEV is large and written every frame.
 PNG_COMPRESSION = 1
 PROGRESS_WIDTH = 30
+# The truth BEV's PNG: (h, w, BGR + alpha).
+TRUTH_PNG_DIMS = 3
+TRUTH_PNG_CHANNELS = 4
 # Camera agents publish their calibration at 1 Hz (transport.keys); the simulator does the same.
 CALIBRATION_PERIOD_NS = NS_PER_S
 
@@ -85,9 +90,31 @@ def truth_transforms_at(pose: VehiclePose, stamp_ns: int) -> codec.FrameTransfor
     return msg
 
 
+def pose_from_truth_transforms(msg: codec.FrameTransforms) -> tuple[int, VehiclePose]:
+    """(stamp_ns, the true pose) of a `truth_transforms` message; DecodeError naming what it lacks."""
+    found = transforms_by_frames(msg)
+    chain = ((FRAME_WORLD, FRAME_BEV), (FRAME_BEV, FRAME_TRACTOR), (FRAME_TRACTOR, FRAME_TRAILER))
+    missing = [f"{parent}->{child}" for parent, child in chain if (parent, child) not in found]
+    if missing:
+        raise DecodeError(f"truth transforms: no {', '.join(missing)}")
+    (stamp_ns, T_world_from_bev), (_, T_bev_from_tractor), (_, T_tractor_from_trailer) = (
+        found[link] for link in chain
+    )
+    T_world_from_tractor = T_world_from_bev @ T_bev_from_tractor
+    return stamp_ns, VehiclePose(T_world_from_tractor, T_world_from_tractor @ T_tractor_from_trailer)
+
+
 def encode_truth_png(image: NDArray[np.uint8], mask: NDArray[np.uint8]) -> bytes:
     """The truth BEV as PNG: BGR plus the ground mask as alpha (255 = ground)."""
     return encode_png(np.dstack([image, mask]), compression=PNG_COMPRESSION)
+
+
+def decode_truth_png(data: bytes) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+    """(BGR image, ground mask) of `encode_truth_png`'s bytes; DecodeError unless a 4-channel PNG."""
+    decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if decoded is None or decoded.ndim != TRUTH_PNG_DIMS or decoded.shape[2] != TRUTH_PNG_CHANNELS:
+        raise DecodeError(f"truth BEV: expected a PNG with BGR and alpha ({len(data)} bytes)")
+    return np.ascontiguousarray(decoded[..., :3]), np.ascontiguousarray(decoded[..., 3])
 
 
 def can_batches(frames: list[can.Message], bus: str, start_ns: int) -> Iterator[codec.CanFrameBatch]:

@@ -24,10 +24,11 @@ from typing import Any, Literal
 import zenoh
 
 import hitchview
-from hitchview.config.vehicle import SIM_VEHICLE_NAME
+from hitchview.config.vehicle import SIM_VEHICLE_NAME, load_vehicle
 from hitchview.errors import ConfigError
+from hitchview.nodes.sim.service import SimSettings
 from hitchview.service.catalog import PROFILES, ServiceEntry, load_service_list
-from hitchview.stack.monitor import StackMonitor
+from hitchview.stack.monitor import MarksTruth, StackMonitor
 from hitchview.stack.supervisor import ProcessSpec, Supervisor
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
 
@@ -45,6 +46,8 @@ DEFAULT_MANOEUVRE = "figure8"
 # The monitor retries its session this often while the router starts.
 MONITOR_CONNECT_RETRY_S = 0.5
 STEP_S = 0.1
+# The sim service's seed (the launcher sets none): its world is make_world(world, SIM_SEED).
+SIM_SEED: int = SimSettings.model_fields["seed"].default
 
 
 def find_root(root: Path | None = None) -> Path:
@@ -103,6 +106,8 @@ class Launcher:
         self.entries = [entry for entry in entries if self._runs(entry)]
         specs = [self._router_spec()] + [self._spec(entry) for entry in self.entries]
         self.supervisor = Supervisor(specs, options.out / "logs", backoff_min_s=options.backoff_min_s)
+        # Before anything starts: a vehicle that does not load is one line (the services would all fail).
+        self.vehicle = load_vehicle(options.vehicle)
         self.monitor: StackMonitor | None = None
         self.stop_event = threading.Event()
         self._started_s: float | None = None
@@ -153,9 +158,15 @@ class Launcher:
         if now_s < self._monitor_retry_at_s:
             return
         try:
-            self.monitor = StackMonitor(self.options.listen, self.options.vehicle)
+            self.monitor = StackMonitor(self.options.listen, self.vehicle.name, marks=self._marks_truth())
         except zenoh.ZError:  # the router is still starting
             self._monitor_retry_at_s = now_s + MONITOR_CONNECT_RETRY_S
+
+    def _marks_truth(self) -> MarksTruth | None:
+        """On the simulator, its world (as the sim service builds it) for the ground-marks check."""
+        if self.options.mode != "sim":
+            return None
+        return MarksTruth(self.options.world, self.vehicle, SIM_SEED)
 
     def step(self) -> list[str]:
         """Restart what crashed; the names restarted now."""

@@ -67,6 +67,22 @@ def test_a_shifted_bev_is_measured_as_its_shift_even_where_the_prediction_says_o
         np.testing.assert_allclose(errors[found], expected_cm, atol=0.3 * CM_PER_PX)
 
 
+def test_find_marks_searches_a_published_bev_blind_and_reads_its_coverage_from_the_image() -> None:
+    world = make_world("parking", 0)
+    pose = pose_on_terrain(world, SIM, start_state(SIM, world.sites["start"]))
+    truth, mask, marks = _parking_truth()
+    # As the stack publishes it: shifted, and black where "no camera" covered the ground (left half).
+    shifted = np.roll(truth, SHIFT_PX[::-1], axis=(0, 1))
+    shifted[:, : shifted.shape[1] // 2] = 0
+    covered = bev_quality.covered_pixels(shifted)
+    assert covered[:, : shifted.shape[1] // 2].max() == 0 and covered[mask > 0].mean() > 0.4
+    result = bev_quality.find_marks(world, SIM, pose, shifted, truth, mask)
+    assert result.candidates == len(marks)
+    right = marks[:, 0] > shifted.shape[1] // 2 + bev_quality.BLIND_SEARCH_HALF_M / M_PER_PX
+    assert right.sum() <= result.found < len(marks)  # the uncovered half's marks are not found
+    np.testing.assert_allclose(np.median(result.errors_cm), math.hypot(*SHIFT_PX) * CM_PER_PX, atol=CM_PER_PX)
+
+
 def test_a_bev_on_a_wrong_plane_is_measured_with_the_displacement_it_has() -> None:
     truth, mask, marks = _parking_truth()
     about_px = bev_quality.bev_px(SIM.bev.T_pix_from_bev, np.array(ABOUT_M))
