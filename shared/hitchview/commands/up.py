@@ -15,18 +15,21 @@ from hitchview.sim.worlds import WORLD_NAMES
 from hitchview.stack.launcher import DEFAULT_MANOEUVRE, DEFAULT_WORLD, Launcher, LaunchOptions
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
 
+UP_HELP = "run the router and every service on this machine (default: the simulated vehicle)"
+UP_DESCRIPTION = (
+    "Starts the router and the services of services/services.yaml as processes, restarts a "
+    "crashed one with backoff, stops them all after --duration or Ctrl-C and prints a summary "
+    "(BEV fps, latency, fusion status, restarts; on the simulator, the articulation error against "
+    "its truth and the share of its ground marks found in the BEV)."
+)
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    parser = subparsers.add_parser(
-        "up",
-        help="run the router and every service on this machine (default: the simulated vehicle)",
-        description=(
-            "Starts the router and the services of services/services.yaml as processes, restarts a "
-            "crashed one with backoff, stops them all after --duration or Ctrl-C and prints a summary "
-            "(BEV fps, latency, fusion status, restarts, the articulation error against the "
-            "simulator's truth)."
-        ),
-    )
+    add_arguments(subparsers.add_parser("up", help=UP_HELP, description=UP_DESCRIPTION))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """`hitchview up`'s options and its `run` on `parser` (`hitchview demo` is the same command)."""
     source = parser.add_mutually_exclusive_group()
     source.add_argument(
         "--replay", type=Path, metavar="FILE.mcap", help="replay a recording instead of the simulator"
@@ -103,7 +106,13 @@ def _summary_text(figures: dict[str, object]) -> str:
         f"{figures.get('articulation_error_rms_deg')} deg, "
         f"max {figures.get('articulation_error_max_deg')} deg "
         f"({figures.get('articulation_compared')} outputs)",
+        f"  ground marks found in the BEV: {_share(figures.get('marks_found_share'))}, median error "
+        f"{figures.get('marks_error_cm_median')} cm ({figures.get('marks_frames')} BEVs checked)",
         f"  restarts: {figures.get('restarts')}",
         f"  health: {figures.get('health')}",
     ]
     return "\n".join(lines)
+
+
+def _share(value: object) -> str:
+    return f"{value:.0%}" if isinstance(value, float) else str(value)
