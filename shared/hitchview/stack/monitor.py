@@ -7,8 +7,9 @@ and every service's health. The articulation error pairs each fused output with 
 in time (within TRUTH_MATCH_NS); the simulator publishes its truth at every camera frame.
 
 On the simulator (`marks` given), the monitor also checks the BEV images themselves, cheaply: at most
-one BEV per MARKS_PERIOD_S, one whose metadata says every camera is there with a frame of the BEV's
-own stamp, and for which the simulator's truth BEV image (1 Hz) and truth pose of that very stamp
+one BEV per MARKS_PERIOD_S of capture time (by the BEVs' stamps, so a loaded host does not change
+which), one whose metadata says every camera is there with a frame of the BEV's own stamp, and for
+which the simulator's truth BEV image (1 Hz) and truth pose of that very stamp
 have come. On a thread of its own it searches the world's ground marks near the vehicle (the
 vehicle at its true pose) in that BEV (`evaluation.bev_quality.find_marks`, ~0.2 s a frame):
 `marks_found_share` is the share of candidate marks found, over all BEVs checked, and
@@ -24,7 +25,6 @@ import logging
 import math
 import queue
 import threading
-import time
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -34,7 +34,7 @@ import numpy as np
 from hitchview.adapters.images import decode_image
 from hitchview.adapters.transforms import matrix_from_rotation
 from hitchview.config.vehicle import VehicleConfig
-from hitchview.core.vocabulary import FRAME_TRACTOR, FRAME_TRAILER, NS_PER_MS
+from hitchview.core.vocabulary import FRAME_TRACTOR, FRAME_TRAILER, NS_PER_MS, NS_PER_S
 from hitchview.errors import DecodeError
 from hitchview.evaluation.bev_quality import MarksFound, find_marks
 from hitchview.geometry.rotations import matrix_from_quaternion_xyzw, rpy_deg_from_matrix, wrap_deg
@@ -152,7 +152,7 @@ class _MarksCheck:
         self._complete: _Recent[bool] = _Recent(MARKS_PENDING_COMPLETE)
         self._truth_bev: _Recent[codec.CompressedImage] = _Recent(MARKS_PENDING_TRUTH_BEVS)
         self._poses: _Recent[VehiclePose] = _Recent(MARKS_PENDING_POSES)
-        self._next_s = 0.0
+        self._next_stamp_ns = 0
         self._jobs: queue.Queue[_MarksJob] = queue.Queue(maxsize=1)
         self._results: list[MarksFound] = []
         self._checked_ns: list[int] = []
@@ -195,14 +195,13 @@ class _MarksCheck:
         bev, truth, pose = self._bev.get(stamp_ns), self._truth_bev.get(stamp_ns), self._poses.get(stamp_ns)
         if bev is None or truth is None or pose is None or not self._complete.get(stamp_ns):
             return
-        now_s = time.monotonic()
-        if now_s < self._next_s:
+        if stamp_ns < self._next_stamp_ns:
             return
         try:
             self._jobs.put_nowait(_MarksJob(stamp_ns, pose, bev, truth))
         except queue.Full:  # the last search is still running: this BEV is skipped
             return
-        self._next_s = now_s + MARKS_PERIOD_S
+        self._next_stamp_ns = stamp_ns + round(MARKS_PERIOD_S * NS_PER_S)
         for recent in (self._bev, self._complete, self._truth_bev, self._poses):
             recent.drop_until(stamp_ns)
 

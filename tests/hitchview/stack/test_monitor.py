@@ -96,7 +96,7 @@ def test_ground_marks_are_found_in_complete_bevs_at_most_once_a_period(
         incomplete, complete, too_soon = frames
         stack.publish(incomplete, jpegs[0], cameras, missing=("cam4",))  # not every camera: not checked
         stack.publish(complete, jpegs[1], cameras)
-        stack.publish(too_soon, jpegs[2], cameras)  # within MARKS_PERIOD_S of the last check: skipped
+        stack.publish(too_soon, jpegs[2], cameras)  # captured within MARKS_PERIOD_S of the checked one: skipped
         assert wait_until(lambda: len(monitor.marks_checked_ns()) >= 1, WAIT_S)
         summary = monitor.summary({})
     finally:
