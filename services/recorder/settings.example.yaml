@@ -14,9 +14,18 @@ keys: null
 # The recording: a file ending in .mcap, or a directory (the file is {vehicle}-{time}.mcap in it);
 # {vehicle} and {time} (UTC start, e.g. 20240131T120000Z) are filled in. An existing file is an error.
 output: recordings/{vehicle}-{time}.mcap
-# MCAP chunk compression: zstd, lz4 or none.
-compression: zstd
-# Chunk size, bytes: at most this much is lost when the process is killed without SIGTERM.
+# MCAP chunk compression: lz4, zstd or none. lz4: the JPEG images (most of the bytes) do not
+# compress, and lz4 costs far less CPU on them than zstd (README.md).
+compression: lz4
+# A chunk closes at this size, bytes, or flush_period_s after its first message, whichever comes first.
 chunk_size_bytes: 4194304
+# How long a chunk stays open at most, s: what a SIGKILL or a power loss may cost.
+flush_period_s: 1.0
+# fsync the file each time a chunk closes (true: a power loss also costs at most the open chunk).
+fsync: true
+# Split the recording into <stem>-0000.mcap, <stem>-0001.mcap, ... of about this many MB
+# (10^6 bytes) or this many seconds each; null: one file.
+split_size_mb: null
+split_duration_s: null
 # Samples waiting for the writer; beyond that a sample is dropped and counted (queue_overflow).
 queue_depth: 2000

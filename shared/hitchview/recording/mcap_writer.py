@@ -7,11 +7,13 @@
 Topic = the Zenoh key, message encoding `protobuf`, schema = the protobuf full name with a
 self-contained FileDescriptorSet (`hitchview.msgs.mcap_schema`), so Foxglove and Rerun decode a file
 without our code. Chunked and compressed (zstd by default), with the summary and indexes written by
-`finish()`.
+`finish()`. A chunk closes when it reaches `chunk_size_bytes` or on `flush()` (the recorder flushes
+about once a second, so a killed process loses at most that much; `hitchview.recording.recover`).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from types import TracebackType
 from typing import IO, Any, Final, Literal
@@ -45,12 +47,16 @@ class McapWriter:
         compression: Compression = "zstd",
         chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
     ) -> None:
+        self._stream = stream
         self._writer = Writer(stream, chunk_size=chunk_size_bytes, compression=_COMPRESSION[compression])
         self._writer.start(profile=profile, library=library)
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._channel_schemas: dict[str, str] = {}
         self.messages_written = 0
+        # Messages and payload bytes since the last flush (in the open chunk, or not yet flushed).
+        self.messages_unflushed = 0
+        self._unflushed_bytes = 0
         self._finished = False
 
     def _channel(self, key: str, schema_name: str) -> int:
@@ -93,6 +99,26 @@ class McapWriter:
             publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
         )
         self.messages_written += 1
+        self.messages_unflushed += 1
+        self._unflushed_bytes += len(payload)
+
+    @property
+    def size_bytes(self) -> int:
+        """The file's size so far, counting the open chunk's payloads uncompressed (an upper bound)."""
+        return int(self._stream.tell()) + self._unflushed_bytes
+
+    def flush(self, *, fsync: bool = False) -> None:
+        """Close the open chunk (if any), hand everything to the OS and, with `fsync`, to the disk."""
+        self._writer.flush()
+        if fsync:
+            os.fsync(self._stream.fileno())
+        self.messages_unflushed = 0
+        self._unflushed_bytes = 0
+
+    def abandon(self) -> None:
+        """Give up on the file after a failed write: nothing more is written, `finish()` does nothing
+        (what reached the file is read back with `hitchview.recording.recover`)."""
+        self._finished = True
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time_ns: int) -> None:
         """A file carried in the recording (e.g. the vehicle file it was made with)."""

@@ -15,14 +15,27 @@ session). The queue holds `queue_depth` samples; beyond that a sample is dropped
 (`queue_overflow`). When the service stops (SIGTERM), the queue is written out and the file
 finished: last chunk, summary and indexes.
 
+Durability: the open chunk is closed, written and (with `fsync`) fsynced `flush_period_s` after its
+first message, or earlier when it reaches `chunk_size_bytes`. A SIGKILL or a power loss costs at most
+the open chunk (about `flush_period_s` of traffic); `hitchview mcap recover` restores the rest.
+
 `output`: a file path ending in `.mcap`, or a directory (the file is `DEFAULT_FILE_PATTERN` in it);
-`{vehicle}` and `{time}` (UTC start, `20240131T120000Z`) are filled in.
+`{vehicle}` and `{time}` (UTC start, `20240131T120000Z`) are filled in. With `split_size_mb` or
+`split_duration_s` the recording is a sequence of files `<stem>-0000.mcap`, `<stem>-0001.mcap`, ...
+(`part_path`), each finished (summary and indexes) before the next one starts.
+
+A write that fails (a full disk, an I/O error) stops the recording: the file is cut after its last
+complete record and finished in place (`recording.recover.finish_in_place`; left cut, still
+readable by `hitchview mcap recover`, when even the summary does not fit), the error goes into the
+log and the health (ERROR, with the message) and the service keeps running, dropping and counting
+what arrives (`dropped_after_error`) until it is restarted: it does not crash-loop on a full disk.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import queue
 import threading
 import time
@@ -36,14 +49,22 @@ import zenoh
 from pydantic import Field, field_validator
 
 from hitchview.config.vehicle import VehicleConfig
-from hitchview.core.vocabulary import now_ns
+from hitchview.core.vocabulary import NS_PER_S, now_ns
 from hitchview.errors import ConfigError
-from hitchview.msgs import codec
+from hitchview.msgs import ServiceHealth, codec
 from hitchview.recording.mcap_writer import DEFAULT_CHUNK_SIZE_BYTES, Compression, McapWriter
+from hitchview.recording.recover import McapFileError, finish_in_place
 from hitchview.service import HealthStatus, Service, ServiceContext, ServiceSettings
 from hitchview.transport import keys, schema_from_encoding
 
-__all__ = ["DEFAULT_FILE_PATTERN", "SERVICE_NAME", "RecorderService", "RecorderSettings", "output_path"]
+__all__ = [
+    "DEFAULT_FILE_PATTERN",
+    "SERVICE_NAME",
+    "RecorderService",
+    "RecorderSettings",
+    "output_path",
+    "part_path",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -60,6 +81,14 @@ POLL_S = 0.1
 RATE_WINDOW_S = 1.0
 # Log the first write error and then one in this many.
 LOG_EVERY_N = 100
+# JPEG payloads (most of the bytes) do not compress: lz4 costs a fraction of zstd's CPU for them
+# (`hitchview bench recorder`; services/recorder/README.md).
+DEFAULT_COMPRESSION: Compression = "lz4"
+# A chunk closes this long after its first message at the latest, s: what a kill may cost.
+DEFAULT_FLUSH_PERIOD_S = 1.0
+BYTES_PER_MB = 1_000_000
+# Digits of a split file's sequence number.
+PART_DIGITS = 4
 
 
 def output_path(output: str, vehicle: str, start: datetime) -> Path:
@@ -72,14 +101,27 @@ def output_path(output: str, vehicle: str, start: datetime) -> Path:
     return path
 
 
+def part_path(path: Path, index: int) -> Path:
+    """The `index`-th file (from 0) of a split recording: `<stem>-0000.mcap`, `<stem>-0001.mcap`, ..."""
+    return path.with_name(f"{path.stem}-{index:0{PART_DIGITS}d}{path.suffix}")
+
+
 class RecorderSettings(ServiceSettings):
     """The recorder's settings (see the module docstring)."""
 
     keys: list[str] | None = None
     output: str = f"recordings/{DEFAULT_FILE_PATTERN}"
-    compression: Compression = "zstd"
+    compression: Compression = DEFAULT_COMPRESSION
     chunk_size_bytes: int = Field(default=DEFAULT_CHUNK_SIZE_BYTES, gt=0)
+    flush_period_s: float = Field(default=DEFAULT_FLUSH_PERIOD_S, gt=0.0)
+    fsync: bool = True
+    split_size_mb: float | None = Field(default=None, gt=0.0)
+    split_duration_s: float | None = Field(default=None, gt=0.0)
     queue_depth: int = Field(default=DEFAULT_QUEUE_DEPTH, gt=0)
+
+    @property
+    def splits(self) -> bool:
+        return self.split_size_mb is not None or self.split_duration_s is not None
 
     @field_validator("keys")
     @classmethod
@@ -121,7 +163,8 @@ class RecorderService(Service[RecorderSettings]):
 
     def __init__(self, settings: RecorderSettings, vehicle: VehicleConfig) -> None:
         super().__init__(settings, vehicle)
-        self.path = output_path(settings.output, vehicle.name, datetime.now(UTC))
+        self.base_path = output_path(settings.output, vehicle.name, datetime.now(UTC))
+        self.path = part_path(self.base_path, 0) if settings.splits else self.base_path
         try:  # before connecting: a bad output is a setting's error
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._stream: IO[bytes] | None = self.path.open("xb")
@@ -129,6 +172,7 @@ class RecorderService(Service[RecorderSettings]):
             raise ConfigError(
                 f"output {self.path}: cannot create the recording ({exc.strerror or exc})"
             ) from None
+        self.paths = [self.path]
         self.key_expressions = settings.keys or [keys.all_keys(vehicle.name)]
         self._queue: queue.Queue[_Sample] = queue.Queue(maxsize=settings.queue_depth)
         self._lock = threading.Lock()
@@ -136,12 +180,16 @@ class RecorderService(Service[RecorderSettings]):
         self._counters = dict.fromkeys(
             (
                 "messages_written",
+                "messages_durable",
+                "messages_lost",
                 "bytes_written",
+                "files_written",
                 "write_errors",
                 "unknown_dropped",
                 "wrong_schema_dropped",
                 "queue_overflow",
                 "ignored_delete",
+                "dropped_after_error",
             ),
             0,
         )
@@ -150,22 +198,18 @@ class RecorderService(Service[RecorderSettings]):
         self._subscribers: list[Any] = []
         self._writer: McapWriter | None = None
         self._ctx: ServiceContext | None = None
+        # The first message's receive time in the open file, ns; when its open chunk began, monotonic s.
+        self._file_start_ns: int | None = None
+        self._unflushed_since_s: float | None = None
+        # Messages written into the open file (what a failed file may lose).
+        self._file_messages = 0
+        # Set once when a write fails: the recording has stopped, this says why (the health message).
+        self.failure: str | None = None
 
     def setup(self, ctx: ServiceContext) -> None:
         assert self._stream is not None
         self._ctx = ctx
-        s = self.settings
-        self._writer = McapWriter(
-            self._stream, library=MCAP_LIBRARY, compression=s.compression, chunk_size_bytes=s.chunk_size_bytes
-        )
-        self._writer.add_metadata(
-            "hitchview.recorder",
-            {
-                "vehicle": ctx.vehicle_name,
-                "keys": ",".join(self.key_expressions),
-                "started_ns": str(now_ns()),
-            },
-        )
+        self._start_file(self._stream)
         for expr in self.key_expressions:
             self._subscribers.append(ctx.session.declare_subscriber(expr, self._on_sample))
         _log.info("%s: recording %s into %s", ctx.service, ", ".join(self.key_expressions), self.path)
@@ -173,10 +217,12 @@ class RecorderService(Service[RecorderSettings]):
     def run(self, ctx: ServiceContext, stop: threading.Event) -> None:
         while not stop.is_set():
             try:
-                sample = self._queue.get(timeout=POLL_S)
+                sample: _Sample | None = self._queue.get(timeout=POLL_S)
             except queue.Empty:
-                continue
-            self._write(ctx, sample)
+                sample = None
+            if sample is not None:
+                self._write(ctx, sample)
+            self._flush_if_due(ctx)
         self._undeclare()
         while True:  # what arrived before the stop goes in too
             try:
@@ -195,9 +241,13 @@ class RecorderService(Service[RecorderSettings]):
                 self._bytes_per_s = round((out["bytes_written"] - mark_bytes) / (now_s - mark_s))
                 self._rate_mark = (now_s, out["bytes_written"])
             out["bytes_per_s"] = self._bytes_per_s
+            out["stopped_by_error"] = int(self.failure is not None)
         return out
 
     def status(self) -> HealthStatus | None:
+        failure = self.failure
+        if failure is not None:
+            return HealthStatus(ServiceHealth.STATUS_ERROR, failure)
         return None
 
     @property
@@ -244,24 +294,168 @@ class RecorderService(Service[RecorderSettings]):
             self._count("queue_overflow")
             self._count_dropped()
 
+    def _start_file(self, stream: IO[bytes]) -> None:
+        """A writer on the freshly created `stream` (the file at `self.path`), with the metadata."""
+        assert self._ctx is not None
+        s = self.settings
+        self._writer = McapWriter(
+            stream, library=MCAP_LIBRARY, compression=s.compression, chunk_size_bytes=s.chunk_size_bytes
+        )
+        self._writer.add_metadata(
+            "hitchview.recorder",
+            {
+                "vehicle": self._ctx.vehicle_name,
+                "keys": ",".join(self.key_expressions),
+                "started_ns": str(now_ns()),
+                "part": str(len(self.paths) - 1),
+            },
+        )
+        self._file_start_ns = None
+        self._file_messages = 0
+
     def _write(self, ctx: ServiceContext, sample: _Sample) -> None:
         ctx.count_input()
+        if self.failure is None and self._split_due(sample.received_ns):
+            self._next_file(ctx)
         writer = self._writer
-        assert writer is not None, "setup() runs before run()"
+        if self.failure is not None or writer is None:
+            self._count("dropped_after_error")
+            ctx.count_dropped()
+            return
         try:
             writer.write_encoded(sample.key, sample.schema, sample.payload, sample.received_ns)
-        except (OSError, ValueError) as exc:  # a full disk, a key that changed its schema
-            self._count("write_errors")
-            ctx.record_error(f"cannot write {sample.key}: {exc}")
-            n = self._counters["write_errors"]
-            if n == 1 or n % LOG_EVERY_N == 0:
-                _log.warning("%s: cannot write %s (#%d): %s", ctx.service, sample.key, n, exc)
+        except ValueError as exc:  # a key that changed its schema
+            self._write_error(ctx, f"cannot write {sample.key}: {exc}")
             return
+        except OSError as exc:  # a full disk (the chunk that was closing), an I/O error
+            self._file_messages += 1  # it went into the chunk that failed
+            self._fail(ctx, exc)
+            return
+        if self._file_start_ns is None:
+            self._file_start_ns = sample.received_ns
+        if self._unflushed_since_s is None:
+            self._unflushed_since_s = time.monotonic()
+        self._file_messages += 1
         ctx.count_output()
         with self._lock:
             self._counters["messages_written"] += 1
             self._counters["bytes_written"] += len(sample.payload)
             self._keys_seen.add(sample.key)
+
+    def _write_error(self, ctx: ServiceContext, text: str) -> None:
+        self._count("write_errors")
+        ctx.record_error(text)
+        n = self._counters["write_errors"]
+        if n == 1 or n % LOG_EVERY_N == 0:
+            _log.warning("%s: %s (#%d)", ctx.service, text, n)
+
+    def _flush_if_due(self, ctx: ServiceContext) -> None:
+        since_s = self._unflushed_since_s
+        if since_s is None or time.monotonic() - since_s < self.settings.flush_period_s:
+            return
+        self._flush(ctx)
+
+    def _flush(self, ctx: ServiceContext) -> bool:
+        """Close the open chunk and hand it to the disk; False (and the recording stopped) if that fails."""
+        writer = self._writer
+        if writer is None or self.failure is not None:
+            return False
+        n = writer.messages_unflushed
+        try:
+            writer.flush(fsync=self.settings.fsync)
+        except OSError as exc:
+            self._fail(ctx, exc)
+            return False
+        self._unflushed_since_s = None
+        self._count("messages_durable", n)
+        return True
+
+    def _split_due(self, received_ns: int) -> bool:
+        s, writer = self.settings, self._writer
+        if writer is None or self._file_start_ns is None:
+            return False
+        if (
+            s.split_duration_s is not None
+            and received_ns - self._file_start_ns >= s.split_duration_s * NS_PER_S
+        ):
+            return True
+        return s.split_size_mb is not None and writer.size_bytes >= s.split_size_mb * BYTES_PER_MB
+
+    def _next_file(self, ctx: ServiceContext) -> None:
+        """Finish the open file and start the next one of the sequence (or stop on a failure)."""
+        if not self._finish_file(ctx):
+            return
+        path = part_path(self.base_path, len(self.paths))
+        try:
+            stream = path.open("xb")
+        except OSError as exc:
+            self.failure = f"recording stopped: cannot create {path} ({exc.strerror or exc})"
+            self._report_failure(ctx)
+            return
+        self.path = path
+        self.paths.append(path)
+        try:
+            self._start_file(stream)
+        except OSError as exc:
+            self._fail(ctx, exc)
+            return
+        _log.info("%s: recording into %s", ctx.service, path)
+
+    def _finish_file(self, ctx: ServiceContext | None) -> bool:
+        """The last chunk, summary and indexes of the open file, fsynced, closed; False on a failure."""
+        writer, self._writer = self._writer, None
+        stream, self._stream = self._stream, None
+        if writer is None or stream is None:
+            return False
+        try:
+            n = writer.messages_unflushed
+            writer.finish()
+            stream.flush()
+            if self.settings.fsync:
+                os.fsync(stream.fileno())
+            stream.close()
+        except OSError as exc:
+            self._writer, self._stream = writer, stream
+            self._fail(ctx, exc)
+            return False
+        self._unflushed_since_s = None
+        with self._lock:
+            self._counters["messages_durable"] += n
+            self._counters["files_written"] += 1
+        _log.info("%s: %d messages, closed", self.path, self._file_messages)
+        return True
+
+    def _fail(self, ctx: ServiceContext | None, exc: OSError) -> None:
+        """A write of the open file failed: stop recording, keep what the file holds (finished in place
+        if there is room for the summary, else cut after its last complete record), say so."""
+        writer, self._writer = self._writer, None
+        stream, self._stream = self._stream, None
+        if writer is not None:
+            writer.abandon()
+        if stream is not None:
+            with contextlib.suppress(OSError):  # the buffered rest cannot go in either
+                stream.close()
+        reason = f"cannot write {self.path} ({exc.strerror or exc})"
+        try:
+            kept = finish_in_place(self.path, fsync=self.settings.fsync)
+        except (OSError, McapFileError) as salvage_exc:
+            outcome = f"the file is left as it is, readable with `hitchview mcap recover` ({salvage_exc})"
+            lost = 0
+        else:
+            outcome = f"{self.path} finished with its {kept.message_count} complete messages"
+            lost = max(0, self._file_messages - kept.message_count)
+            self._count("files_written")
+        with self._lock:
+            self._counters["messages_lost"] += lost
+        self.failure = f"recording stopped: {reason}; {outcome}"
+        self._report_failure(ctx)
+
+    def _report_failure(self, ctx: ServiceContext | None) -> None:
+        assert self.failure is not None
+        self._count("write_errors")
+        _log.error("%s", self.failure)
+        if ctx is not None:
+            ctx.record_error(self.failure)
 
     def _undeclare(self) -> None:
         while self._subscribers:
@@ -270,17 +464,10 @@ class RecorderService(Service[RecorderSettings]):
 
     def _finish(self) -> None:
         """The last chunk, summary and indexes; the file closed (idempotent)."""
-        writer, self._writer = self._writer, None
-        stream, self._stream = self._stream, None
-        try:
-            if writer is not None:
-                writer.finish()
-        except OSError as exc:
-            _log.error("%s: cannot finish the recording: %s", self.path, exc)
-        finally:
-            if stream is not None:
+        if self._writer is None:
+            stream, self._stream = self._stream, None
+            if stream is not None:  # never connected: no recording, no empty file left behind
                 stream.close()
-                if writer is None:  # never connected: no recording, no empty file left behind
-                    self.path.unlink(missing_ok=True)
-        if writer is not None:
-            _log.info("%s: %d messages, closed", self.path, self._counters["messages_written"])
+                self.path.unlink(missing_ok=True)
+            return
+        self._finish_file(self._ctx)

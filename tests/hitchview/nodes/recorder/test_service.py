@@ -82,7 +82,7 @@ def test_output_and_settings(tmp_path: Path) -> None:
     assert output_path("rec/{vehicle}.mcap", "v", start) == Path("rec/v.mcap")
     assert output_path("rec", "v", start) == Path("rec/v-20240131T120000Z.mcap")
     example = load_settings(RecorderSettings, EXAMPLE, {})
-    assert example.keys is None and example.compression == "zstd"
+    assert example.keys is None and example.compression == "lz4" and example.flush_period_s == 1.0
     with pytest.raises(ConfigError, match="keys"):
         load_settings(RecorderSettings, None, {"HITCHVIEW_VEHICLE": VEHICLE, "HITCHVIEW_KEYS": "[]"})
     with pytest.raises(ConfigError, match="output"):
