@@ -298,6 +298,7 @@ class RecorderService(Service[RecorderSettings]):
         """A writer on the freshly created `stream` (the file at `self.path`), with the metadata."""
         assert self._ctx is not None
         s = self.settings
+        self._stream = stream
         self._writer = McapWriter(
             stream, library=MCAP_LIBRARY, compression=s.compression, chunk_size_bytes=s.chunk_size_bytes
         )
@@ -328,7 +329,8 @@ class RecorderService(Service[RecorderSettings]):
             self._write_error(ctx, f"cannot write {sample.key}: {exc}")
             return
         except OSError as exc:  # a full disk (the chunk that was closing), an I/O error
-            self._file_messages += 1  # it went into the chunk that failed
+            self._file_messages += 1  # it went into the chunk that failed: written, then lost
+            self._count("messages_written")
             self._fail(ctx, exc)
             return
         if self._file_start_ns is None:

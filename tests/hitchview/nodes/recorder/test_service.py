@@ -5,19 +5,37 @@ the layout without a known schema is dropped and counted; the file is finished w
 from __future__ import annotations
 
 import collections
-from collections.abc import Callable
+import logging
+import random
+import subprocess
+import time
+from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import zenoh
 from google.protobuf.message import Message
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
+from hitchview.adapters.images import DEFAULT_JPEG_QUALITY, compressed_image, encode_jpeg
 from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import ConfigError
-from hitchview.msgs import CanFrameBatch, ImuOrientation, encode
-from hitchview.nodes.recorder.service import RecorderService, RecorderSettings, output_path
+from hitchview.msgs import (
+    CameraCalibration,
+    CanFrameBatch,
+    CompressedImage,
+    FrameTransforms,
+    ImuOrientation,
+    ServiceHealth,
+    codec,
+    encode,
+)
+from hitchview.nodes.recorder.service import RecorderService, RecorderSettings, output_path, part_path
+from hitchview.recording.recover import recover, scan
 from hitchview.service import load_settings, running_service
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import Publisher, keys
@@ -92,3 +110,217 @@ def test_output_and_settings(tmp_path: Path) -> None:
     settings = RecorderSettings(vehicle=str(SIM_VEHICLE), output=str(blocker / "x.mcap"))
     with pytest.raises(ConfigError, match="cannot create"):
         RecorderService(settings, load_vehicle(VEHICLE))
+
+
+# --- durability, splits, a full disk, Foxglove schemas ------------------------------------------------
+T0_NS = 1_700_000_000_000_000_000
+IMAGE_SIZE = (48, 64)  # height, width: small JPEGs keep the test quick
+FLUSH_PERIOD_S = 0.3
+N_IMAGES = 12
+N_CALIBRATIONS = 3
+# Random (incompressible, like JPEG) payload bytes per image in the split and full-disk tests.
+NOISE_BYTES = 4_000
+SPLIT_SIZE_MB = 0.02  # ~5 images per file
+N_SPLIT = 30
+TMPFS_SIZE = "2m"
+FULL_CHUNK_BYTES = 64_000
+FULL_WAIT_S = 30.0
+
+
+def _camera_image(stamp_ns: int, cam: str = "cam1") -> Message:
+    image = np.zeros((*IMAGE_SIZE, 3), np.uint8)
+    image[:, :, 1] = (stamp_ns // 1000) % 256  # a different image each time
+    return compressed_image(encode_jpeg(image, DEFAULT_JPEG_QUALITY), "jpeg", stamp_ns, f"{cam}_optical")
+
+
+def _noise_image(rng: random.Random, stamp_ns: int) -> CompressedImage:
+    return compressed_image(rng.randbytes(NOISE_BYTES), "jpeg", stamp_ns, "cam1_optical")
+
+
+def _stamps(path: Path, key: str) -> list[int]:
+    """The capture stamps (ns) of the images on `key` in a finished file, in file order."""
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_summary() is not None, path
+        return [
+            codec.ns_from_timestamp(CompressedImage.FromString(m.data).timestamp)
+            for _, _, m in reader.iter_messages(topics=[key], log_time_order=False)
+        ]
+
+
+def test_recording_reads_back_with_foxglove_schemas(
+    router_endpoint: str, connect: Callable[[], zenoh.Session], examples: dict[str, Message], tmp_path: Path
+) -> None:
+    """Every channel has a schema; images (Foxglove CompressedImage) decode at their size through the
+    file's own schema, calibrations and transforms are Foxglove's; log times increase per channel."""
+    out = tmp_path / "rec.mcap"
+    settings = RecorderSettings(vehicle=str(SIM_VEHICLE), router=router_endpoint, output=str(out))
+    session = connect()
+    image_key, bev_key = keys.camera_image(VEHICLE, "cam1"), keys.bev_image(VEHICLE)
+    calibration_key, tf_key = keys.camera_calibration(VEHICLE, "cam1"), keys.tf(VEHICLE)
+    with running_service(RecorderService, settings) as svc:
+        publishers = {
+            image_key: Publisher(session, image_key, CompressedImage),
+            bev_key: Publisher(session, bev_key, CompressedImage),
+            calibration_key: Publisher(session, calibration_key, CameraCalibration),
+            tf_key: Publisher(session, tf_key, FrameTransforms),
+        }
+        assert all(p.wait_for_subscribers(WAIT_S) for p in publishers.values())
+        for i in range(N_IMAGES):
+            publishers[image_key].put(_camera_image(T0_NS + i))
+            publishers[bev_key].put(_camera_image(T0_NS + i, "bev"))
+            publishers[tf_key].put(examples["foxglove.FrameTransforms"])
+            if i < N_CALIBRATIONS:
+                publishers[calibration_key].put(examples["foxglove.CameraCalibration"])
+        total = 3 * N_IMAGES + N_CALIBRATIONS
+        assert wait_until(lambda: svc.ctx.health.counters()["messages_written"] >= total, WAIT_S)
+    with out.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        schema_of = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+        assert all(ch.schema_id in summary.schemas for ch in summary.channels.values())
+        last_log_ns: dict[str, int] = {}
+        sizes = set()
+        for _, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            assert message.log_time > last_log_ns.get(channel.topic, 0), channel.topic
+            last_log_ns[channel.topic] = message.log_time
+            if schema_of[channel.topic] == "foxglove.CompressedImage":
+                assert decoded.format == "jpeg"
+                sizes.add(cv2.imdecode(np.frombuffer(decoded.data, np.uint8), cv2.IMREAD_COLOR).shape)
+    assert schema_of[image_key] == schema_of[bev_key] == "foxglove.CompressedImage"
+    assert schema_of[calibration_key] == "foxglove.CameraCalibration"
+    assert schema_of[tf_key] == "foxglove.FrameTransforms"
+    assert sizes == {(*IMAGE_SIZE, 3)}
+    assert _stamps(out, image_key) == [T0_NS + i for i in range(N_IMAGES)]
+
+
+def test_chunks_close_every_flush_period(
+    router_endpoint: str, connect: Callable[[], zenoh.Session], tmp_path: Path
+) -> None:
+    """Without a stop and far below the chunk size, the messages reach the file within the flush
+    period: a copy taken now (what a SIGKILL leaves) recovers every one of them."""
+    out = tmp_path / "rec.mcap"
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE), router=router_endpoint, output=str(out), flush_period_s=FLUSH_PERIOD_S
+    )
+    key = keys.camera_image(VEHICLE, "cam1")
+    with running_service(RecorderService, settings) as svc:
+        images = Publisher(connect(), key, CompressedImage)
+        assert images.wait_for_subscribers(WAIT_S)
+        for i in range(N_IMAGES):
+            images.put(_camera_image(T0_NS + i))
+        assert wait_until(lambda: svc.ctx.health.counters()["messages_durable"] == N_IMAGES, WAIT_S)
+        killed = tmp_path / "as-killed.mcap"
+        killed.write_bytes(out.read_bytes())
+    result = scan(killed)
+    assert not result.complete and result.message_count == N_IMAGES
+    recover(killed, tmp_path / "fixed.mcap")
+    assert _stamps(tmp_path / "fixed.mcap", key) == [T0_NS + i for i in range(N_IMAGES)]
+
+
+@pytest.mark.parametrize("split", ["size", "duration"])
+def test_files_split_by_size_or_duration(
+    router_endpoint: str, connect: Callable[[], zenoh.Session], tmp_path: Path, split: str
+) -> None:
+    """Each file of the sequence is finished and valid; together they hold every message in order."""
+    base = tmp_path / "rec.mcap"
+    limits = {"split_size_mb": SPLIT_SIZE_MB} if split == "size" else {"split_duration_s": FLUSH_PERIOD_S}
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        output=str(base),
+        **limits,  # type: ignore[arg-type]
+    )
+    key = keys.camera_image(VEHICLE, "cam1")
+    rng = random.Random(15)
+    with running_service(RecorderService, settings) as svc:
+        images = Publisher(connect(), key, CompressedImage)
+        assert images.wait_for_subscribers(WAIT_S)
+        for i in range(N_SPLIT):
+            images.put(_noise_image(rng, T0_NS + i))
+            if split == "duration":
+                time.sleep(FLUSH_PERIOD_S / 4)  # the files follow the receive time
+        assert wait_until(lambda: svc.ctx.health.counters()["messages_written"] >= N_SPLIT, WAIT_S), (
+            svc.ctx.health.counters()
+        )
+    paths = sorted(tmp_path.glob("rec-*.mcap"))
+    assert len(paths) >= 3 and paths == [part_path(base, i) for i in range(len(paths))]
+    assert not base.exists() and paths[0].name == "rec-0000.mcap"
+    stamps: list[int] = []
+    for path in paths:
+        part = _stamps(path, key)
+        assert part, path
+        stamps += part
+        if split == "size":  # a file closes at the first message past the size
+            assert path.stat().st_size < SPLIT_SIZE_MB * 1e6 + 2 * NOISE_BYTES + 4096
+    assert stamps == [T0_NS + i for i in range(N_SPLIT)]
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 2 MB tmpfs the test mounted (root only), unmounted afterwards."""
+    mount_point = tmp_path / "disk"
+    mount_point.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={TMPFS_SIZE}", "tmpfs", str(mount_point)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs (needs root): {mounted.stderr.strip()}")
+    try:
+        yield mount_point
+    finally:
+        subprocess.run(["umount", "-l", str(mount_point)], check=False)
+
+
+def test_a_full_disk_stops_the_recording_not_the_service(
+    router_endpoint: str,
+    connect: Callable[[], zenoh.Session],
+    small_disk: Path,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """On a full disk: ERROR health saying so, an error in the log, the file finished (readable, its
+    messages a prefix of what was sent), the service still running and counting what it drops."""
+    out = small_disk / "rec.mcap"
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        output=str(out),
+        chunk_size_bytes=FULL_CHUNK_BYTES,
+        flush_period_s=FLUSH_PERIOD_S,
+    )
+    key = keys.camera_image(VEHICLE, "cam1")
+    rng = random.Random(15)
+    sent = 0
+    with caplog.at_level(logging.ERROR), running_service(RecorderService, settings) as svc:
+        images = Publisher(connect(), key, CompressedImage)
+        assert images.wait_for_subscribers(WAIT_S)
+
+        def full() -> bool:
+            nonlocal sent
+            images.put(_noise_image(rng, T0_NS + sent))
+            sent += 1
+            return svc.ctx.health.counters()["stopped_by_error"] == 1
+
+        assert wait_until(full, FULL_WAIT_S)
+        report = svc.ctx.health.report()
+        assert report.status == ServiceHealth.STATUS_ERROR
+        assert "No space left on device" in report.message and str(out) in report.message
+        assert report.counters["stopped_by_error"] == 1
+        before = report.counters["dropped_after_error"]
+        for _ in range(N_IMAGES):
+            images.put(_noise_image(rng, T0_NS + sent))
+            sent += 1
+        assert wait_until(
+            lambda: svc.ctx.health.counters()["dropped_after_error"] >= before + N_IMAGES, WAIT_S
+        )
+        assert svc.running  # no crash, no restart loop
+        counters = svc.ctx.health.counters()
+    assert any("No space left on device" in r.getMessage() for r in caplog.records)
+    stamps = _stamps(out, key)  # finished in place: summary and index
+    assert stamps == [T0_NS + i for i in range(len(stamps))] and len(stamps) > N_IMAGES
+    # What went into the file, less the open chunk that could not be written (its health too).
+    assert counters["messages_written"] - counters["messages_lost"] == scan(out).message_count
