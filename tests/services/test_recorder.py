@@ -1,7 +1,8 @@
 """The recorder started from services/recorder/ as a process, against a router on 127.0.0.1.
 
 Its liveliness token and health appear, it records what is published, and SIGTERM stops it within
-2 s with exit status 0 and a finished MCAP file (summary and index) holding those messages.
+2 s with exit status 0 and a finished MCAP file (summary and index) holding those messages. Killed
+with SIGKILL mid-write, it loses at most its open chunk: `hitchview mcap recover` restores the rest.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -18,6 +20,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
+from hitchview.core.vocabulary import NS_PER_S, now_ns
 from hitchview.msgs import ImuOrientation, ServiceHealth
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
@@ -116,3 +119,97 @@ def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Pa
         assert reader.get_summary() is not None
         recorded = [m for _, ch, m in reader.iter_messages() if ch.topic == key]
     assert len(recorded) == N_MESSAGES
+
+
+# --- SIGKILL mid-write --------------------------------------------------------------------------------
+PUBLISH_PERIOD_S = 0.01  # 100 Hz
+FLUSH_PERIOD_S = 1.0  # the default: a chunk closes a second after its first message at the latest
+# The writer thread and the OS on a loaded 2-core machine: how late a chunk may close beyond its period.
+SCHEDULING_SLACK_S = 1.0
+RECORD_BEFORE_KILL_S = 3.0
+CLI_TIMEOUT_S = 60
+
+
+def test_sigkill_mid_write_loses_at_most_the_last_chunk(
+    router: str, observer: zenoh.Session, tmp_path: Path
+) -> None:
+    """Publishing goes on while the recorder is killed with SIGKILL; `hitchview mcap recover` then
+    restores every message but those of the open chunk (received within its flush period of the kill)."""
+    out = tmp_path / "drive.mcap"
+    settings = tmp_path / "recorder.yaml"
+    settings.write_text(
+        f"vehicle: {SIM_VEHICLE}\nrouter: {router}\noutput: {out}\nflush_period_s: {FLUSH_PERIOD_S}\n"
+    )
+    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    process = subprocess.Popen(
+        [sys.executable, str(MAIN), "--settings", str(settings)],
+        env=_environment(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    sent: list[int] = []
+    stop_publishing = threading.Event()
+    key = keys.imu_orientation(VEHICLE, "tractor")
+    try:
+        _wait(lambda: _alive(observer), process, START_WAIT_S)
+        with Publisher(observer, key, ImuOrientation) as imu:
+            assert imu.wait_for_subscribers(WAIT_S)
+
+            def publish() -> None:
+                while not stop_publishing.is_set():
+                    stamp_ns = now_ns()
+                    imu.put(ImuOrientation(stamp_ns=stamp_ns, frame_id="tractor", source_address=0x80))
+                    sent.append(stamp_ns)
+                    time.sleep(PUBLISH_PERIOD_S)
+
+            publisher = threading.Thread(target=publish, daemon=True)
+            publisher.start()
+            time.sleep(RECORD_BEFORE_KILL_S)
+            _health(health, lambda h: h.counters["messages_durable"] > 0)  # chunks are closing
+            killed_ns = now_ns()
+            process.kill()  # SIGKILL: no summary, the open chunk never written
+            process.wait(timeout=EXIT_WAIT_S)
+            time.sleep(PUBLISH_PERIOD_S * 10)  # still publishing after the kill
+            stop_publishing.set()
+            publisher.join(timeout=EXIT_WAIT_S)
+    finally:
+        stop_publishing.set()
+        if process.poll() is None:
+            process.kill()
+        process.communicate(timeout=EXIT_WAIT_S)
+    assert process.returncode == -signal.SIGKILL
+
+    info = _cli(["mcap", "info", str(out)])
+    assert info.returncode == 0 and "TRUNCATED" in info.stdout, info.stderr
+    fixed = tmp_path / "fixed.mcap"
+    recovered_run = _cli(["mcap", "recover", str(out), "-o", str(fixed)])
+    assert recovered_run.returncode == 0, recovered_run.stderr
+    with fixed.open("rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_summary() is not None
+        recovered = [
+            ImuOrientation.FromString(m.data).stamp_ns
+            for _, ch, m in reader.iter_messages(log_time_order=False)
+            if ch.topic == key
+        ]
+    # What was recovered is what was sent, in order, without a gap ...
+    assert recovered and recovered == sent[: len(recovered)]
+    # ... and only the open chunk's messages (the last second before the kill) are missing.
+    missing_before_kill = [s for s in sent[len(recovered) :] if s < killed_ns]
+    bound_ns = round((FLUSH_PERIOD_S + SCHEDULING_SLACK_S) * NS_PER_S)
+    oldest_s = (killed_ns - missing_before_kill[0]) / NS_PER_S if missing_before_kill else 0.0
+    assert all(killed_ns - s < bound_ns for s in missing_before_kill), (
+        f"{len(missing_before_kill)} lost, the oldest {oldest_s:.2f} s before the kill"
+    )
+
+
+def _cli(argv: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hitchview.cli", *argv],
+        env=_environment(),
+        capture_output=True,
+        text=True,
+        timeout=CLI_TIMEOUT_S,
+        check=False,
+    )
