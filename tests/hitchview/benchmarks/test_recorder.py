@@ -18,7 +18,8 @@ def test_measure_every_compression(tmp_path: Path) -> None:
     rng = random.Random(15)
     # Random bytes stand in for JPEG (they do not compress either); a second of distinct frames.
     frames = [
-        [(keys.camera_image("v", f"cam{c}"), rng.randbytes(PAYLOAD_BYTES)) for c in (1, 2)] for _ in range(3)
+        [(keys.camera_image("v", f"cam{c}"), rng.randbytes(PAYLOAD_BYTES)) for c in (1, 2)]
+        for _ in range(round(FPS))
     ]
     for compression in get_args(Compression):
         figures = measure(frames, FPS, 1.0, compression, tmp_path)
