@@ -6,7 +6,10 @@ pixel's ray intersected with a plane), never produced through the BEV projection
 
 from __future__ import annotations
 
+import contextlib
 import math
+import subprocess
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -235,3 +238,26 @@ def projected_pair_points(
         pixels.append(px)
         seen &= valid
     return pixels[0][seen], pixels[1][seen]
+
+
+# --- a small disk -------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def mounted_tmpfs(mount_point: Path, size: str) -> Iterator[str | None]:
+    """A tmpfs of `size` (e.g. "2m") mounted on the existing folder `mount_point`, for tests of a
+    full disk; yields None, or why it could not be mounted (not root: the caller skips). Unmounted
+    (lazily, should a file still be open) on leaving."""
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount_point)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if mounted.returncode != 0:
+        yield f"cannot mount a tmpfs on {mount_point} (needs root): {mounted.stderr.strip()}"
+        return
+    try:
+        yield None
+    finally:
+        subprocess.run(["umount", "-l", str(mount_point)], capture_output=True, check=False)

@@ -48,7 +48,7 @@ from mcap.stream_reader import breakup_chunk
 
 from hitchview.errors import HitchviewError
 
-__all__ = ["MCAP_MAGIC", "McapFileError", "ScanResult", "finish_in_place", "recover", "scan"]
+__all__ = ["MCAP_MAGIC", "McapFileError", "ScanResult", "finish_in_place", "recover", "scan", "summary_bytes"]
 
 # The first and last 8 bytes of every MCAP file.
 MCAP_MAGIC: Final = b"\x89MCAP0\r\n"

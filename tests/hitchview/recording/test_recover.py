@@ -3,6 +3,7 @@ files that are not MCAP are a clear McapFileError naming the file (random and tr
 
 from __future__ import annotations
 
+import contextlib
 import random
 from pathlib import Path
 
@@ -11,7 +12,15 @@ from mcap.reader import make_reader
 
 from hitchview.msgs import ImuOrientation, codec
 from hitchview.recording.mcap_writer import McapWriter
-from hitchview.recording.recover import MCAP_MAGIC, McapFileError, finish_in_place, recover, scan
+from hitchview.recording.recover import (
+    MCAP_MAGIC,
+    McapFileError,
+    finish_in_place,
+    recover,
+    scan,
+    summary_bytes,
+)
+from hitchview.testing import mounted_tmpfs
 from hitchview.transport import keys
 
 VEHICLE = "test"
@@ -21,15 +30,19 @@ N_MESSAGES = 400
 CHUNK_SIZE_BYTES = 2_000
 FUZZ_CASES = 40
 SEED = 15
+TMPFS_SIZE = "1m"
+PAGE_BYTES = 4096
+# A chunk per message: a summary of many chunk indexes, several pages long.
+TINY_CHUNK_BYTES = 100
 
 
-def _write(path: Path, compression: str = "lz4") -> list[bytes]:
+def _write(path: Path, compression: str = "lz4", chunk_size_bytes: int = CHUNK_SIZE_BYTES) -> list[bytes]:
     """A recording of N_MESSAGES IMU messages on two keys plus metadata; their payloads in order."""
     payloads = []
     with (
         path.open("wb") as stream,
         McapWriter(
-            stream, library="test", compression=compression, chunk_size_bytes=CHUNK_SIZE_BYTES
+            stream, library="test", compression=compression, chunk_size_bytes=chunk_size_bytes
         ) as writer,  # type: ignore[arg-type]
     ):
         writer.add_metadata("test", {"a": "1"})
@@ -148,3 +161,29 @@ def test_fuzz_truncated_and_flipped_files(tmp_path: Path) -> None:
             assert str(path) in str(exc)
             continue
         assert len(_read_back(tmp_path / f"fixed-{case}.mcap", metadata=False)) == result.message_count
+
+
+def test_no_room_for_the_summary_leaves_the_complete_records(tmp_path: Path) -> None:
+    """On a disk with not a byte free, finishing in place fails with OSError and leaves the file cut
+    after its last complete record: every one of them is still recovered elsewhere."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    with mounted_tmpfs(disk, TMPFS_SIZE) as problem:
+        if problem is not None:
+            pytest.skip(problem)
+        source = tmp_path / "rec.mcap"
+        payloads = _write(source, chunk_size_bytes=TINY_CHUNK_BYTES)
+        full = scan(source)
+        assert len(summary_bytes(full)) > 2 * PAGE_BYTES  # more than the slack of the file's last page
+        cut_at = full.chunk_indexes[-2].chunk_start_offset + full.chunk_indexes[-2].chunk_length
+        path = disk / "rec.mcap"
+        path.write_bytes(source.read_bytes()[:cut_at])  # complete records only: nothing to free
+        with (disk / "filler").open("wb", buffering=0) as filler, contextlib.suppress(OSError):
+            while True:  # every byte of the disk taken
+                filler.write(bytes(PAGE_BYTES))
+        with pytest.raises(OSError):
+            finish_in_place(path, fsync=False)
+        assert path.stat().st_size == cut_at
+        recover(path, tmp_path / "fixed.mcap")
+    assert _read_back(tmp_path / "fixed.mcap") == payloads[: scan(tmp_path / "fixed.mcap").message_count]
+    assert scan(tmp_path / "fixed.mcap").message_count > 0

@@ -440,7 +440,11 @@ class RecorderService(Service[RecorderSettings]):
         reason = f"cannot write {self.path} ({exc.strerror or exc})"
         try:
             kept = finish_in_place(self.path, fsync=self.settings.fsync)
-        except (OSError, McapFileError) as salvage_exc:
+        except McapFileError:  # not even its header reached the disk: it holds nothing
+            self.path.unlink(missing_ok=True)
+            outcome = f"{self.path} held no complete record and was removed"
+            lost = self._file_messages
+        except OSError as salvage_exc:
             outcome = f"the file is left as it is, readable with `hitchview mcap recover` ({salvage_exc})"
             lost = 0
         else:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import collections
 import logging
 import random
-import subprocess
 import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
@@ -37,7 +36,7 @@ from hitchview.msgs import (
 from hitchview.nodes.recorder.service import RecorderService, RecorderSettings, output_path, part_path
 from hitchview.recording.recover import recover, scan
 from hitchview.service import load_settings, running_service
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SIM_VEHICLE, mounted_tmpfs
 from hitchview.transport import Publisher, keys
 from hitchview.transport.testing import wait_until
 
@@ -262,18 +261,10 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
     """A 2 MB tmpfs the test mounted (root only), unmounted afterwards."""
     mount_point = tmp_path / "disk"
     mount_point.mkdir()
-    mounted = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={TMPFS_SIZE}", "tmpfs", str(mount_point)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs (needs root): {mounted.stderr.strip()}")
-    try:
+    with mounted_tmpfs(mount_point, TMPFS_SIZE) as problem:
+        if problem is not None:
+            pytest.skip(problem)
         yield mount_point
-    finally:
-        subprocess.run(["umount", "-l", str(mount_point)], check=False)
 
 
 def test_a_full_disk_stops_the_recording_not_the_service(
