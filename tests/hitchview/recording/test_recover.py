@@ -11,6 +11,7 @@ import pytest
 from mcap.reader import make_reader
 
 from hitchview.msgs import ImuOrientation, codec
+from hitchview.recording.info import mcap_info
 from hitchview.recording.mcap_writer import McapWriter
 from hitchview.recording.recover import (
     MCAP_MAGIC,
@@ -143,7 +144,7 @@ def test_not_mcap_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_fuzz_truncated_and_flipped_files(tmp_path: Path) -> None:
-    """Any cut or flipped byte: a McapFileError or a scan result whose recovery reads back."""
+    """Any cut or flipped byte: a McapFileError, or a description and a recovery that reads back."""
     source = tmp_path / "rec.mcap"
     _write(source)
     whole = source.read_bytes()
@@ -156,10 +157,13 @@ def test_fuzz_truncated_and_flipped_files(tmp_path: Path) -> None:
         path = tmp_path / f"fuzz-{case}.mcap"
         path.write_bytes(bytes(data))
         try:
+            described = mcap_info(path)
             result = recover(path, tmp_path / f"fixed-{case}.mcap")
         except McapFileError as exc:
             assert str(path) in str(exc)
             continue
+        # A finished file (summary read) has a complete data section; one may be whole but its summary cut.
+        assert described.messages == result.message_count and (result.complete or not described.complete)
         assert len(_read_back(tmp_path / f"fixed-{case}.mcap", metadata=False)) == result.message_count
 
 

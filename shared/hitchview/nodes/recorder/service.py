@@ -445,7 +445,10 @@ class RecorderService(Service[RecorderSettings]):
             outcome = f"{self.path} held no complete record and was removed"
             lost = self._file_messages
         except OSError as salvage_exc:
-            outcome = f"the file is left as it is, readable with `hitchview mcap recover` ({salvage_exc})"
+            outcome = (
+                f"no room for its summary ({salvage_exc.strerror or salvage_exc}): {self.path} is cut "
+                "after its last complete record, `hitchview mcap recover` finishes a copy"
+            )
             lost = 0
         else:
             outcome = f"{self.path} finished with its {kept.message_count} complete messages"
