@@ -27,5 +27,8 @@ fsync: true
 # (10^6 bytes) or this many seconds each; null: one file.
 split_size_mb: null
 split_duration_s: null
+# Stop recording, the file finished (summary, index), once the disk has less than this free, MB:
+# room for a chunk and the summary. 0: write until a write fails (the file is then finished in place).
+min_free_mb: 32
 # Samples waiting for the writer; beyond that a sample is dropped and counted (queue_overflow).
 queue_depth: 2000

@@ -1,8 +1,9 @@
 """What an MCAP file holds: channels, schemas, message counts, duration, rates (`hitchview mcap info`).
 
 A finished file is described from its summary (statistics, channels, chunk indexes: no data read);
-one without a usable summary (a recorder killed without SIGTERM) from a scan of its complete
-records (`recover.scan`), and the description says it is truncated and where it stops.
+one without a usable summary from a scan of its complete records (`recover.scan`): a file whose
+data section ends (a footer without a summary) is complete but not indexed; one cut short (a
+recorder killed without SIGTERM) is said to be truncated, and where it stops.
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ class McapInfo:
 
     path: str
     size_bytes: int
+    # complete: the data section ends (a data end record); indexed: a summary and indexes were read.
     complete: bool
+    indexed: bool
     problem: str
     library: str
     profile: str
@@ -66,8 +69,10 @@ class McapInfo:
 
     def lines(self) -> list[str]:
         """The human-readable description, one line each."""
-        if self.complete:
+        if self.complete and self.indexed:
             state = "complete (summary and indexes)"
+        elif self.complete:
+            state = "complete, without a summary (described from its records; readers go through it)"
         else:
             state = (
                 f"TRUNCATED ({self.problem}): its {self.messages} complete messages are listed "
@@ -134,6 +139,7 @@ def _from_summary(path: Path, size: int) -> McapInfo | None:
         path=str(path),
         size_bytes=size,
         complete=True,
+        indexed=True,
         problem="",
         library=header.library,
         profile=header.profile,
@@ -165,8 +171,9 @@ def _from_scan(result: ScanResult) -> McapInfo:
     return McapInfo(
         path=str(result.path),
         size_bytes=result.file_size,
-        complete=False,
-        problem=result.problem or "a data end but no usable summary",
+        complete=result.complete,
+        indexed=False,
+        problem=result.problem,
         library=result.header.library,
         profile=result.header.profile,
         messages=result.message_count,

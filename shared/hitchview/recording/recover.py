@@ -48,7 +48,16 @@ from mcap.stream_reader import breakup_chunk
 
 from hitchview.errors import HitchviewError
 
-__all__ = ["MCAP_MAGIC", "McapFileError", "ScanResult", "finish_in_place", "recover", "scan", "summary_bytes"]
+__all__ = [
+    "MCAP_MAGIC",
+    "McapFileError",
+    "ScanResult",
+    "finish_in_place",
+    "footer_only_bytes",
+    "recover",
+    "scan",
+    "summary_bytes",
+]
 
 # The first and last 8 bytes of every MCAP file.
 MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
@@ -85,6 +94,8 @@ class ScanResult:
     # The data section ended with a DataEnd record (a finished file); else `problem` says where it stops.
     complete: bool = False
     problem: str = ""
+    # After `finish_in_place`: whether the tail written has the summary (False: a footer only).
+    indexed: bool = True
 
     def add_message(self, message: Message) -> None:
         if self.message_count == 0:
@@ -317,27 +328,47 @@ def recover(source: Path, target: Path) -> ScanResult:
     return result
 
 
+def footer_only_bytes(result: ScanResult) -> bytes:
+    """A data end, a footer without a summary and the closing magic (50 bytes): a valid MCAP file whose
+    readers go through it from the start (no index), for when the summary does not fit."""
+    del result  # the same for every file: no summary refers to its records
+    builder = RecordBuilder()
+    DataEnd(data_section_crc=0).write(builder)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(builder)
+    return builder.end() + MCAP_MAGIC
+
+
+def _write_at(fd: int, data: bytes, offset: int) -> None:
+    written = 0
+    while written < len(data):  # unbuffered: a full disk shows at once, nothing is held back
+        written += os.pwrite(fd, data[written:], offset + written)
+
+
 def finish_in_place(path: Path, *, fsync: bool = True) -> ScanResult:
-    """Cut the file at `path` after its last complete record and append a summary (a few kB).
+    """Cut the file at `path` after its last complete record and append a summary (a few kB), or
+    when that does not fit a footer without one (`footer_only_bytes`; `indexed` False).
 
     The cut frees the space of the broken tail first, so on a full disk this usually fits. OSError
-    when the summary cannot be written: the file is then left cut at its last complete record (every
+    when not even the footer fits: the file is then left cut at its last complete record (every
     complete record readable; `recover` finishes a copy elsewhere)."""
     result = scan(path)
-    tail = summary_bytes(result)
     fd = os.open(path, os.O_RDWR)
     try:
         os.ftruncate(fd, result.data_end_offset)
-        try:
-            written = 0
-            while written < len(tail):  # unbuffered: a full disk shows at once, nothing is held back
-                written += os.pwrite(fd, tail[written:], result.data_end_offset + written)
-            if fsync:
-                os.fsync(fd)
-        except OSError:
-            # Whatever part of the summary went in is not valid: back to the last complete record.
-            os.ftruncate(fd, result.data_end_offset)
-            raise
+        for make_tail in (summary_bytes, footer_only_bytes):
+            tail = make_tail(result)
+            try:
+                _write_at(fd, tail, result.data_end_offset)
+                if fsync:
+                    os.fsync(fd)
+            except OSError:
+                # Whatever part of it went in is not valid: back to the last complete record.
+                os.ftruncate(fd, result.data_end_offset)
+                if make_tail is footer_only_bytes:
+                    raise
+                continue
+            result.indexed = make_tail is summary_bytes
+            break
     finally:
         os.close(fd)
     result.complete = True

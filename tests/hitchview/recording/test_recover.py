@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import random
+import struct
 from pathlib import Path
 
 import pytest
@@ -35,6 +36,10 @@ TMPFS_SIZE = "1m"
 PAGE_BYTES = 4096
 # A chunk per message: a summary of many chunk indexes, several pages long.
 TINY_CHUNK_BYTES = 100
+RECORD_HEADER_BYTES = 9
+APPLICATION_OPCODE = 0x80
+# Slack left in the file's last page: room for a footer (50 bytes), not for a summary.
+FOOTER_SLACK_BYTES = 100
 
 
 def _write(path: Path, compression: str = "lz4", chunk_size_bytes: int = CHUNK_SIZE_BYTES) -> list[bytes]:
@@ -167,9 +172,18 @@ def test_fuzz_truncated_and_flipped_files(tmp_path: Path) -> None:
         assert len(_read_back(tmp_path / f"fixed-{case}.mcap", metadata=False)) == result.message_count
 
 
-def test_no_room_for_the_summary_leaves_the_complete_records(tmp_path: Path) -> None:
-    """On a disk with not a byte free, finishing in place fails with OSError and leaves the file cut
-    after its last complete record: every one of them is still recovered elsewhere."""
+def _padded(data: bytes, slack_bytes: int) -> bytes:
+    """`data` and an application record (opcode 0x80, which readers skip) that ends `slack_bytes`
+    before a page boundary."""
+    length = (-(len(data) + RECORD_HEADER_BYTES + slack_bytes)) % PAGE_BYTES
+    return data + struct.pack("<BQ", APPLICATION_OPCODE, length) + bytes(length)
+
+
+@pytest.mark.parametrize("slack_bytes", [0, FOOTER_SLACK_BYTES], ids=["no-byte-free", "room-for-a-footer"])
+def test_no_room_for_the_summary(tmp_path: Path, slack_bytes: int) -> None:
+    """On a disk with not a page free, finishing in place writes a footer without a summary where
+    the file's last page has room for one, else fails with OSError and leaves the file cut after
+    its last complete record; either way every complete record is read back."""
     disk = tmp_path / "disk"
     disk.mkdir()
     with mounted_tmpfs(disk, TMPFS_SIZE) as problem:
@@ -178,16 +192,25 @@ def test_no_room_for_the_summary_leaves_the_complete_records(tmp_path: Path) -> 
         source = tmp_path / "rec.mcap"
         payloads = _write(source, chunk_size_bytes=TINY_CHUNK_BYTES)
         full = scan(source)
-        assert len(summary_bytes(full)) > 2 * PAGE_BYTES  # more than the slack of the file's last page
-        cut_at = full.chunk_indexes[-2].chunk_start_offset + full.chunk_indexes[-2].chunk_length
+        assert len(summary_bytes(full)) > PAGE_BYTES  # never fits in a page's slack
+        last = full.chunk_indexes[-2]
+        data = _padded(source.read_bytes()[: last.chunk_start_offset + last.chunk_length], slack_bytes)
+        (tmp_path / "cut.mcap").write_bytes(data)
+        expected = scan(tmp_path / "cut.mcap").message_count
         path = disk / "rec.mcap"
-        path.write_bytes(source.read_bytes()[:cut_at])  # complete records only: nothing to free
+        path.write_bytes(data)  # complete records only: finishing frees nothing
         with (disk / "filler").open("wb", buffering=0) as filler, contextlib.suppress(OSError):
-            while True:  # every byte of the disk taken
+            while True:  # every page of the disk taken
                 filler.write(bytes(PAGE_BYTES))
-        with pytest.raises(OSError):
-            finish_in_place(path, fsync=False)
-        assert path.stat().st_size == cut_at
-        recover(path, tmp_path / "fixed.mcap")
-    assert _read_back(tmp_path / "fixed.mcap") == payloads[: scan(tmp_path / "fixed.mcap").message_count]
-    assert scan(tmp_path / "fixed.mcap").message_count > 0
+        if slack_bytes == 0:
+            with pytest.raises(OSError):
+                finish_in_place(path, fsync=False)
+            assert path.read_bytes() == data
+            recover(path, tmp_path / "fixed.mcap")
+            path = tmp_path / "fixed.mcap"
+        else:
+            kept = finish_in_place(path, fsync=False)
+            assert kept.complete and not kept.indexed
+        with path.open("rb") as stream:  # a footer without a summary: read from the start
+            read = [m.data for _, _, m in make_reader(stream).iter_messages(log_time_order=False)]
+    assert read == payloads[:expected] and 0 < expected < len(payloads)

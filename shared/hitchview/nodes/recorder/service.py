@@ -24,11 +24,14 @@ the open chunk (about `flush_period_s` of traffic); `hitchview mcap recover` res
 `split_duration_s` the recording is a sequence of files `<stem>-0000.mcap`, `<stem>-0001.mcap`, ...
 (`part_path`), each finished (summary and indexes) before the next one starts.
 
-A write that fails (a full disk, an I/O error) stops the recording: the file is cut after its last
-complete record and finished in place (`recording.recover.finish_in_place`; left cut, still
-readable by `hitchview mcap recover`, when even the summary does not fit), the error goes into the
-log and the health (ERROR, with the message) and the service keeps running, dropping and counting
-what arrives (`dropped_after_error`) until it is restarted: it does not crash-loop on a full disk.
+A full disk stops the recording before a write fails: once the disk has less than `min_free_mb`
+left (checked at every chunk), the file is finished as at a stop. A write that fails all the same
+(another writer filled the disk, an I/O error) stops it too: the file is cut after its last complete
+record and finished in place (`recording.recover.finish_in_place`: with its summary, or a footer
+only when that does not fit; left cut, still readable by `hitchview mcap recover`, when not even
+that fits). Either way the error goes into the log and the health (ERROR, with the message) and the
+service keeps running, dropping and counting what arrives (`dropped_after_error`) until it is
+restarted: it does not crash-loop on a full disk.
 """
 
 from __future__ import annotations
@@ -89,6 +92,9 @@ DEFAULT_FLUSH_PERIOD_S = 1.0
 BYTES_PER_MB = 1_000_000
 # Digits of a split file's sequence number.
 PART_DIGITS = 4
+# Free space below which the recording stops with its file finished, MB: room for the chunks written
+# between two checks (one at most, 4 MiB by default) and a long file's summary (~1 MB an hour).
+DEFAULT_MIN_FREE_MB = 32.0
 
 
 def output_path(output: str, vehicle: str, start: datetime) -> Path:
@@ -117,6 +123,7 @@ class RecorderSettings(ServiceSettings):
     fsync: bool = True
     split_size_mb: float | None = Field(default=None, gt=0.0)
     split_duration_s: float | None = Field(default=None, gt=0.0)
+    min_free_mb: float = Field(default=DEFAULT_MIN_FREE_MB, ge=0.0)
     queue_depth: int = Field(default=DEFAULT_QUEUE_DEPTH, gt=0)
 
     @property
@@ -203,6 +210,8 @@ class RecorderService(Service[RecorderSettings]):
         self._unflushed_since_s: float | None = None
         # Messages written into the open file (what a failed file may lose).
         self._file_messages = 0
+        # Payload bytes since the free space was last looked at.
+        self._bytes_since_space_check = 0
         # Set once when a write fails: the recording has stopped, this says why (the health message).
         self.failure: str | None = None
 
@@ -210,6 +219,7 @@ class RecorderService(Service[RecorderSettings]):
         assert self._stream is not None
         self._ctx = ctx
         self._start_file(self._stream)
+        self._check_space(ctx)
         for expr in self.key_expressions:
             self._subscribers.append(ctx.session.declare_subscriber(expr, self._on_sample))
         _log.info("%s: recording %s into %s", ctx.service, ", ".join(self.key_expressions), self.path)
@@ -318,6 +328,9 @@ class RecorderService(Service[RecorderSettings]):
         ctx.count_input()
         if self.failure is None and self._split_due(sample.received_ns):
             self._next_file(ctx)
+        self._bytes_since_space_check += len(sample.payload)
+        if self._bytes_since_space_check >= self.settings.chunk_size_bytes:
+            self._check_space(ctx)
         writer = self._writer
         if self.failure is not None or writer is None:
             self._count("dropped_after_error")
@@ -370,7 +383,29 @@ class RecorderService(Service[RecorderSettings]):
             return False
         self._unflushed_since_s = None
         self._count("messages_durable", n)
+        self._check_space(ctx)
         return True
+
+    def _check_space(self, ctx: ServiceContext) -> None:
+        """Stop the recording, its file finished, once the disk has less than `min_free_mb` left."""
+        self._bytes_since_space_check = 0
+        min_free_mb = self.settings.min_free_mb
+        if min_free_mb <= 0.0 or self._writer is None or self.failure is not None:
+            return
+        try:
+            disk = os.statvfs(self.path.parent)
+        except OSError:  # the writes themselves will say what is wrong
+            return
+        free_bytes = disk.f_bavail * disk.f_frsize
+        if free_bytes >= min_free_mb * BYTES_PER_MB:
+            return
+        if self._finish_file(ctx):  # else _fail has said why
+            self.failure = (
+                f"recording stopped: disk full: {free_bytes / BYTES_PER_MB:.1f} MB free on "
+                f"{self.path.parent}, less than min_free_mb {min_free_mb:g}; {self.path} finished with "
+                f"its {self._file_messages} messages"
+            )
+            self._report_failure(ctx)
 
     def _split_due(self, received_ns: int) -> bool:
         s, writer = self.settings, self._writer
@@ -451,7 +486,8 @@ class RecorderService(Service[RecorderSettings]):
             )
             lost = 0
         else:
-            outcome = f"{self.path} finished with its {kept.message_count} complete messages"
+            how = "finished" if kept.indexed else "finished without a summary (no room for it)"
+            outcome = f"{self.path} {how} with its {kept.message_count} complete messages"
             lost = max(0, self._file_messages - kept.message_count)
             self._count("files_written")
         with self._lock:

@@ -124,6 +124,8 @@ N_SPLIT = 30
 TMPFS_SIZE = "2m"
 FULL_CHUNK_BYTES = 64_000
 FULL_WAIT_S = 30.0
+# The free-space check's threshold on the 2 MB disk: stop with room for the last chunk and summary.
+FULL_MIN_FREE_MB = 0.5
 
 
 def _camera_image(stamp_ns: int, cam: str = "cam1") -> Message:
@@ -153,10 +155,16 @@ def test_recording_reads_back_with_foxglove_schemas(
     """Every channel has a schema; images (Foxglove CompressedImage) decode at their size through the
     file's own schema, calibrations and transforms are Foxglove's; log times increase per channel."""
     out = tmp_path / "rec.mcap"
-    settings = RecorderSettings(vehicle=str(SIM_VEHICLE), router=router_endpoint, output=str(out))
-    session = connect()
     image_key, bev_key = keys.camera_image(VEHICLE, "cam1"), keys.bev_image(VEHICLE)
     calibration_key, tf_key = keys.camera_calibration(VEHICLE, "cam1"), keys.tf(VEHICLE)
+    # These keys only (not the health): the counts below are exactly what the test sends.
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        output=str(out),
+        keys=[image_key, bev_key, calibration_key, tf_key],
+    )
+    session = connect()
     with running_service(RecorderService, settings) as svc:
         publishers = {
             image_key: Publisher(session, image_key, CompressedImage),
@@ -200,10 +208,14 @@ def test_chunks_close_every_flush_period(
     """Without a stop and far below the chunk size, the messages reach the file within the flush
     period: a copy taken now (what a SIGKILL leaves) recovers every one of them."""
     out = tmp_path / "rec.mcap"
-    settings = RecorderSettings(
-        vehicle=str(SIM_VEHICLE), router=router_endpoint, output=str(out), flush_period_s=FLUSH_PERIOD_S
-    )
     key = keys.camera_image(VEHICLE, "cam1")
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        output=str(out),
+        keys=[key],
+        flush_period_s=FLUSH_PERIOD_S,
+    )
     with running_service(RecorderService, settings) as svc:
         images = Publisher(connect(), key, CompressedImage)
         assert images.wait_for_subscribers(WAIT_S)
@@ -225,13 +237,14 @@ def test_files_split_by_size_or_duration(
     """Each file of the sequence is finished and valid; together they hold every message in order."""
     base = tmp_path / "rec.mcap"
     limits = {"split_size_mb": SPLIT_SIZE_MB} if split == "size" else {"split_duration_s": FLUSH_PERIOD_S}
+    key = keys.camera_image(VEHICLE, "cam1")
     settings = RecorderSettings(
         vehicle=str(SIM_VEHICLE),
         router=router_endpoint,
         output=str(base),
+        keys=[key],
         **limits,  # type: ignore[arg-type]
     )
-    key = keys.camera_image(VEHICLE, "cam1")
     rng = random.Random(15)
     with running_service(RecorderService, settings) as svc:
         images = Publisher(connect(), key, CompressedImage)
@@ -267,14 +280,21 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
         yield mount_point
 
 
+@pytest.mark.parametrize("min_free_mb", [FULL_MIN_FREE_MB, 0.0], ids=["free-space-check", "write-fails"])
 def test_a_full_disk_stops_the_recording_not_the_service(
     router_endpoint: str,
     connect: Callable[[], zenoh.Session],
     small_disk: Path,
     caplog: pytest.LogCaptureFixture,
+    tmp_path: Path,
+    min_free_mb: float,
 ) -> None:
-    """On a full disk: ERROR health saying so, an error in the log, the file finished (readable, its
-    messages a prefix of what was sent), the service still running and counting what it drops."""
+    """On a full disk: ERROR health saying so, an error in the log, the file kept readable (its
+    messages a prefix of what was sent), the service still running and counting what it drops.
+
+    With the free-space check the file is finished before any write fails (summary and index,
+    nothing lost); without it (0) a write fails with ENOSPC and the file is cut after its last
+    complete record and finished in place."""
     out = small_disk / "rec.mcap"
     settings = RecorderSettings(
         vehicle=str(SIM_VEHICLE),
@@ -282,10 +302,12 @@ def test_a_full_disk_stops_the_recording_not_the_service(
         output=str(out),
         chunk_size_bytes=FULL_CHUNK_BYTES,
         flush_period_s=FLUSH_PERIOD_S,
+        min_free_mb=min_free_mb,
     )
     key = keys.camera_image(VEHICLE, "cam1")
     rng = random.Random(15)
     sent = 0
+    expected = "disk full" if min_free_mb > 0.0 else "No space left on device"
     with caplog.at_level(logging.ERROR), running_service(RecorderService, settings) as svc:
         images = Publisher(connect(), key, CompressedImage)
         assert images.wait_for_subscribers(WAIT_S)
@@ -299,8 +321,7 @@ def test_a_full_disk_stops_the_recording_not_the_service(
         assert wait_until(full, FULL_WAIT_S)
         report = svc.ctx.health.report()
         assert report.status == ServiceHealth.STATUS_ERROR
-        assert "No space left on device" in report.message and str(out) in report.message
-        assert report.counters["stopped_by_error"] == 1
+        assert expected in report.message and str(out) in report.message
         before = report.counters["dropped_after_error"]
         for _ in range(N_IMAGES):
             images.put(_noise_image(rng, T0_NS + sent))
@@ -310,8 +331,14 @@ def test_a_full_disk_stops_the_recording_not_the_service(
         )
         assert svc.running  # no crash, no restart loop
         counters = svc.ctx.health.counters()
-    assert any("No space left on device" in r.getMessage() for r in caplog.records)
-    stamps = _stamps(out, key)  # finished in place: summary and index
+    assert any(expected in r.getMessage() for r in caplog.records)
+    kept = scan(out)
+    # What went into the file, less the open chunk that could not be written (and the health's).
+    assert counters["messages_written"] - counters["messages_lost"] == kept.message_count
+    if min_free_mb > 0.0:
+        assert counters["messages_lost"] == 0 and kept.complete
+        stamps = _stamps(out, key)  # finished: summary and index
+    else:  # finished in place (a summary, or a footer only), or at worst cut: recover reads it all
+        recover(out, tmp_path / "fixed.mcap")
+        stamps = _stamps(tmp_path / "fixed.mcap", key)
     assert stamps == [T0_NS + i for i in range(len(stamps))] and len(stamps) > N_IMAGES
-    # What went into the file, less the open chunk that could not be written (its health too).
-    assert counters["messages_written"] - counters["messages_lost"] == scan(out).message_count
