@@ -72,7 +72,10 @@ class McapInfo:
         if self.complete and self.indexed:
             state = "complete (summary and indexes)"
         elif self.complete:
-            state = "complete, without a summary (described from its records; readers go through it)"
+            state = (
+                "complete, without a summary (described from its records; Rerun needs one: "
+                "`hitchview mcap recover` writes a copy with it)"
+            )
         else:
             state = (
                 f"TRUNCATED ({self.problem}): its {self.messages} complete messages are listed "
