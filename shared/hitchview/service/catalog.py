@@ -10,8 +10,10 @@ the name) lets several entries run one service folder, and `environment` (HITCHV
 variables) sets what differs between them: the six camera agents are entries camera-agent-cam1..6
 of `services/camera-agent/`, each with its HITCHVIEW_CAMERA. `profiles` says where the entry runs
 (PROFILES: on a vehicle, with the simulated vehicle, replaying a recording; default all): compose's
-profiles and the launcher's modes are these. A bad list is one ConfigError line naming the file and
-the field.
+profiles and the launcher's modes are these. `publishes`: the key expressions, under
+`hitchview/<vehicle>/`, that the entry may put on (beyond its own health/, log/ and alive/ keys,
+which every entry has): the router's access-control list comes from them
+(hitchview.transport.security). A bad list is one ConfigError line naming the file and the field.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ SERVICE_FILES = ("main.py", "README.md", "settings.example.yaml")
 _NAME = r"^[a-z0-9][a-z0-9\-]*$"
 # An entry's environment overrides its settings only (hitchview.service.settings: HITCHVIEW_<FIELD>).
 _SETTING_VARIABLE = re.compile(r"^HITCHVIEW_[A-Z0-9_]+$")
+# A key expression under hitchview/<vehicle>/: chunks of the key layout's characters, or * and **.
+_PUBLISHES_CHUNK = re.compile(r"^(\*\*|\*|[A-Za-z0-9_.\-]+)$")
 
 
 class ServiceEntry(BaseModel):
@@ -59,6 +63,7 @@ class ServiceEntry(BaseModel):
     service: str | None = Field(default=None, pattern=_NAME)
     environment: dict[str, str] = Field(default_factory=dict)
     profiles: tuple[Profile, ...] = PROFILES
+    publishes: tuple[str, ...] = ()
 
     def runs_in(self, profile: Profile) -> bool:
         return profile in self.profiles
@@ -75,6 +80,16 @@ class ServiceEntry(BaseModel):
             if not _SETTING_VARIABLE.match(variable):
                 raise ValueError(f"{variable!r}: expected a settings variable HITCHVIEW_<FIELD>")
         return environment
+
+    @field_validator("publishes")
+    @classmethod
+    def _relative_key_expressions(cls, publishes: tuple[str, ...]) -> tuple[str, ...]:
+        for expr in publishes:
+            if not all(_PUBLISHES_CHUNK.match(chunk) for chunk in expr.split("/")):
+                raise ValueError(
+                    f"{expr!r}: expected a key expression under hitchview/<vehicle>/, e.g. imu/** or tf"
+                )
+        return publishes
 
     @model_validator(mode="after")
     def _inside_its_folder(self) -> ServiceEntry:

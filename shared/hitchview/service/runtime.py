@@ -48,6 +48,7 @@ from hitchview.service.settings import ServiceSettings, load_settings
 from hitchview.transport import Publisher, QueueSubscriber, Received, Subscriber, client_config, keys
 from hitchview.transport import open_session as open_zenoh_session
 from hitchview.transport.pubsub import DEFAULT_QUEUE_DEPTH
+from hitchview.transport.security import credentials_from_file
 
 __all__ = [
     "CLOSE_LINGER_S",
@@ -210,13 +211,24 @@ def load_service_vehicle(settings: ServiceSettings) -> VehicleConfig:
     return load_vehicle(settings.vehicle)
 
 
-def connect(settings: ServiceSettings, stop: threading.Event) -> zenoh.Session | None:
+def connect(
+    settings: ServiceSettings, stop: threading.Event, *, user: str | None = None
+) -> zenoh.Session | None:
     """A client session to `settings.router`, multicast off; None if `stop` was set while waiting.
 
-    Failed attempts are retried with backoff until `settings.connect_timeout_s` (None: until
-    stopped; 0: one attempt); then RouterUnreachableError naming the endpoint, on one line.
+    With `settings.bus_credentials` the session authenticates as `user` (the service's name) with
+    that file's password. Failed attempts (no router, or one that refused the user) are retried with
+    backoff until `settings.connect_timeout_s` (None: until stopped; 0: one attempt); then
+    RouterUnreachableError naming the endpoint, on one line.
     """
-    config = client_config(settings.router)
+    credentials = None
+    if settings.bus_credentials is not None:
+        user = user or settings.service_name
+        if user is None:
+            raise ConfigError(f"{settings.bus_credentials}: bus credentials need the service's name")
+        credentials = credentials_from_file(settings.bus_credentials, user)
+    config = client_config(settings.router, credentials=credentials)
+    refused = "" if credentials is None else f", or it refused user {credentials.user}"
     timeout_s = settings.connect_timeout_s
     deadline_s = None if timeout_s is None else time.monotonic() + timeout_s
     delay_s = CONNECT_RETRY_FIRST_S
@@ -229,10 +241,12 @@ def connect(settings: ServiceSettings, stop: threading.Event) -> zenoh.Session |
             reason = _first_line(exc)
             if deadline_s is not None and time.monotonic() + delay_s > deadline_s:
                 raise RouterUnreachableError(
-                    f"router {settings.router}: cannot reach the Zenoh router ({reason})"
+                    f"router {settings.router}: cannot reach the Zenoh router{refused} ({reason})"
                 ) from None
             if attempts & (attempts - 1) == 0:  # attempts 1, 2, 4, 8, ...: a quiet log while waiting
-                _log.warning("router %s not reachable yet (attempt %d), retrying", settings.router, attempts)
+                _log.warning(
+                    "router %s not reachable yet%s (attempt %d), retrying", settings.router, refused, attempts
+                )
         if stop.wait(delay_s):
             break
         delay_s = min(delay_s * CONNECT_RETRY_FACTOR, CONNECT_RETRY_MAX_S)
@@ -268,7 +282,7 @@ def serve(
         ) from None
     service = service_cls(settings, vehicle)
     try:
-        session = connect(settings, stop)
+        session = connect(settings, stop, user=name)
     except BaseException:
         service.close()
         raise

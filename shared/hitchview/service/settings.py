@@ -42,6 +42,9 @@ class ServiceSettings(BaseModel):
     0 tries once.
     service_name: the name in `health/<service>` and `alive/<service>`; None = the service's own
     (several instances of one service, e.g. camera agents, set it).
+    bus_credentials: the path of a credentials file (deploy/security/README.md) holding this
+    service's password under its name (`services:`): the session authenticates to a router with
+    access control on. None (or empty: compose's default) = no authentication.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -50,6 +53,13 @@ class ServiceSettings(BaseModel):
     router: str = DEFAULT_ROUTER_ENDPOINT
     connect_timeout_s: float | None = Field(default=None, ge=0.0)
     service_name: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_.\-]+$")
+    bus_credentials: str | None = None
+
+    @field_validator("bus_credentials")
+    @classmethod
+    def _empty_is_off(cls, path: str | None) -> str | None:
+        # compose passes `${HITCHVIEW_ACCESS_CONTROL:+...}`: empty while access control is off.
+        return path or None
 
     @field_validator("router")
     @classmethod

@@ -16,6 +16,8 @@ from typing import Any, Literal
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from hitchview.transport.security import BusCredentials, TlsFiles
+
 __all__ = [
     "DEFAULT_ROUTER_ENDPOINT",
     "ZenohConfig",
@@ -47,6 +49,10 @@ class ZenohConfig(BaseModel):
     forever, None keeps zenoh's default (a client fails at once when no endpoint answers).
     reconnect_min_ms, reconnect_max_ms: after a session lost its router, the first and the longest
     wait between attempts to connect again (zenoh's connect retry), ms.
+    credentials: the user and password this session presents (a router: when it links to another).
+    users_file: a router's zenoh user-password dictionary (`user:password` lines); with it, every
+    session must authenticate. access_control: a router's zenoh `access_control` section. Both come
+    from hitchview.transport.security.AccessControl. tls: the PEM files for tls/ endpoints.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -59,6 +65,10 @@ class ZenohConfig(BaseModel):
     connect_timeout_ms: int | None = Field(default=None, ge=-1)
     reconnect_min_ms: int = Field(default=DEFAULT_RECONNECT_MIN_MS, gt=0)
     reconnect_max_ms: int = Field(default=DEFAULT_RECONNECT_MAX_MS, gt=0)
+    credentials: BusCredentials | None = None
+    users_file: str | None = None
+    access_control: dict[str, Any] | None = None
+    tls: TlsFiles | None = None
 
     @field_validator("connect", "listen")
     @classmethod
@@ -94,7 +104,7 @@ class ZenohConfig(BaseModel):
         }
         if self.connect_timeout_ms is not None:
             connect["timeout_ms"] = self.connect_timeout_ms
-        return {
+        out: dict[str, Any] = {
             "mode": self.mode,
             "connect": connect,
             # Always explicit, even when empty: zenoh's defaults listen on every interface.
@@ -104,24 +114,48 @@ class ZenohConfig(BaseModel):
                 "gossip": {"enabled": self.gossip_scouting},
             },
         }
+        usrpwd: dict[str, Any] = {}
+        if self.credentials is not None:
+            usrpwd |= self.credentials.to_json()
+        if self.users_file is not None:
+            usrpwd["dictionary_file"] = self.users_file
+        transport: dict[str, Any] = {}
+        if usrpwd:
+            transport["auth"] = {"usrpwd": usrpwd}
+        if self.tls is not None:
+            transport["link"] = {"tls": self.tls.to_json()}
+        if transport:
+            out["transport"] = transport
+        if self.access_control is not None:
+            out["access_control"] = self.access_control
+        return out
 
     def to_zenoh(self) -> zenoh.Config:
         """A zenoh.Config built from `to_json()` (JSON is valid JSON5)."""
         return zenoh.Config.from_json5(json.dumps(self.to_json()))
 
 
-def client_config(*connect: str, connect_timeout_ms: int | None = None) -> ZenohConfig:
-    """Client of the router(s) at `connect` (default: the stack's router)."""
+def client_config(
+    *connect: str,
+    connect_timeout_ms: int | None = None,
+    credentials: BusCredentials | None = None,
+    tls: TlsFiles | None = None,
+) -> ZenohConfig:
+    """Client of the router(s) at `connect` (default: the stack's router), optionally authenticated."""
     return ZenohConfig(
         mode="client",
         connect=list(connect) or [DEFAULT_ROUTER_ENDPOINT],
         connect_timeout_ms=connect_timeout_ms,
+        credentials=credentials,
+        tls=tls,
     )
 
 
-def router_config(*listen: str, connect: tuple[str, ...] = ()) -> ZenohConfig:
+def router_config(*listen: str, connect: tuple[str, ...] = (), tls: TlsFiles | None = None) -> ZenohConfig:
     """Router listening on `listen` (default: the stack's endpoint), optionally linked to other routers."""
-    return ZenohConfig(mode="router", listen=list(listen) or [DEFAULT_ROUTER_ENDPOINT], connect=list(connect))
+    return ZenohConfig(
+        mode="router", listen=list(listen) or [DEFAULT_ROUTER_ENDPOINT], connect=list(connect), tls=tls
+    )
 
 
 def open_session(config: ZenohConfig) -> zenoh.Session:

@@ -8,15 +8,27 @@ Everything stays on 127.0.0.1 with multicast scouting off (the transport convent
 
 from __future__ import annotations
 
+import secrets
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
+
+import yaml
 
 from hitchview.transport.config import router_config
 from hitchview.transport.router import open_router
+from hitchview.transport.security import AccessControl
 
-__all__ = ["LOOPBACK", "free_port", "local_router", "loopback_endpoint", "wait_until"]
+__all__ = [
+    "LOOPBACK",
+    "free_port",
+    "local_router",
+    "loopback_endpoint",
+    "wait_until",
+    "write_credentials_file",
+]
 
 LOOPBACK = "127.0.0.1"
 # Default bound on waits for routing and delivery, seconds: generous for a loaded CI machine,
@@ -38,11 +50,28 @@ def loopback_endpoint() -> str:
 
 
 @contextmanager
-def local_router() -> Iterator[str]:
-    """Run a router on a free loopback port; yields its endpoint, closes the router on exit."""
+def local_router(access: AccessControl | None = None) -> Iterator[str]:
+    """Run a router on a free loopback port (with `access`: authentication and its access-control
+    list); yields its endpoint, closes the router on exit."""
     endpoint = loopback_endpoint()
-    with open_router(router_config(endpoint)):
+    if access is None:
+        with open_router(router_config(endpoint)):
+            yield endpoint
+        return
+    with access.router_config(router_config(endpoint)) as config, open_router(config):
         yield endpoint
+
+
+def write_credentials_file(
+    path: Path, services: Sequence[str] = (), readers: Sequence[str] = (), routers: Sequence[str] = ()
+) -> Path:
+    """A credentials file (deploy/security/README.md) at `path`, a random password per user."""
+    sections = {"services": services, "readers": readers, "routers": routers}
+    data = {
+        name: {user: secrets.token_urlsafe(16) for user in users} for name, users in sections.items() if users
+    }
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return path
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = DEFAULT_WAIT_S) -> bool:
