@@ -10,7 +10,9 @@ command without importing every other subcommand (a check runs every few seconds
 
 --router defaults to $HITCHVIEW_ROUTER, then the stack's router (tcp/127.0.0.1:7447); --vehicle (a
 shipped vehicle's name or a vehicle file: its `name` goes into the key) to $HITCHVIEW_VEHICLE, then
-sim-tractor-trailer: the variables a service's own settings are overridden with.
+sim-tractor-trailer: the variables a service's own settings are overridden with. With access
+control on, --credentials (default $HITCHVIEW_BUS_CREDENTIALS, as the service's `bus_credentials`)
+names the credentials file: the check authenticates as NAME (it runs in that service's container).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from hitchview.config.vehicle import load_vehicle
 from hitchview.errors import ConfigError, HitchviewError
 from hitchview.service.probe import describe_health, is_healthy, next_health
 from hitchview.transport import DEFAULT_ROUTER_ENDPOINT, client_config, open_session
+from hitchview.transport.security import credentials_from_file
 
 DEFAULT_VEHICLE = "sim-tractor-trailer"
 DEFAULT_TIMEOUT_S = 5.0
@@ -58,6 +61,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the vehicle: a shipped name or a vehicle file (default $HITCHVIEW_VEHICLE or %(default)s)",
     )
     parser.add_argument(
+        "--credentials",
+        default=os.environ.get("HITCHVIEW_BUS_CREDENTIALS") or None,
+        metavar="FILE",
+        help="credentials file to authenticate as NAME (default $HITCHVIEW_BUS_CREDENTIALS; unset: none)",
+    )
+    parser.add_argument(
         "--timeout",
         type=float,
         default=DEFAULT_TIMEOUT_S,
@@ -79,8 +88,9 @@ def _check(args: argparse.Namespace) -> int:
     if not args.timeout > 0.0:
         raise ConfigError(f"--timeout: expected a number of seconds > 0, got {args.timeout}")
     vehicle = load_vehicle(args.vehicle).name
+    credentials = None if args.credentials is None else credentials_from_file(args.credentials, args.name)
     try:
-        config = client_config(args.router)
+        config = client_config(args.router, credentials=credentials)
     except ValidationError as exc:
         raise ConfigError(f"--router: {describe_validation_error(exc)}") from None
     try:

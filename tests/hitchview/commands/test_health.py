@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -13,11 +14,14 @@ from hitchview.commands import health
 from hitchview.msgs import ServiceHealth
 from hitchview.nodes.can_gateway.service import CanGatewayService, CanGatewaySettings
 from hitchview.service import running_service
+from hitchview.service.catalog import load_service_list
 from hitchview.service.probe import describe_health, is_healthy
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport.testing import free_port
+from hitchview.transport.security import AccessControl, load_credentials_file
+from hitchview.transport.testing import free_port, local_router, write_credentials_file
 
 TIMEOUT = "5"  # reports come every second
+SERVICE_LIST = Path(__file__).resolve().parents[3] / "services" / "services.yaml"
 
 
 def _gateway(router_endpoint: str) -> CanGatewaySettings:
@@ -79,3 +83,20 @@ def test_failed_and_stopping_reports_are_unhealthy() -> None:
 def _python_env() -> dict[str, str]:
     keep = ("PATH", "PYTHONPATH", "HOME", "LANG")
     return {name: os.environ[name] for name in keep if name in os.environ}
+
+
+def test_with_access_control_the_check_authenticates_as_the_service(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    names = [entry.name for entry in load_service_list(SERVICE_LIST)]
+    path = write_credentials_file(tmp_path / "credentials.yaml", names)
+    access = AccessControl(load_credentials_file(path), load_service_list(SERVICE_LIST))
+    with local_router(access) as endpoint:
+        settings = _gateway(endpoint).model_copy(update={"bus_credentials": str(path)})
+        with running_service(CanGatewayService, settings):
+            argv = ["--router", endpoint, "--vehicle", str(SIM_VEHICLE), "--timeout", TIMEOUT]
+            assert health.main(["can-gateway", *argv, "--credentials", str(path)]) == 0
+            assert capsys.readouterr().out.startswith("can-gateway: STARTING (")
+            # Without credentials the router refuses the check: unhealthy, one line.
+            assert health.main(["can-gateway", *argv]) == 1
+            assert capsys.readouterr().out.startswith(f"can-gateway: cannot reach the router {endpoint}")

@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+from pathlib import Path
+
+import pytest
+import zenoh
 
 from hitchview.msgs import ServiceHealth
+from hitchview.service.catalog import load_service_list
 from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
-from hitchview.transport.testing import free_port
+from hitchview.transport.security import load_credentials_file
+from hitchview.transport.testing import free_port, write_credentials_file
 
 STARTUP_TIMEOUT_S = 10.0
+SERVICE_LIST = Path(__file__).resolve().parents[3] / "services" / "services.yaml"
 
 
 def test_router_command_relays_between_clients() -> None:
@@ -46,3 +54,60 @@ def test_router_command_rejects_a_bad_endpoint() -> None:
         check=False,
     )
     assert result.returncode != 0 and "--listen" in result.stderr and "bogus" in result.stderr
+
+
+def test_router_command_with_access_control_refuses_a_client_without_credentials(tmp_path: Path) -> None:
+    names = [entry.name for entry in load_service_list(SERVICE_LIST)]
+    path = write_credentials_file(tmp_path / "credentials.yaml", names, ["viewer"])
+    users = load_credentials_file(path)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # The deployment's switch: HITCHVIEW_ACCESS_CONTROL names the credentials file.
+    router = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hitchview.cli",
+            "router",
+            "--listen",
+            endpoint,
+            "--services",
+            str(SERVICE_LIST),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "HITCHVIEW_ACCESS_CONTROL": str(path)},
+    )
+    try:
+        assert router.stdout is not None
+        assert f"(access control: {path})" in router.stdout.readline()
+        with pytest.raises(zenoh.ZError):
+            open_session(client_config(endpoint))
+        key = keys.health("demo", "recorder")
+        with (
+            open_session(client_config(endpoint, credentials=users.credentials_for("viewer"))) as a,
+            open_session(client_config(endpoint, credentials=users.credentials_for("recorder"))) as b,
+            QueueSubscriber(a, key, ServiceHealth) as sub,
+            Publisher(b, key, ServiceHealth) as pub,
+        ):
+            assert pub.wait_for_subscribers(STARTUP_TIMEOUT_S)
+            pub.put(ServiceHealth(stamp_ns=1, frame_id="recorder"))
+            received = sub.get(timeout_s=STARTUP_TIMEOUT_S)
+            assert received is not None and received.msg.frame_id == "recorder"
+    finally:
+        router.terminate()
+        router.wait(timeout=STARTUP_TIMEOUT_S)
+
+
+def test_router_command_names_a_bad_credentials_file(tmp_path: Path) -> None:
+    path = tmp_path / "credentials.yaml"
+    path.write_text("services: {no-such-service: secret-pw}\n")
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    options = ["--listen", listen, "--access-control", str(path), "--services", str(SERVICE_LIST)]
+    result = subprocess.run(
+        [sys.executable, "-m", "hitchview.cli", "router", *options],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode != 0 and "no-such-service: no such entry" in result.stderr
+    assert "secret-pw" not in result.stderr and "Traceback" not in result.stderr

@@ -6,6 +6,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -19,11 +20,13 @@ from hitchview.service import (
     ServiceSettings,
     running_service,
 )
+from hitchview.service.catalog import ServiceEntry
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
 from hitchview.transport.config import router_config
 from hitchview.transport.router import open_router
-from hitchview.transport.testing import loopback_endpoint, wait_until
+from hitchview.transport.security import AccessControl, load_credentials_file
+from hitchview.transport.testing import local_router, loopback_endpoint, wait_until, write_credentials_file
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 SERVICE = "relay"
@@ -205,3 +208,36 @@ def test_a_service_resumes_when_its_router_comes_back() -> None:
             assert service.running
     finally:
         service.stop(STOP_BOUND_S)
+
+
+def test_a_service_authenticates_with_its_bus_credentials(tmp_path: Path) -> None:
+    # A router with access control on: the relay may put trailer orientations, the feeder tractor ones.
+    entries = [
+        ServiceEntry(
+            name=name, main=f"services/{name}/main.py", settings=f"services/{name}/s.yaml", publishes=(put,)
+        )
+        for name, put in ((SERVICE, "imu/trailer/orientation"), ("feeder", "imu/tractor/orientation"))
+    ]
+    path = write_credentials_file(tmp_path / "credentials.yaml", [SERVICE, "feeder"], ["viewer"])
+    wrong = write_credentials_file(tmp_path / "wrong.yaml", [SERVICE])  # another password
+    users = load_credentials_file(path)
+    with (
+        local_router(AccessControl(users, entries)) as endpoint,
+        open_session(client_config(endpoint, credentials=users.credentials_for("viewer"))) as observer,
+        open_session(client_config(endpoint, credentials=users.credentials_for("feeder"))) as feeder,
+        QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100) as health,
+        QueueSubscriber(observer, keys.imu_orientation(VEHICLE, "trailer"), ImuOrientation) as out,
+        running_service(Relay, _settings(endpoint, bus_credentials=str(path))),
+        Publisher(feeder, keys.imu_orientation(VEHICLE, "tractor"), ImuOrientation) as source,
+    ):
+        # Its token, its health and its output pass the router's list.
+        assert wait_until(lambda: _alive(observer), WAIT_S)
+        assert _health_until(health, lambda h: True).frame_id
+        assert source.wait_for_subscribers(WAIT_S)
+        source.put(ImuOrientation(stamp_ns=T0_NS, frame_id="tractor"))
+        received = out.get(timeout_s=WAIT_S)
+        assert received is not None and received.msg.frame_id == "trailer"
+        # With a wrong password the same service is refused, and says so on one line.
+        refused = _settings(endpoint, connect_timeout_s=0, bus_credentials=str(wrong))
+        with pytest.raises(RouterUnreachableError, match=f"refused user {SERVICE}"):
+            running_service(Relay, refused).start()
