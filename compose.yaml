@@ -25,6 +25,12 @@
 # (a missing HITCHVIEW_VEHICLE_FILE would be mounted as an empty folder: the services then stop with
 # a one-line error naming /etc/hitchview/vehicle.yaml).
 #
+# Access control (off by default): HITCHVIEW_ACCESS_CONTROL=/path/to/credentials.yaml (a copy of
+# deploy/security/credentials.example.yaml with real passwords) turns it on. The router then
+# requires a user and password of every session and lets each service put only on its keys of
+# services/services.yaml (`publishes`); every service, and its health check, authenticates with
+# the file, mounted read-only at /etc/hitchview/credentials.yaml (deploy/security/README.md).
+#
 # Health: every service reports a ServiceHealth on hitchview/<vehicle>/health/<name> each second;
 # its health check (`hitchview health NAME`, run as the module to start quickly) is healthy while a
 # report comes within 5 s saying STARTING, OK or DEGRADED. Restart: unless-stopped; the replay "no"
@@ -33,11 +39,15 @@ name: hitchview
 
 x-router-endpoint: &router_endpoint "${HITCHVIEW_ROUTER:-tcp/127.0.0.1:7447}"
 x-vehicle-file: &vehicle_file "${HITCHVIEW_VEHICLE_FILE:-./shared/hitchview/config/vehicles/sim-tractor-trailer.yaml}:/etc/hitchview/vehicle.yaml:ro"
+# While access control is off the example is mounted and unused (an empty path in the variables).
+x-credentials-file: &credentials_file "${HITCHVIEW_ACCESS_CONTROL:-./deploy/security/credentials.example.yaml}:/etc/hitchview/credentials.yaml:ro"
+x-credentials-path: &credentials_path "${HITCHVIEW_ACCESS_CONTROL:+/etc/hitchview/credentials.yaml}"
 
 # What every service of the list sets: the stack's router and the mounted vehicle file.
 x-environment: &environment
   HITCHVIEW_ROUTER: *router_endpoint
   HITCHVIEW_VEHICLE: /etc/hitchview/vehicle.yaml
+  HITCHVIEW_BUS_CREDENTIALS: *credentials_path
 
 # When a service's health is checked (a check costs about 0.7 s of CPU). start_interval needs
 # Docker Engine 25 or later; older engines check every interval from the start.
@@ -61,7 +71,11 @@ services:
     image: hitchview:0.1.0
     network_mode: host
     restart: unless-stopped
-    command: ["router", "--listen", *router_endpoint]
+    command: ["router", "--listen", *router_endpoint, "--services", "services/services.yaml"]
+    volumes:
+      - *credentials_file
+    environment:
+      HITCHVIEW_ACCESS_CONTROL: *credentials_path
     healthcheck:
       # Healthy once the router accepts TCP connections on its endpoint (tcp/HOST:PORT).
       test:
@@ -84,6 +98,7 @@ services:
     command: ["--settings", "services/can-gateway/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_INPUT: "${HITCHVIEW_CAN_INPUT:-{kind: remote, bus: can0}}"
@@ -100,6 +115,7 @@ services:
     command: ["--settings", "services/visual-estimator/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
     healthcheck:
@@ -115,6 +131,7 @@ services:
     command: ["--settings", "services/orientation-fusion/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
     healthcheck:
@@ -130,6 +147,7 @@ services:
     command: ["--settings", "services/bev-renderer/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
     healthcheck:
@@ -144,6 +162,7 @@ services:
     command: ["--settings", "services/recorder/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
       - ${HITCHVIEW_RECORDINGS:-./recordings}:/opt/hitchview/recordings
     environment:
       <<: *environment
@@ -163,6 +182,7 @@ services:
     command: ["--settings", "services/camera-agent/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_CAMERA: cam1
@@ -179,6 +199,7 @@ services:
     command: ["--settings", "services/camera-agent/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_CAMERA: cam2
@@ -195,6 +216,7 @@ services:
     command: ["--settings", "services/camera-agent/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_CAMERA: cam3
@@ -211,6 +233,7 @@ services:
     command: ["--settings", "services/camera-agent/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_CAMERA: cam4
@@ -227,6 +250,7 @@ services:
     command: ["--settings", "services/camera-agent/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_CAMERA: cam5
@@ -243,6 +267,7 @@ services:
     command: ["--settings", "services/camera-agent/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
       HITCHVIEW_CAMERA: cam6
@@ -260,6 +285,7 @@ services:
     command: ["--settings", "services/sim/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
     environment:
       <<: *environment
     healthcheck:
@@ -277,6 +303,7 @@ services:
     command: ["--settings", "services/replay/settings.example.yaml"]
     volumes:
       - *vehicle_file
+      - *credentials_file
       - ${HITCHVIEW_RECORDINGS:-./recordings}:/opt/hitchview/recordings
     environment:
       <<: *environment

@@ -43,6 +43,29 @@ def test_every_service_uses_the_host_network_and_the_project_image() -> None:
         assert service["image"].startswith("hitchview:"), name
 
 
+# The one switch of access control (deploy/security/README.md) and where the file goes in a container.
+ACCESS_CONTROL_SWITCH = "${HITCHVIEW_ACCESS_CONTROL:+/etc/hitchview/credentials.yaml}"
+CREDENTIALS_IN_CONTAINER = "/etc/hitchview/credentials.yaml"
+
+
+def test_access_control_is_off_by_default_and_one_variable_turns_it_on() -> None:
+    # `${VAR:+path}` is empty while HITCHVIEW_ACCESS_CONTROL is unset: the router's switch and
+    # every service's bus_credentials are then off; set, every one of them names the mounted file.
+    services = compose()["services"]
+    assert services["router"]["environment"]["HITCHVIEW_ACCESS_CONTROL"] == ACCESS_CONTROL_SWITCH
+    assert services["router"]["command"][3:] == ["--services", "services/services.yaml"]
+    for name, service in services.items():
+        mounts = [
+            volume for volume in service["volumes"] if volume.endswith(f":{CREDENTIALS_IN_CONTAINER}:ro")
+        ]
+        assert len(mounts) == 1 and mounts[0].startswith("${HITCHVIEW_ACCESS_CONTROL:-./"), name
+        # Unset, the example file is mounted (and unused): a path that exists, not an empty folder.
+        default = mounts[0].removeprefix("${HITCHVIEW_ACCESS_CONTROL:-").split("}", 1)[0]
+        assert (REPO / default).is_file(), name
+        if name != "router":
+            assert service["environment"]["HITCHVIEW_BUS_CREDENTIALS"] == ACCESS_CONTROL_SWITCH, name
+
+
 def test_router_listens_on_loopback_by_default() -> None:
     command = compose()["services"]["router"]["command"]
     assert command[:2] == ["router", "--listen"]
