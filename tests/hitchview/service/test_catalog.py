@@ -66,6 +66,11 @@ def test_several_entries_of_one_service_folder(tmp_path: Path) -> None:
             " environment: {PATH: /tmp}}\n",
             "expected a settings variable HITCHVIEW_<FIELD>",
         ),
+        (
+            "services:\n  - {name: a, main: services/a/main.py, settings: services/a/s.yaml,"
+            " publishes: [/hitchview/v/imu]}\n",
+            "expected a key expression under hitchview/<vehicle>/",
+        ),
     ],
 )
 def test_bad_lists_are_one_line_naming_the_file(tmp_path: Path, text: str, expected: str) -> None:
