@@ -55,6 +55,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--listen", default=DEFAULT_ROUTER_ENDPOINT, help="the router's endpoint")
     parser.add_argument("--root", type=Path, default=None, help="the project root (default: this checkout)")
+    parser.add_argument(
+        "--access-control",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="credentials file: the router requires its users and applies the access-control list "
+        "(deploy/security/README.md)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -70,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
         record=args.record,
         listen=args.listen,
         root=args.root,
+        access_control=args.access_control,
     )
     launcher = Launcher(options)
 

@@ -31,6 +31,7 @@ from hitchview.service.catalog import PROFILES, ServiceEntry, load_service_list
 from hitchview.stack.monitor import MarksTruth, StackMonitor
 from hitchview.stack.supervisor import ProcessSpec, Supervisor
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
+from hitchview.transport.security import AccessControl, BusCredentials, load_credentials_file
 
 __all__ = ["LaunchOptions", "Launcher", "find_root"]
 
@@ -68,6 +69,9 @@ class LaunchOptions:
 
     external_sensors: run no sensor source (sim, replay, camera agents); the caller publishes the
     camera images, calibrations, tf and CAN batches on the vehicle's keys. Not with `replay`.
+    access_control: a credentials file (deploy/security/README.md): the router requires its users and
+    applies the service list's access-control list, every service authenticates with it, and the
+    monitor as its first reader.
     """
 
     out: Path
@@ -81,6 +85,7 @@ class LaunchOptions:
     root: Path | None = None
     backoff_min_s: float = 0.5
     external_sensors: bool = False
+    access_control: Path | None = None
 
     @property
     def mode(self) -> Mode:
@@ -104,6 +109,7 @@ class Launcher:
             raise ConfigError(f"--record {options.record}: exists already: expected a new file")
         entries = load_service_list(self.root / SERVICE_LIST)
         self.entries = [entry for entry in entries if self._runs(entry)]
+        self._monitor_credentials = self._check_access_control(entries)
         specs = [self._router_spec()] + [self._spec(entry) for entry in self.entries]
         self.supervisor = Supervisor(specs, options.out / "logs", backoff_min_s=options.backoff_min_s)
         # Before anything starts: a vehicle that does not load is one line (the services would all fail).
@@ -122,13 +128,41 @@ class Launcher:
             return all(entry.runs_in(profile) for profile in PROFILES)
         return entry.runs_in(mode)
 
+    def _check_access_control(self, entries: list[ServiceEntry]) -> BusCredentials | None:
+        """The monitor's credentials (a reader of the file); the file checked before anything starts."""
+        path = self.options.access_control
+        if path is None:
+            return None
+        users = load_credentials_file(path)
+        AccessControl(users, entries, source=str(self.root / SERVICE_LIST))
+        if not users.readers:
+            raise ConfigError(f"{path}: readers: expected a read-only user for the launcher's monitor")
+        return users.credentials_for(next(iter(users.readers)))
+
     def _router_spec(self) -> ProcessSpec:
-        argv = (sys.executable, "-m", "hitchview.cli", "router", "--listen", self.options.listen)
+        argv: tuple[str, ...] = (
+            sys.executable,
+            "-m",
+            "hitchview.cli",
+            "router",
+            "--listen",
+            self.options.listen,
+        )
+        if self.options.access_control is not None:
+            services = self.root / SERVICE_LIST
+            argv += (
+                "--access-control",
+                str(self.options.access_control.resolve()),
+                "--services",
+                str(services),
+            )
         return ProcessSpec(ROUTER, argv, self.root)
 
     def _spec(self, entry: ServiceEntry) -> ProcessSpec:
         o = self.options
         environment = {"HITCHVIEW_ROUTER": o.listen, "HITCHVIEW_VEHICLE": o.vehicle, **entry.environment}
+        if o.access_control is not None:
+            environment["HITCHVIEW_BUS_CREDENTIALS"] = str(o.access_control.resolve())
         folder = entry.folder.removeprefix("services/")
         if folder == "sim":
             environment |= {"HITCHVIEW_WORLD": o.world, "HITCHVIEW_MANOEUVRE": o.manoeuvre}
@@ -158,7 +192,12 @@ class Launcher:
         if now_s < self._monitor_retry_at_s:
             return
         try:
-            self.monitor = StackMonitor(self.options.listen, self.vehicle.name, marks=self._marks_truth())
+            self.monitor = StackMonitor(
+                self.options.listen,
+                self.vehicle.name,
+                marks=self._marks_truth(),
+                credentials=self._monitor_credentials,
+            )
         except zenoh.ZError:  # the router is still starting
             self._monitor_retry_at_s = now_s + MONITOR_CONNECT_RETRY_S
 

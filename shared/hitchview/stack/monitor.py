@@ -45,6 +45,7 @@ from hitchview.sim.worlds import make_world
 from hitchview.transport import keys
 from hitchview.transport.config import client_config, open_session
 from hitchview.transport.pubsub import Received, Subscriber
+from hitchview.transport.security import BusCredentials
 
 __all__ = ["BevRecord", "MarksTruth", "StackMonitor"]
 
@@ -256,12 +257,20 @@ class StackMonitor:
     """Subscribes at construction; `summary()` any time; `close()` at the end.
 
     marks: on the simulator, the world and vehicle for the ground-marks check (module docstring).
+    credentials: a reader's, for a router with access control on.
     """
 
-    def __init__(self, router: str, vehicle: str, marks: MarksTruth | None = None) -> None:
+    def __init__(
+        self,
+        router: str,
+        vehicle: str,
+        marks: MarksTruth | None = None,
+        credentials: BusCredentials | None = None,
+    ) -> None:
         self._lock = threading.Lock()
         self._state = _State()
-        self._session = open_session(client_config(router))  # first: ZError while the router starts
+        # First: ZError while the router starts.
+        self._session = open_session(client_config(router, credentials=credentials))
         # Its thread (the world, then the searches) only once connected: the launcher retries.
         self._marks = None if marks is None else _MarksCheck(marks)
         self._subscribers: list[Subscriber[Any]] = [

@@ -113,3 +113,24 @@ def test_external_sensors_and_a_replay_are_a_clear_error(tmp_path: Path) -> None
     recording.write_bytes(b"")
     with pytest.raises(ConfigError, match="external sensors"):
         Launcher(LaunchOptions(out=tmp_path, external_sensors=True, replay=recording))
+
+
+def test_access_control_reaches_the_router_every_service_and_the_monitor(tmp_path: Path) -> None:
+    credentials = tmp_path / "credentials.yaml"
+    credentials.write_text(
+        "services: {can-gateway: pw-1, visual-estimator: pw-2, orientation-fusion: pw-3,"
+        " bev-renderer: pw-4, sim: pw-5}\nreaders: {viewer: pw-6}\n"
+    )
+    launcher = Launcher(LaunchOptions(out=tmp_path, access_control=credentials))
+    specs = {child.spec.name: child.spec for child in launcher.supervisor.children.values()}
+    argv = specs["router"].argv
+    assert argv[argv.index("--access-control") + 1] == str(credentials.resolve())
+    for entry in launcher.entries:
+        assert specs[entry.name].environment["HITCHVIEW_BUS_CREDENTIALS"] == str(credentials.resolve())
+    # The file is checked before anything starts; the monitor needs a read-only user.
+    credentials.write_text("services: {can-gateway: pw-1}\n")
+    with pytest.raises(ConfigError, match="readers: expected a read-only user"):
+        Launcher(LaunchOptions(out=tmp_path, access_control=credentials))
+    credentials.write_text("services: {no-such-service: pw-1}\nreaders: {viewer: pw-6}\n")
+    with pytest.raises(ConfigError, match="no-such-service: no such entry"):
+        Launcher(LaunchOptions(out=tmp_path, access_control=credentials))
