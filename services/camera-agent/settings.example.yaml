@@ -12,6 +12,9 @@ vehicle: sim-tractor-trailer
 router: tcp/127.0.0.1:7447
 # How long to keep trying to reach the router at start, s; null: until stopped.
 connect_timeout_s: null
+# With access control on: a credentials file holding this service's password under its name
+# (deploy/security/README.md; compose sets HITCHVIEW_BUS_CREDENTIALS); null: none.
+bus_credentials: null
 # The name in health/<service> and alive/<service>; null: camera-agent-<camera>.
 service_name: null
 

@@ -11,6 +11,9 @@ router: tcp/127.0.0.1:7447
 # How long to keep trying to reach the router at start, s; null: until stopped (the router may
 # start after the service).
 connect_timeout_s: null
+# With access control on: a credentials file holding this service's password under its name
+# (deploy/security/README.md; compose sets HITCHVIEW_BUS_CREDENTIALS); null: none.
+bus_credentials: null
 
 # Where the CAN frames come from, one of:
 #   {kind: interface, interface: socketcan, channel: can0}   a python-can bus

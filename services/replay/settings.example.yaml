@@ -9,6 +9,9 @@ vehicle: sim-tractor-trailer
 router: tcp/127.0.0.1:7447
 # How long to keep trying to reach the router at start, s; null: until stopped.
 connect_timeout_s: null
+# With access control on: a credentials file holding this service's password under its name
+# (deploy/security/README.md; compose sets HITCHVIEW_BUS_CREDENTIALS); null: none.
+bus_credentials: null
 
 # The recording (hitchview sim render, the recorder, the demo).
 path: recordings/drive.mcap

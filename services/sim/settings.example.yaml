@@ -8,6 +8,9 @@ vehicle: sim-tractor-trailer
 router: tcp/127.0.0.1:7447
 # How long to keep trying to reach the router at start, s; null: until stopped.
 connect_timeout_s: null
+# With access control on: a credentials file holding this service's password under its name
+# (deploy/security/README.md; compose sets HITCHVIEW_BUS_CREDENTIALS); null: none.
+bus_credentials: null
 
 # The world (parking, tilted_road, hill, crest, bare), the manoeuvre (still, straight, articulate,
 # figure8, reverse_park, figure8_articulate) and the world's site the vehicle starts at.

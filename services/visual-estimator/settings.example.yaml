@@ -10,6 +10,9 @@ router: tcp/127.0.0.1:7447
 # How long to keep trying to reach the router at start, s; null: until stopped (the router may
 # start after the service).
 connect_timeout_s: null
+# With access control on: a credentials file holding this service's password under its name
+# (deploy/security/README.md; compose sets HITCHVIEW_BUS_CREDENTIALS); null: none.
+bus_credentials: null
 
 # Estimates per second (at most; fewer when the cameras are slower).
 rate_hz: 5.0
