@@ -18,7 +18,9 @@ everything not allowed denied:
 - a service may put only on its entry's `publishes` keys and its own `health/<name>` and
   `log/<name>`, and declare only its own `alive/<name>` token;
 - a reader puts nothing and declares no token;
-- a linked router may do everything under `hitchview/**`: its own list guards its own clients.
+- a linked router may do everything under `hitchview/**`: its own list guards its own clients. The
+  one linking in shows its user; the one linked to is known by its certificate's common name
+  (mutual TLS), so a link between two guarded routers runs over mutual TLS.
 
 A denied put is not an error to the publisher: the router drops it, and no subscriber gets it.
 Passwords travel as a challenge's HMAC, never in clear; the links themselves are encrypted only
@@ -184,8 +186,8 @@ class TlsFiles(BaseModel):
     root_ca_certificate: the CA that signed the other side's certificate. certificate, private_key:
     this node's (a listening router needs them; a connecting node only when the other side asks for
     its certificate, `mutual`). mutual: a listener asks every connecting node for a certificate of
-    the CA (mTLS). The certificate's name must match the endpoint's host (an IP address SAN for
-    `tls/127.0.0.1:...`).
+    the CA, and a connecting node shows its own (mTLS). The certificate's name must match the
+    endpoint's host (an IP address SAN for `tls/127.0.0.1:...`).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
