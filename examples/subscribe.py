@@ -38,18 +38,25 @@ def main() -> int:
     config.insert_json5("scouting/multicast/enabled", "false")
     done = threading.Event()
     seen = {"bev": 0}
+    # Zenoh calls back on several threads: one line at a time, or two could interleave.
+    lock = threading.Lock()
+
+    def say(line: str) -> None:
+        with lock:
+            print(line, flush=True)
 
     def on_fused(sample: zenoh.Sample) -> None:
         msg = FusedOrientation.FromString(sample.payload.to_bytes())
         status = STATUS_NAMES.get(msg.status, "?").removeprefix("STATUS_").lower()
-        print(f"fused {msg.stamp_ns}: articulation yaw {msg.relative.yaw_deg:.2f} deg, {status}")
+        say(f"fused {msg.stamp_ns}: articulation yaw {msg.relative.yaw_deg:.2f} deg, {status}")
 
     def on_bev(sample: zenoh.Sample) -> None:
         msg = CompressedImage.FromString(sample.payload.to_bytes())
-        seen["bev"] += 1
-        print(f"bev {msg.timestamp.seconds}.{msg.timestamp.nanos:09d}: {msg.format}, {len(msg.data)} bytes")
-        if args.count and seen["bev"] >= args.count:
-            done.set()
+        say(f"bev {msg.timestamp.seconds}.{msg.timestamp.nanos:09d}: {msg.format}, {len(msg.data)} bytes")
+        with lock:
+            seen["bev"] += 1
+            if args.count and seen["bev"] >= args.count:
+                done.set()
 
     prefix = f"hitchview/{args.vehicle}"
     with zenoh.open(config) as session:
