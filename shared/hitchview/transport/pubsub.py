@@ -138,12 +138,12 @@ class Publisher(_Declared, Generic[M]):
 
     def has_subscribers(self) -> bool:
         """Whether zenoh currently knows of a subscriber matching this key."""
-        return self._publisher.matching_status
+        return bool(self._publisher.matching_status.matching)
 
     def wait_for_subscribers(self, timeout_s: float) -> bool:
         """Block up to `timeout_s` seconds until a matching subscriber is known; return whether one is."""
         deadline = time.monotonic() + timeout_s
-        while not self._publisher.matching_status:
+        while not self._publisher.matching_status.matching:
             if time.monotonic() >= deadline:
                 return False
             time.sleep(_MATCH_POLL_S)

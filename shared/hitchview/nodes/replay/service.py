@@ -243,5 +243,5 @@ class ReplayService(Service[ReplaySettings]):
 
 def _wait_matching(publisher: Any, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
-    while not publisher.matching_status and time.monotonic() < deadline:
+    while not publisher.matching_status.matching and time.monotonic() < deadline:
         time.sleep(0.005)
