@@ -50,6 +50,15 @@ ROUTE_SETTLE_S = 0.2
 DEFAULT_QUEUE_DEPTH = 100
 
 
+def _matching(publisher: zenoh.Publisher) -> bool:
+    """Whether zenoh knows a subscriber matching the publisher's key.
+
+    zenoh's stub types `matching_status` as a bool; it is a MatchingStatus object, which is truthy
+    whatever it says, so its `matching` field is the answer.
+    """
+    return bool(publisher.matching_status.matching)  # type: ignore[attr-defined]
+
+
 def encoding_for(schema: codec.SchemaRef) -> zenoh.Encoding:
     """`application/protobuf;<schema full name>` for a registered schema."""
     return zenoh.Encoding.APPLICATION_PROTOBUF.with_schema(codec.schema_name(schema))
@@ -138,12 +147,12 @@ class Publisher(_Declared, Generic[M]):
 
     def has_subscribers(self) -> bool:
         """Whether zenoh currently knows of a subscriber matching this key."""
-        return bool(self._publisher.matching_status.matching)
+        return _matching(self._publisher)
 
     def wait_for_subscribers(self, timeout_s: float) -> bool:
         """Block up to `timeout_s` seconds until a matching subscriber is known; return whether one is."""
         deadline = time.monotonic() + timeout_s
-        while not self._publisher.matching_status.matching:
+        while not _matching(self._publisher):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(_MATCH_POLL_S)
