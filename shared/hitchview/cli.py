@@ -6,12 +6,25 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from hitchview.commands import bench, can, demo, health, render, router, schemas, sim, up, vehicle, visual
+from hitchview.commands import (
+    bench,
+    can,
+    demo,
+    health,
+    render,
+    router,
+    schemas,
+    sim,
+    up,
+    vehicle,
+    view,
+    visual,
+)
 from hitchview.errors import HitchviewError
 
 # Each module exposes `register(subparsers)`, adding one subcommand whose parser sets `func`
 # (a callable taking the parsed args and returning an exit code).
-COMMANDS = (up, vehicle, render, visual, bench, demo, router, health, can, sim, schemas)
+COMMANDS = (up, vehicle, render, visual, bench, demo, router, health, can, sim, schemas, view)
 
 
 def build_parser() -> argparse.ArgumentParser:
