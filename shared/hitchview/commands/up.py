@@ -14,6 +14,7 @@ from hitchview.sim.motion import MANOEUVRES
 from hitchview.sim.worlds import WORLD_NAMES
 from hitchview.stack.launcher import DEFAULT_MANOEUVRE, DEFAULT_WORLD, Launcher, LaunchOptions
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
+from hitchview.view import import_viewer
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -48,6 +49,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--record", type=Path, metavar="FILE.mcap", help="record every key into this MCAP file"
     )
     parser.add_argument(
+        "--rerun",
+        type=Path,
+        metavar="FILE.rrd",
+        help="record the live view (hitchview view, needs hitchview[view]) into this Rerun file",
+    )
+    parser.add_argument(
         "--out", type=Path, default=Path("out/up"), help="folder for the logs and summary.json"
     )
     parser.add_argument("--listen", default=DEFAULT_ROUTER_ENDPOINT, help="the router's endpoint")
@@ -56,6 +63,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.rerun is not None:
+        import_viewer()  # without the `view` extra: one line now, not a viewer that crash-loops
     options = LaunchOptions(
         out=args.out,
         vehicle=args.vehicle,
@@ -65,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         external_sensors=args.external_sensors,
         duration_s=args.duration,
         record=args.record,
+        rerun=args.rerun,
         listen=args.listen,
         root=args.root,
     )
@@ -91,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"summary: {options.out / 'summary.json'}; logs: {options.out / 'logs'}")
     if options.record is not None:
         print(f"recording: {options.record}")
+    if options.rerun is not None:
+        print(f"rerun: {options.rerun}")
     return 0
 
 

@@ -36,6 +36,8 @@ __all__ = ["LaunchOptions", "Launcher", "find_root"]
 Mode = Literal["sim", "replay", "external"]
 ROUTER = "router"
 RECORDER = "recorder"
+# `hitchview view --save` as one more supervised process (`LaunchOptions.rerun`).
+VIEWER = "viewer"
 SERVICE_LIST = Path("services") / "services.yaml"
 # The keys a replay puts back on the bus: what the sensors (and the simulator's truth) sent; the
 # services compute the rest again.
@@ -62,6 +64,8 @@ def find_root(root: Path | None = None) -> Path:
 @dataclass(frozen=True)
 class LaunchOptions:
     """What to run. duration_s None: until stopped. record: an MCAP path for the recorder.
+    rerun: an `.rrd` path for the live view (`hitchview view --save`, a process of its own, so
+    rerun is imported by none of the stack's).
 
     external_sensors: run no sensor source (sim, replay, camera agents); the caller publishes the
     camera images, calibrations, tf and CAN batches on the vehicle's keys. Not with `replay`.
@@ -78,6 +82,7 @@ class LaunchOptions:
     root: Path | None = None
     backoff_min_s: float = 0.5
     external_sensors: bool = False
+    rerun: Path | None = None
 
     @property
     def mode(self) -> Mode:
@@ -99,9 +104,13 @@ class Launcher:
         if options.record is not None and options.record.exists():
             # The recorder never overwrites a recording; say so before anything starts.
             raise ConfigError(f"--record {options.record}: exists already: expected a new file")
+        if options.rerun is not None and options.rerun.exists():
+            raise ConfigError(f"--rerun {options.rerun}: exists already: expected a new file")
         entries = load_service_list(self.root / SERVICE_LIST)
         self.entries = [entry for entry in entries if self._runs(entry)]
         specs = [self._router_spec()] + [self._spec(entry) for entry in self.entries]
+        if options.rerun is not None:
+            specs.append(self._viewer_spec(options.rerun))
         self.supervisor = Supervisor(specs, options.out / "logs", backoff_min_s=options.backoff_min_s)
         self.monitor: StackMonitor | None = None
         self.stop_event = threading.Event()
@@ -121,6 +130,11 @@ class Launcher:
         argv = (sys.executable, "-m", "hitchview.cli", "router", "--listen", self.options.listen)
         return ProcessSpec(ROUTER, argv, self.root)
 
+    def _viewer_spec(self, rrd: Path) -> ProcessSpec:
+        o = self.options
+        argv = (sys.executable, "-m", "hitchview.cli", "view", "--connect", o.listen, "--vehicle", o.vehicle)
+        return ProcessSpec(VIEWER, (*argv, "--save", str(rrd.resolve())), self.root)
+
     def _spec(self, entry: ServiceEntry) -> ProcessSpec:
         o = self.options
         environment = {"HITCHVIEW_ROUTER": o.listen, "HITCHVIEW_VEHICLE": o.vehicle, **entry.environment}
@@ -139,8 +153,9 @@ class Launcher:
         return ProcessSpec(entry.name, argv, self.root, environment)
 
     def start(self) -> None:
-        if self.options.record is not None:
-            self.options.record.parent.mkdir(parents=True, exist_ok=True)
+        for path in (self.options.record, self.options.rerun):
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
         self.supervisor.start()
         self._started_s = time.monotonic()
         self._connect_monitor()
@@ -189,6 +204,8 @@ class Launcher:
         figures["logs"] = str(self.supervisor.log_dir)
         if self.options.record is not None:
             figures["recording"] = str(self.options.record)
+        if self.options.rerun is not None:
+            figures["rerun"] = str(self.options.rerun)
         return figures
 
     def stop(self) -> dict[str, Any]:

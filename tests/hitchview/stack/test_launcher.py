@@ -113,3 +113,22 @@ def test_external_sensors_and_a_replay_are_a_clear_error(tmp_path: Path) -> None
     recording.write_bytes(b"")
     with pytest.raises(ConfigError, match="external sensors"):
         Launcher(LaunchOptions(out=tmp_path, external_sensors=True, replay=recording))
+
+
+def test_the_live_view_records_as_a_supervised_process_of_its_own(tmp_path: Path) -> None:
+    rrd = tmp_path / "view" / "drive.rrd"
+    listen = _free_endpoint()
+    launcher = Launcher(LaunchOptions(out=tmp_path / "up", listen=listen, rerun=rrd))
+    viewer = launcher.supervisor.children["viewer"].spec
+    assert viewer.argv[1:5] == ("-m", "hitchview.cli", "view", "--connect")
+    assert viewer.argv[5] == listen
+    assert viewer.argv[-2:] == ("--save", str(rrd.resolve()))
+    assert "viewer" not in Launcher(LaunchOptions(out=tmp_path / "up")).supervisor.children
+
+
+def test_an_existing_rerun_file_is_never_overwritten(tmp_path: Path) -> None:
+    existing = tmp_path / "drive.rrd"
+    existing.write_bytes(b"viewed")
+    with pytest.raises(ConfigError, match=r"--rerun .* exists already"):
+        Launcher(LaunchOptions(out=tmp_path, rerun=existing))
+    assert existing.read_bytes() == b"viewed"
