@@ -63,8 +63,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def settings_from_args(args: argparse.Namespace) -> ViewSettings:
     """The settings file (or the defaults) with the command line's --connect and --vehicle on top."""
-    base = load_settings(ViewSettings, args.settings) if args.settings is not None else None
-    data = base.model_dump() if base is not None else {"vehicle": SIM_VEHICLE_NAME}
+    base = load_settings(ViewSettings, args.settings) if args.settings is not None else ViewSettings()
+    data = base.model_dump()
     if args.connect is not None:
         data["router"] = args.connect
     if args.vehicle is not None:

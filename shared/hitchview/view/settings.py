@@ -13,6 +13,7 @@ import re
 
 from pydantic import Field, field_validator
 
+from hitchview.config.vehicle import SIM_VEHICLE_NAME
 from hitchview.service.settings import ServiceSettings
 
 __all__ = ["MEMORY_LIMIT_RE", "ViewSettings"]
@@ -23,6 +24,8 @@ MEMORY_LIMIT_RE = re.compile(r"^\d+(\.\d+)?\s*(B|kB|KB|MB|GB|TB|KiB|MiB|GiB|TiB|
 
 class ViewSettings(ServiceSettings):
     """What the viewer logs and how much (see the module docstring).
+
+    vehicle: as every service's, defaulting to the simulated tractor-trailer.
 
     camera_hz / bev_hz / pose_hz: the most images per camera, BEV images and body poses logged per
     second of stamp time. scalar_hz: the same for each time series; None logs every sample.
@@ -39,6 +42,7 @@ class ViewSettings(ServiceSettings):
     frustum_depth_m: how far the camera frustums reach in the 3D view.
     """
 
+    vehicle: str = Field(default=SIM_VEHICLE_NAME, min_length=1)
     camera_hz: float | None = Field(default=2.0, gt=0.0)
     bev_hz: float | None = Field(default=4.0, gt=0.0)
     pose_hz: float | None = Field(default=10.0, gt=0.0)

@@ -273,7 +273,7 @@ class Viewer:
             for angle in layout.ANGLES:
                 rec.log(
                     layout.body_series(body, angle),
-                    rr.SeriesLines(names=[f"{body} {angle}"], colors=[layout.BODY_COLORS[body]]),
+                    rr.SeriesLines(names=[f"{body} {angle}"], colors=[ANGLE_COLORS[angle]]),
                     static=True,
                 )
         for angle in layout.ANGLES:

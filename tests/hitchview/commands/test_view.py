@@ -1,0 +1,30 @@
+"""`hitchview view`'s settings: the file, then the command line on top."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hitchview.cli import build_parser
+from hitchview.commands.view import settings_from_args
+from hitchview.config.vehicle import SIM_VEHICLE_NAME
+from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
+
+
+def test_the_settings_file_sets_the_rates_and_the_flags_override_it(tmp_path: Path) -> None:
+    path = tmp_path / "view.yaml"
+    path.write_text("camera_hz: 1\nrouter: tcp/127.0.0.1:7500\nrrd_footer: true\n", encoding="utf-8")
+    parser = build_parser()
+    args = parser.parse_args(
+        ["view", "--save", "v.rrd", "--settings", str(path), "--vehicle", "wheel-loader"]
+    )
+    settings = settings_from_args(args)
+    assert (settings.camera_hz, settings.rrd_footer, settings.vehicle) == (1.0, True, "wheel-loader")
+    assert settings.router == "tcp/127.0.0.1:7500"
+    args = parser.parse_args(["view", "--serve", "--settings", str(path), "--connect", "tcp/127.0.0.1:7600"])
+    assert settings_from_args(args).router == "tcp/127.0.0.1:7600"
+    defaults = settings_from_args(parser.parse_args(["view", "--serve"]))
+    assert (defaults.vehicle, defaults.router, defaults.camera_hz) == (
+        SIM_VEHICLE_NAME,
+        DEFAULT_ROUTER_ENDPOINT,
+        2.0,
+    )
