@@ -18,12 +18,16 @@ whole life, from wait4), rss_mb_by_quarter (the highest RSS sampled in each quar
 bounded process is flat), rss_bound_mb and within_bound, rrd_mb, the viewer's counters, wall_s and
 the achieved replay rate.
 
-The bound, RSS_BOUND_MB: the viewer's process is Python with zenoh, numpy, OpenCV and the rerun SDK
-(about 150 MB resident before the first message), the image queue (`queue_depth` 1080p JPEGs of
-about 0.3 MB each, at most 10 MB), the time-series buffers (SCALAR_BUFFER_MAX_ROWS rows each) and
-rerun's chunk batcher (flushed every 200 ms or 1 MiB). Nothing grows with the drive's length: the
-`.rrd` footer (a manifest that rerun keeps in memory until the file closes) is off by default. 400 MB
-leaves room for allocator slack on top of that; a run that exceeds it has a leak.
+The bound, RSS_BOUND_MB = 512 MB: the viewer's process is Python with zenoh, numpy, OpenCV, pyarrow
+and the rerun SDK, about 260-280 MB resident once it logs (measured: flat at 263-268 MB over 4
+minutes of the sim vehicle's 480x480 cameras); on top of that what is in flight, which the queues
+bound and the drive's length does not: zenoh's receive buffers and the decoded protobufs of 1080p
+frames arriving at up to 900 a second at 10x, the image queue (`queue_depth` frames of about 0.3
+MB), the time-series buffers (SCALAR_BUFFER_MAX_ROWS rows each) and rerun's chunk batcher (flushed
+every 200 ms or 1 MiB); and allocator slack. Nothing grows with the drive: the `.rrd` footer (a
+manifest that rerun keeps in memory until the file closes, measured at about 0.2 MB per second of
+wall time) is off by default. Measured on a loaded 2-core host, an hour of the wheel loader at 10x:
+peak 370 MB, the quarters' highest 315-348 MB with no trend. A run above the bound has a leak.
 """
 
 from __future__ import annotations
@@ -76,7 +80,7 @@ __all__ = [
     "visual_message",
 ]
 
-RSS_BOUND_MB = 400.0
+RSS_BOUND_MB = 512.0
 START_STAMP_NS = 1_767_000_000 * NS_PER_S
 S_PER_MIN = 60.0
 DEFAULT_MINUTES = 60.0
@@ -414,13 +418,11 @@ def run_bench(options: ViewBenchOptions, log: IO[str] = sys.stderr) -> dict[str,
                     published_bytes += len(payload)
                     if time.monotonic() >= next_progress_s:
                         next_progress_s += PROGRESS_S
-                        drive_s = (stamp_ns - START_STAMP_NS) / NS_PER_S
-                        print(
-                            f"bench view: {drive_s / S_PER_MIN:.1f} of {options.minutes:g} min, "
-                            f"viewer RSS {_rss_mb(process.pid)} MB",
-                            file=log,
-                            flush=True,
-                        )
+                        drive_min = (stamp_ns - START_STAMP_NS) / NS_PER_S / S_PER_MIN
+                        rss = _rss_mb(process.pid)
+                        rss_text = "?" if rss is None else f"{rss:.0f}"
+                        progress = f"{drive_min:.1f} of {options.minutes:g} min, viewer RSS {rss_text} MB"
+                        print(f"bench view: {progress}", file=log, flush=True)
                 play_end_s = time.monotonic() - sampler.start_s
                 wall_s = time.monotonic() - wall_start_s
                 time.sleep(DRAIN_S)
