@@ -62,6 +62,19 @@ def _chunks(path: Path) -> list[Any]:
     return list(rr.chunk.RrdReader(path).stream())
 
 
+def _view_names(path: Path) -> set[str]:
+    reader = rr.chunk.RrdReader(path)
+    (blueprint,) = reader.blueprints()
+    names: set[str] = set()
+    for chunk in reader.stream(store=blueprint):
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in batch.schema.names:
+            names.update(
+                name for row in batch.column("ViewBlueprint:display_name").to_pylist() for name in row
+            )
+    return names
+
+
 def _temporal_rows(chunks: list[Any], entity: str, column: str) -> int:
     """Rows of `entity` on the timeline that carry `column` (e.g. 'EncodedImage:blob')."""
     return sum(
@@ -131,6 +144,10 @@ def test_the_view_of_a_drive_has_every_entity_at_its_rate_and_counts_what_it_dro
     assert _temporal_rows(chunks, "plots/articulation/yaw/imu", "Scalars:scalars") == 200
     assert counters["dropped_malformed"] == 0
     assert not any(name.endswith("_dropped_queue") for name in counters)
+    # The default layout travels in the file: the 3D bodies, the BEV, each camera, the seed's plots.
+    assert {"bodies", "BEV", "cam1", "articulation yaw (Fig. 4.7)", "yaw and bias (Fig. 4.1)"} <= _view_names(
+        rrd
+    )
     # The rerun CLI reads it, too (`verify` wants the footer that the view leaves out by default).
     if RERUN_CLI.exists():
         result = subprocess.run([str(RERUN_CLI), "rrd", "stats", str(rrd)], capture_output=True, text=True)
