@@ -61,6 +61,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.set_defaults(func=run)
 
 
+def free_rrd_path(path: Path) -> Path:
+    """`path`, or the first of `<stem>-1.rrd`, `<stem>-2.rrd`, ... beside it that does not exist."""
+    candidate, n = path, 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
+    return candidate
+
+
 def settings_from_args(args: argparse.Namespace) -> ViewSettings:
     """The settings file (or the defaults) with the command line's --connect and --vehicle on top."""
     base = load_settings(ViewSettings, args.settings) if args.settings is not None else ViewSettings()
@@ -75,6 +84,9 @@ def settings_from_args(args: argparse.Namespace) -> ViewSettings:
 def run(args: argparse.Namespace) -> int:
     if args.save is not None and args.save.suffix != ".rrd":
         raise HitchviewError(f"--save {args.save}: expected a file name ending in .rrd")
+    if args.save is not None and args.keep_existing:
+        # A supervised viewer restarted after a crash must not overwrite what it wrote before.
+        args.save = free_rrd_path(args.save)
     viewer_module = import_viewer()  # a clear error without the `view` extra, before connecting
     settings = settings_from_args(args)
     vehicle = load_vehicle(settings.vehicle)

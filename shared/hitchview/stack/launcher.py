@@ -133,7 +133,8 @@ class Launcher:
     def _viewer_spec(self, rrd: Path) -> ProcessSpec:
         o = self.options
         argv = (sys.executable, "-m", "hitchview.cli", "view", "--connect", o.listen, "--vehicle", o.vehicle)
-        return ProcessSpec(VIEWER, (*argv, "--save", str(rrd.resolve())), self.root)
+        # --keep-existing: after a crash the restarted viewer goes on in FILE-1.rrd, FILE-2.rrd, ...
+        return ProcessSpec(VIEWER, (*argv, "--keep-existing", "--save", str(rrd.resolve())), self.root)
 
     def _spec(self, entry: ServiceEntry) -> ProcessSpec:
         o = self.options

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from hitchview.cli import build_parser
-from hitchview.commands.view import settings_from_args
+from hitchview.commands.view import free_rrd_path, settings_from_args
 from hitchview.config.vehicle import SIM_VEHICLE_NAME
 from hitchview.transport.config import DEFAULT_ROUTER_ENDPOINT
 
@@ -28,3 +28,12 @@ def test_the_settings_file_sets_the_rates_and_the_flags_override_it(tmp_path: Pa
         DEFAULT_ROUTER_ENDPOINT,
         2.0,
     )
+
+
+def test_keep_existing_never_overwrites_a_view(tmp_path: Path) -> None:
+    path = tmp_path / "drive.rrd"
+    assert free_rrd_path(path) == path
+    path.write_bytes(b"first")
+    assert free_rrd_path(path) == tmp_path / "drive-1.rrd"
+    (tmp_path / "drive-1.rrd").write_bytes(b"second")
+    assert free_rrd_path(path) == tmp_path / "drive-2.rrd"
