@@ -7,6 +7,7 @@ import json
 import signal
 import sys
 import threading
+import urllib.parse
 from pathlib import Path
 from types import FrameType
 
@@ -131,5 +132,6 @@ def _announce(viewer: object, args: argparse.Namespace) -> None:
     lines = [f"hitchview view: gRPC server {uri}"]
     if not args.no_web:
         port = args.web_port if args.web_port is not None else DEFAULT_WEB_PORT
-        lines.append(f"web viewer: http://localhost:{port}/?url={uri}")
+        # '+' in a query means a space: the scheme's plus sign goes percent-encoded.
+        lines.append(f"web viewer: http://localhost:{port}/?url={urllib.parse.quote(str(uri), safe=':/')}")
     print("\n".join(lines), file=sys.stderr, flush=True)
