@@ -18,12 +18,15 @@ from google.protobuf.message import Message
 
 import hitchview
 import hitchview.view
+from hitchview.adapters.images import compressed_image
 from hitchview.benchmarks.view import START_STAMP_NS, fused_message, synthetic_messages
 from hitchview.cli import main
 from hitchview.config.vehicle import SIM_VEHICLE_NAME
 from hitchview.geometry.rotations import matrix_from_quaternion_xyzw, matrix_from_rpy_deg
 from hitchview.testing import load_shipped
-from hitchview.transport import Publisher
+from hitchview.msgs import CompressedImage
+from hitchview.transport import Publisher, keys
+from hitchview.transport.pubsub import encoding_for
 from hitchview.transport.testing import free_port, wait_until
 from hitchview.view import RERUN_MISSING, ViewSettings, import_viewer
 
@@ -283,3 +286,29 @@ def test_only_the_view_package_imports_rerun_and_only_the_commands_import_the_vi
     assert rerun_importers == {"view/viewer.py"}
     # The vehicle's services (hitchview.nodes, hitchview.service) never reach rerun.
     assert all(where.startswith("commands/") for where in view_importers), view_importers
+
+
+def test_malformed_messages_and_undecodable_images_are_dropped_and_counted(
+    connect: Callable[[], zenoh.Session], tmp_path: Path
+) -> None:
+    viewer = viewer_module.Viewer(
+        connect(), VEHICLE, _settings(), viewer_module.SaveTarget(tmp_path / "bad.rrd")
+    )
+    try:
+        session = connect()
+        fused_key = keys.orientation_fused(VEHICLE.name)
+        garbage = session.declare_publisher(fused_key, encoding=encoding_for("hitchview.v1.FusedOrientation"))
+        image = Publisher(session, keys.camera_image(VEHICLE.name, "cam1"), CompressedImage)
+        assert image.wait_for_subscribers(DELIVERY_S)
+        garbage.put(b"\xff\x00 not protobuf")
+        image.put(compressed_image(b"\xff\xd8\xff not really a JPEG", "jpeg", START_STAMP_NS, "cam1_optical"))
+        assert wait_until(
+            lambda: (
+                viewer.counters()["dropped_malformed"] == 1
+                and viewer.counters().get("camera_undecodable") == 1
+            ),
+            DELIVERY_S,
+        )
+    finally:
+        viewer.close()
+    assert viewer.counters().get("camera_logged", 0) == 0
