@@ -50,6 +50,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--no-web", action="store_true", help="with --serve: the gRPC server only")
     parser.add_argument(
+        "--keep-existing",
+        action="store_true",
+        help="with --save: never overwrite; an existing FILE.rrd makes it FILE-1.rrd, FILE-2.rrd, ...",
+    )
+    parser.add_argument(
         "--duration", type=float, default=None, metavar="S", help="seconds to run (default: until Ctrl-C)"
     )
     parser.add_argument(

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from hitchview.cli import build_parser
 from hitchview.core.vocabulary import now_ns
 from hitchview.errors import ConfigError
 from hitchview.stack.launcher import Launcher, LaunchOptions, find_root
@@ -123,6 +124,9 @@ def test_the_live_view_records_as_a_supervised_process_of_its_own(tmp_path: Path
     assert viewer.argv[1:5] == ("-m", "hitchview.cli", "view", "--connect")
     assert viewer.argv[5] == listen
     assert viewer.argv[-2:] == ("--save", str(rrd.resolve()))
+    # The command line the supervisor will run is one `hitchview view` accepts.
+    args = build_parser().parse_args(list(viewer.argv[3:]))
+    assert (args.save, args.keep_existing, args.connect) == (rrd.resolve(), True, listen)
     assert "viewer" not in Launcher(LaunchOptions(out=tmp_path / "up")).supervisor.children
 
 

@@ -23,8 +23,8 @@ from hitchview.benchmarks.view import START_STAMP_NS, fused_message, synthetic_m
 from hitchview.cli import main
 from hitchview.config.vehicle import SIM_VEHICLE_NAME
 from hitchview.geometry.rotations import matrix_from_quaternion_xyzw, matrix_from_rpy_deg
-from hitchview.testing import load_shipped
 from hitchview.msgs import CompressedImage
+from hitchview.testing import load_shipped
 from hitchview.transport import Publisher, keys
 from hitchview.transport.pubsub import encoding_for
 from hitchview.transport.testing import free_port, wait_until
@@ -220,6 +220,14 @@ def test_hitchview_view_saves_for_its_duration_and_prints_its_counters(
     assert counters["received"] == 0
     entities = {chunk.entity_path for chunk in _chunks(rrd)}
     assert {"/world/tractor/box", "/world/trailer/cam4/image"} <= entities
+    # Again with --keep-existing (what `hitchview up --rerun` passes): the first file stays as it was.
+    first = rrd.read_bytes()
+    assert main([*argv, "--keep-existing", "--duration", "0.2"]) == 0
+    assert (
+        json.loads(capsys.readouterr().out.strip().splitlines()[-1])["view"]
+        == (rrd.parent / "view-1.rrd").as_posix()
+    )
+    assert rrd.read_bytes() == first and (rrd.parent / "view-1.rrd").stat().st_size > 0
 
 
 def test_serving_answers_with_the_web_viewer_from_the_wheel(connect: Callable[[], zenoh.Session]) -> None:
