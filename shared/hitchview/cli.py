@@ -18,13 +18,14 @@ from hitchview.commands import (
     sim,
     up,
     vehicle,
+    view,
     visual,
 )
 from hitchview.errors import HitchviewError
 
 # Each module exposes `register(subparsers)`, adding one subcommand whose parser sets `func`
 # (a callable taking the parsed args and returning an exit code).
-COMMANDS = (up, vehicle, render, visual, bench, demo, router, health, can, sim, schemas, mcap)
+COMMANDS = (up, vehicle, render, visual, bench, demo, router, health, can, sim, schemas, mcap, view)
 
 
 def build_parser() -> argparse.ArgumentParser:

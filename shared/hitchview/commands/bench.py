@@ -11,6 +11,7 @@ from hitchview.commands import (
     bench_quality,
     bench_recorder,
     bench_sim,
+    bench_view,
     bench_visual,
 )
 
@@ -25,6 +26,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         bench_quality,
         bench_recorder,
         bench_sim,
+        bench_view,
         bench_visual,
     ):
         command.register(benches)

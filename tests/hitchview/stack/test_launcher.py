@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from hitchview.cli import build_parser
 from hitchview.core.vocabulary import now_ns
 from hitchview.errors import ConfigError
 from hitchview.stack.launcher import Launcher, LaunchOptions, find_root
@@ -128,9 +129,38 @@ def test_access_control_reaches_the_router_every_service_and_the_monitor(tmp_pat
     for entry in launcher.entries:
         assert specs[entry.name].environment["HITCHVIEW_BUS_CREDENTIALS"] == str(credentials.resolve())
     # The file is checked before anything starts; the monitor needs a read-only user.
+    # The live view logs in from the same file (as its first reader, as the monitor does).
+    viewer = (
+        Launcher(LaunchOptions(out=tmp_path, access_control=credentials, rerun=tmp_path / "v.rrd"))
+        .supervisor.children["viewer"]
+        .spec
+    )
+    assert viewer.argv[viewer.argv.index("--credentials") + 1] == str(credentials.resolve())
     credentials.write_text("services: {can-gateway: pw-1}\n")
     with pytest.raises(ConfigError, match="readers: expected a read-only user"):
         Launcher(LaunchOptions(out=tmp_path, access_control=credentials))
     credentials.write_text("services: {no-such-service: pw-1}\nreaders: {viewer: pw-6}\n")
     with pytest.raises(ConfigError, match="no-such-service: no such entry"):
         Launcher(LaunchOptions(out=tmp_path, access_control=credentials))
+
+
+def test_the_live_view_records_as_a_supervised_process_of_its_own(tmp_path: Path) -> None:
+    rrd = tmp_path / "view" / "drive.rrd"
+    listen = _free_endpoint()
+    launcher = Launcher(LaunchOptions(out=tmp_path / "up", listen=listen, rerun=rrd))
+    viewer = launcher.supervisor.children["viewer"].spec
+    assert viewer.argv[1:5] == ("-m", "hitchview.cli", "view", "--connect")
+    assert viewer.argv[5] == listen
+    assert viewer.argv[-2:] == ("--save", str(rrd.resolve()))
+    # The command line the supervisor will run is one `hitchview view` accepts.
+    args = build_parser().parse_args(list(viewer.argv[3:]))
+    assert (args.save, args.keep_existing, args.connect) == (rrd.resolve(), True, listen)
+    assert "viewer" not in Launcher(LaunchOptions(out=tmp_path / "up")).supervisor.children
+
+
+def test_an_existing_rerun_file_is_never_overwritten(tmp_path: Path) -> None:
+    existing = tmp_path / "drive.rrd"
+    existing.write_bytes(b"viewed")
+    with pytest.raises(ConfigError, match=r"--rerun .* exists already"):
+        Launcher(LaunchOptions(out=tmp_path, rerun=existing))
+    assert existing.read_bytes() == b"viewed"
