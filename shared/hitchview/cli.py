@@ -13,6 +13,7 @@ from hitchview.commands import (
     health,
     mcap,
     render,
+    replay,
     router,
     schemas,
     sim,
@@ -25,7 +26,7 @@ from hitchview.errors import HitchviewError
 
 # Each module exposes `register(subparsers)`, adding one subcommand whose parser sets `func`
 # (a callable taking the parsed args and returning an exit code).
-COMMANDS = (up, vehicle, render, visual, bench, demo, router, health, can, sim, schemas, mcap, view)
+COMMANDS = (up, vehicle, render, visual, bench, demo, router, health, can, sim, schemas, mcap, view, replay)
 
 
 def build_parser() -> argparse.ArgumentParser:

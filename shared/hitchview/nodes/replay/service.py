@@ -41,7 +41,14 @@ from hitchview.msgs.codec import MCAP_MESSAGE_ENCODING
 from hitchview.service import HealthStatus, Service, ServiceContext, ServiceSettings
 from hitchview.transport.pubsub import ENCODING_PREFIX
 
-__all__ = ["SERVICE_NAME", "McapFileError", "ReplayService", "ReplaySettings", "read_messages"]
+__all__ = [
+    "SERVICE_NAME",
+    "McapFileError",
+    "ReplayService",
+    "ReplaySettings",
+    "check_mcap_file",
+    "read_messages",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -80,7 +87,8 @@ class ReplaySettings(ServiceSettings):
         return exprs
 
 
-def _check_magic(path: Path) -> None:
+def check_mcap_file(path: Path) -> None:
+    """McapFileError naming `path` when it cannot be read or does not start as MCAP does."""
     try:
         with path.open("rb") as stream:
             head = stream.read(len(MCAP_MAGIC))
@@ -102,7 +110,7 @@ def _has_summary(stream: IO[bytes]) -> bool:
 def read_messages(path: Path) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """Every message of the file at `path`: in log-time order through the index of a complete file,
     in file order (every complete record) for one without a summary, then McapFileError."""
-    _check_magic(path)
+    check_mcap_file(path)
     count = 0
     with path.open("rb") as stream:
         if _has_summary(stream):
@@ -132,7 +140,7 @@ class ReplayService(Service[ReplaySettings]):
     def __init__(self, settings: ReplaySettings, vehicle: VehicleConfig) -> None:
         super().__init__(settings, vehicle)
         self.path = Path(settings.path)
-        _check_magic(self.path)  # before connecting
+        check_mcap_file(self.path)  # before connecting
         self._filters = [zenoh.KeyExpr(expr) for expr in settings.keys]
         self._publishers: dict[int, Any] = {}  # channel id -> zenoh publisher; None: skipped
         self._lock = threading.Lock()
