@@ -6,6 +6,7 @@ pixel's ray intersected with a plane), never produced through the BEV projection
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -13,7 +14,7 @@ import shutil
 import subprocess
 import threading
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -482,3 +483,65 @@ def mounted_tmpfs(mount_point: Path, size: str) -> Iterator[str | None]:
         yield None
     finally:
         subprocess.run(["umount", "-l", str(mount_point)], capture_output=True, check=False)
+
+
+# --- damaged inputs for the readers' fuzz tests --------------------------------------------------------
+
+# The kinds of damage `fuzzed_inputs` makes, in turn.
+FUZZ_KINDS = ("random bytes", "truncated", "byte flips")
+# Random inputs are up to this long; a damaged file gets 1 to FUZZ_MAX_FLIPS bytes overwritten.
+FUZZ_MAX_RANDOM_BYTES = 4096
+FUZZ_MAX_FLIPS = 16
+
+
+def fuzzed_inputs(valid: bytes, count: int, seed: int) -> Iterator[tuple[str, bytes]]:
+    """`count` (kind, data) pairs for a reader to reject cleanly, the kinds of FUZZ_KINDS in turn:
+    random bytes, the valid file content `valid` cut at a random point (possibly empty), and `valid`
+    with random bytes overwritten (which a reader may also accept). Seeded: the same seed gives the
+    same inputs."""
+    rng = np.random.default_rng(seed)
+    for i in range(count):
+        kind = FUZZ_KINDS[i % len(FUZZ_KINDS)]
+        if kind == "random bytes":
+            data = rng.bytes(int(rng.integers(1, FUZZ_MAX_RANDOM_BYTES)))
+        elif kind == "truncated":
+            data = valid[: int(rng.integers(0, len(valid)))]
+        else:
+            flipped = bytearray(valid)
+            for at in rng.integers(0, len(valid), int(rng.integers(1, FUZZ_MAX_FLIPS + 1))):
+                flipped[at] = int(rng.integers(0, 256))
+            data = bytes(flipped)
+        yield kind, data
+
+
+@dataclass(frozen=True)
+class CliRun:
+    """What one in-process `hitchview` command gave: exit status, stdout and stderr."""
+
+    status: int
+    out: str
+    err: str
+
+
+def run_cli(argv: list[str]) -> CliRun:
+    """`hitchview.cli.main(argv)` in this process, its Python stdout and stderr captured (argparse's
+    usage errors, SystemExit, included)."""
+    from hitchview.cli import main  # here: the CLI imports modules that import this one
+
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            status = main(argv)
+        except SystemExit as exc:
+            status = exc.code if isinstance(exc.code, int) else 1
+    return CliRun(int(status), out.getvalue(), err.getvalue())
+
+
+def assert_one_line_error(run: CliRun, *names: str) -> None:
+    """`run` failed with one `hitchview: error:` line on stderr naming each of `names`, no traceback."""
+    assert run.status != 0, run
+    assert "Traceback" not in run.err, run.err
+    lines = [line for line in run.err.splitlines() if line.startswith("hitchview: error:")]
+    assert len(lines) == 1, run.err
+    for name in names:
+        assert name in lines[0], (name, lines[0])

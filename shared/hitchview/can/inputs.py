@@ -12,12 +12,16 @@ turns any of these (or raw frame batches from a transport later) into orientatio
 
 from __future__ import annotations
 
+import sqlite3
+import struct
 import threading
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import can
+from can.io.blf import BLFParseError
 
 # CanInputError lives in hitchview.errors; re-exported here for code that imported it from this module.
 from hitchview.errors import CanInputError
@@ -30,6 +34,21 @@ RECV_POLL_TIMEOUT_S = 0.1
 REPLAY_MAX_GAP_S = 5.0
 # Paced replay: minimum sleep between frames (python-can's `gap`), keeps 1-ms bursts from spinning.
 REPLAY_MIN_SLEEP_S = 0.0001
+# What python-can's readers raise on a corrupt or cut log (found by fuzzing every format): a bad
+# header or object (BLF), a cut or damaged compressed stream (BLF objects, .gz logs), a file that is
+# no database (.db), a line that does not parse (text formats).
+_LOG_READ_ERRORS: tuple[type[BaseException], ...] = (
+    OSError,
+    EOFError,
+    ValueError,
+    IndexError,
+    KeyError,
+    struct.error,
+    zlib.error,
+    sqlite3.Error,
+    BLFParseError,
+    can.CanError,
+)
 
 
 def open_bus(interface: str, channel: str | int | None = None, **kwargs: Any) -> can.BusABC:
@@ -81,8 +100,8 @@ def log_messages(path: Path | str, realtime: bool = False) -> Iterator[can.Messa
         raise CanInputError(f"{log_path}: no such CAN log file")
     try:
         reader = can.LogReader(str(log_path))
-    except (OSError, ValueError, NotImplementedError) as exc:
-        raise CanInputError(f"{log_path}: cannot read as a CAN log ({exc})") from exc
+    except (*_LOG_READ_ERRORS, NotImplementedError) as exc:
+        raise CanInputError(f"{log_path}: cannot read as a CAN log ({_reason(exc)})") from exc
     source: Any = reader
     if realtime:
         source = can.MessageSync(reader, timestamps=True, gap=REPLAY_MIN_SLEEP_S, skip=REPLAY_MAX_GAP_S)
@@ -92,5 +111,11 @@ def log_messages(path: Path | str, realtime: bool = False) -> Iterator[can.Messa
             for message in source:
                 count += 1
                 yield message
-    except (OSError, ValueError, IndexError, UnicodeDecodeError, can.CanError) as exc:
-        raise CanInputError(f"{log_path}: unreadable after {count} frames ({exc})") from exc
+    except _LOG_READ_ERRORS as exc:
+        raise CanInputError(f"{log_path}: unreadable after {count} frames ({_reason(exc)})") from exc
+
+
+def _reason(exc: BaseException) -> str:
+    """One line saying what went wrong: the first line of the message, else the error's kind."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -19,7 +19,7 @@ from hitchview.can.j1939 import (
     j1939_from_flu,
 )
 from hitchview.errors import HitchviewError
-from hitchview.testing import run_command
+from hitchview.testing import assert_one_line_error, fuzzed_inputs, run_cli, run_command
 
 TRACTOR_SA = 0x80
 TRAILER_SA = 0x81
@@ -27,6 +27,10 @@ OTHER_SA = 0x82
 T0_S = 1_700_000_000.0
 N_CYCLES = 40
 CYCLE_S = 0.05
+
+# Damaged logs per format (the random-bytes ones: each must be an error).
+FUZZ_CASES = 30
+FUZZ_SEED = 15
 
 
 def _line(stamp_s: float, arbitration_id: int, data: bytes) -> str:
@@ -129,3 +133,17 @@ def test_unreadable_file(tmp_path: Path) -> None:
     garbage.write_text("this is not a candump line\n")
     with pytest.raises(HitchviewError, match=r"garbage\.log"):
         run_command(["can", "decode", str(garbage), "--imu", "tractor=0x80"])
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
+def test_damaged_log_is_one_error_line_without_traceback(tmp_path: Path, suffix: str) -> None:
+    """`hitchview can decode` on random bytes (a random-bytes .blf once ended in a traceback)."""
+    valid = tmp_path / "valid.log"
+    _write_log(valid)
+    for i, (kind, data) in enumerate(fuzzed_inputs(valid.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        if kind != "random bytes":  # a cut candump log is still one
+            continue
+        path = tmp_path / f"damaged{i}{suffix}"
+        path.write_bytes(data)
+        run = run_cli(["can", "decode", str(path), "--imu", "tractor=0x80"])
+        assert_one_line_error(run, str(path))

@@ -19,6 +19,7 @@ from hitchview.can.j1939 import (
     encode_vds2,
     j1939_from_flu,
 )
+from hitchview.testing import fuzzed_inputs
 
 SA = 0x80
 T0_S = 1_700_000_000.0
@@ -92,3 +93,27 @@ def test_realtime_replay_keeps_frames_and_stamps(tmp_path: Path) -> None:
             writer.on_message_received(message)
     frames = list(log_messages(path, realtime=True))
     assert [f.timestamp for f in frames] == pytest.approx([m.timestamp for m in sent], abs=1e-6)
+
+
+# --- damaged logs: a CanInputError naming the file, never another exception ----------------------------
+
+FUZZ_CASES = 30
+FUZZ_SEED = 15
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".log.gz", ".trc", ".csv", ".db"])
+def test_damaged_logs_are_a_can_input_error_naming_the_file(tmp_path: Path, suffix: str) -> None:
+    valid_path = tmp_path / f"valid{suffix}"
+    with can.Logger(str(valid_path)) as writer:
+        for message in _imu_messages(20):
+            writer.on_message_received(message)
+    for i, (kind, data) in enumerate(fuzzed_inputs(valid_path.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        path = tmp_path / f"case{i}{suffix}"
+        path.write_bytes(data)
+        try:
+            frames = list(log_messages(path))
+        except CanInputError as exc:
+            assert str(path) in str(exc) and "\n" not in str(exc), (kind, str(exc))
+        else:  # a cut or flipped text log can still hold frames: then they are frames
+            assert kind != "random bytes" or suffix not in (".blf", ".log.gz", ".db"), kind
+            assert all(isinstance(frame, can.Message) for frame in frames)
