@@ -169,6 +169,8 @@ def load_credentials_file(path: Path | str) -> CredentialsFile:
         data: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the credentials file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML credentials file") from None
     except yaml.YAMLError:
         raise ConfigError(f"{path}: not valid YAML: expected services, readers, routers") from None
     if not isinstance(data, dict):

@@ -15,7 +15,7 @@ import yaml
 from hitchview.config.vehicle import MAX_BEV_SIDE_PX, load_vehicle, vehicle_to_json
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import rot_x, rot_z
-from hitchview.testing import SIM_VEHICLE, WHEEL_LOADER
+from hitchview.testing import SIM_VEHICLE, WHEEL_LOADER, assert_one_line_error, fuzzed_inputs, run_cli
 
 SIM, LOADER = SIM_VEHICLE, WHEEL_LOADER
 
@@ -172,3 +172,31 @@ def test_missing_file_and_bad_yaml(tmp_path: Path) -> None:
     bad.write_text("cameras: [unclosed\n")
     with pytest.raises(ConfigError, match="invalid YAML at line"):
         load_vehicle(bad)
+
+
+# --- damaged vehicle files: a ConfigError naming the file, never another exception --------------------
+
+FUZZ_CASES = 45
+FUZZ_SEED = 15
+
+
+@pytest.mark.parametrize("shipped", [SIM_VEHICLE, WHEEL_LOADER], ids=["sim", "loader"])
+def test_damaged_vehicle_files_are_a_config_error_naming_the_file(tmp_path: Path, shipped: Path) -> None:
+    for i, (kind, data) in enumerate(fuzzed_inputs(shipped.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        path = tmp_path / f"damaged{i}.yaml"
+        path.write_bytes(data)
+        try:
+            load_vehicle(path)
+        except ConfigError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc), (kind, str(exc))
+        else:  # a flip in a comment or a digit leaves a valid file
+            assert kind == "byte flips", kind
+
+
+def test_damaged_vehicle_file_is_one_error_line_on_the_command_line(tmp_path: Path) -> None:
+    for i, (kind, data) in enumerate(fuzzed_inputs(SIM_VEHICLE.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        if kind == "byte flips":  # may stay valid
+            continue
+        path = tmp_path / f"damaged{i}.yaml"
+        path.write_bytes(data)
+        assert_one_line_error(run_cli(["vehicle", "show", str(path)]), str(path))

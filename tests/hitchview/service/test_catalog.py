@@ -8,6 +8,7 @@ import pytest
 
 from hitchview.errors import ConfigError
 from hitchview.service import load_service_list
+from hitchview.testing import fuzzed_inputs
 
 
 def test_entries_and_their_commands(tmp_path: Path) -> None:
@@ -80,3 +81,21 @@ def test_bad_lists_are_one_line_naming_the_file(tmp_path: Path, text: str, expec
         load_service_list(path)
     message = str(info.value)
     assert message.startswith(f"{path}: ") and expected in message and "\n" not in message
+
+
+REPO = Path(__file__).resolve().parents[3]
+SERVICE_LIST = REPO / "services" / "services.yaml"
+FUZZ_CASES = 45
+FUZZ_SEED = 15
+
+
+def test_a_damaged_service_list_is_a_config_error_naming_the_file(tmp_path: Path) -> None:
+    for i, (kind, data) in enumerate(fuzzed_inputs(SERVICE_LIST.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        path = tmp_path / f"damaged{i}.yaml"
+        path.write_bytes(data)
+        try:
+            load_service_list(path)
+        except ConfigError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc), (kind, str(exc))
+        else:  # a cut between entries or a flip in a comment leaves a valid list
+            assert kind != "random bytes", kind

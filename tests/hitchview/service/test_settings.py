@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict
 
 from hitchview.errors import ConfigError
 from hitchview.service import ServiceSettings, env_variable, load_settings
+from hitchview.testing import fuzzed_inputs
 from hitchview.transport import DEFAULT_ROUTER_ENDPOINT
 
 FILE_ROUTER = "tcp/127.0.0.1:7500"
@@ -130,3 +131,49 @@ def test_missing_file_is_named(tmp_path: Path) -> None:
 def test_empty_file_means_defaults(tmp_path: Path) -> None:
     path = _write(tmp_path, "# nothing\n")
     assert load_settings(_Settings, path, {"HITCHVIEW_VEHICLE": "v.yaml"}).vehicle == "v.yaml"
+
+
+# --- damaged settings files: a ConfigError naming the file, never another exception -------------------
+
+REPO = Path(__file__).resolve().parents[3]
+GATEWAY_EXAMPLE = REPO / "services" / "can-gateway" / "settings.example.yaml"
+FUZZ_CASES = 45
+FUZZ_SEED = 15
+# Random inputs at least this long: almost surely not UTF-8 (a shorter one may be an empty YAML file,
+# which gives the defaults and would start the service).
+MIN_RANDOM_BYTES = 64
+
+
+def test_damaged_settings_files_are_a_config_error_naming_the_file(tmp_path: Path) -> None:
+    from hitchview.nodes.can_gateway.service import CanGatewaySettings
+
+    for i, (kind, data) in enumerate(fuzzed_inputs(GATEWAY_EXAMPLE.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        path = tmp_path / f"damaged{i}.yaml"
+        path.write_bytes(data)
+        try:
+            load_settings(CanGatewaySettings, path, {})
+        except ConfigError as exc:
+            assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc), (kind, str(exc))
+        else:  # a cut after a field or a flip in a comment leaves valid settings
+            assert kind != "random bytes", kind
+
+
+def test_a_service_given_a_damaged_settings_file_exits_with_one_error_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hitchview.commands.service import main
+    from hitchview.nodes.can_gateway.service import CanGatewayService
+
+    damaged = [
+        data
+        for kind, data in fuzzed_inputs(GATEWAY_EXAMPLE.read_bytes(), FUZZ_CASES, FUZZ_SEED)
+        if kind == "random bytes" and len(data) >= MIN_RANDOM_BYTES
+    ]
+    assert damaged
+    for i, data in enumerate(damaged):
+        path = tmp_path / f"damaged{i}.yaml"
+        path.write_bytes(data)
+        assert main(CanGatewayService, ["--settings", str(path)]) != 0
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and err.count("\n") == 1, err
+        assert err.startswith(f"can-gateway: error: {path}: "), err

@@ -31,6 +31,7 @@ from hitchview.transport.security import (
     TlsFiles,
     load_credentials_file,
 )
+from hitchview.testing import fuzzed_inputs
 from hitchview.transport.testing import local_router, loopback_endpoint, wait_until, write_credentials_file
 
 REPO = Path(__file__).resolve().parents[3]
@@ -431,3 +432,25 @@ def test_two_ecus_link_over_mutual_tls_with_access_control(certificates: Path, t
         gateway.put(keys.imu_orientation(VEHICLE, "tractor"), b"imu across ECUs")
         assert inbox.wait_for(keys.imu_orientation(VEHICLE, "tractor"), b"imu across ECUs")
         assert not [item for item in inbox.got if item[1] == b"forged"]
+
+
+# --- damaged credentials files: a ConfigError naming the file, never a password or a traceback ---------
+
+FUZZ_CASES = 45
+FUZZ_SEED = 15
+
+
+def test_a_damaged_credentials_file_is_a_config_error_naming_the_file(tmp_path: Path) -> None:
+    valid = write_credentials_file(tmp_path / "valid.yaml", services=["can-gateway", "recorder"], readers=[READER])
+    passwords = [secret.get_secret_value() for secret in load_credentials_file(valid).all_users().values()]
+    for i, (kind, data) in enumerate(fuzzed_inputs(valid.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        path = tmp_path / f"damaged{i}.yaml"
+        path.write_bytes(data)
+        try:
+            load_credentials_file(path)
+        except ConfigError as exc:
+            message = str(exc)
+            assert message.startswith(f"{path}: ") and "\n" not in message, (kind, message)
+            assert not any(password in message for password in passwords), kind
+        else:  # a cut or a flip inside a password leaves a valid file
+            assert kind != "random bytes", kind
