@@ -330,7 +330,9 @@ def load_vehicle(reference: str | Path) -> VehicleConfig:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read vehicle file: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML vehicle file") from None
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML vehicle file"
+        ) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -125,7 +125,9 @@ def load_service_list(path: Path | str) -> list[ServiceEntry]:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the service list ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML service list") from None
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML service list"
+        ) from None
     except yaml.YAMLError:
         raise ConfigError(f"{path}: not valid YAML: expected 'services:' and a list of entries") from None
     try:

@@ -106,7 +106,9 @@ def _read_file(path: Path) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the settings file ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML settings file") from None
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML settings file"
+        ) from None
     try:
         loaded = yaml.safe_load(text)
     except yaml.YAMLError as exc:

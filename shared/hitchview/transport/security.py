@@ -170,7 +170,9 @@ def load_credentials_file(path: Path | str) -> CredentialsFile:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the credentials file ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML credentials file") from None
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML credentials file"
+        ) from None
     except yaml.YAMLError:
         raise ConfigError(f"{path}: not valid YAML: expected services, readers, routers") from None
     if not isinstance(data, dict):

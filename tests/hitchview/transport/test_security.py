@@ -21,6 +21,7 @@ import zenoh
 
 from hitchview.errors import ConfigError
 from hitchview.service.catalog import PROFILES, ServiceEntry, load_service_list
+from hitchview.testing import fuzzed_inputs
 from hitchview.transport import client_config, keys, open_session, router_config
 from hitchview.transport.router import open_router
 from hitchview.transport.security import (
@@ -31,7 +32,6 @@ from hitchview.transport.security import (
     TlsFiles,
     load_credentials_file,
 )
-from hitchview.testing import fuzzed_inputs
 from hitchview.transport.testing import local_router, loopback_endpoint, wait_until, write_credentials_file
 
 REPO = Path(__file__).resolve().parents[3]
@@ -441,7 +441,9 @@ FUZZ_SEED = 15
 
 
 def test_a_damaged_credentials_file_is_a_config_error_naming_the_file(tmp_path: Path) -> None:
-    valid = write_credentials_file(tmp_path / "valid.yaml", services=["can-gateway", "recorder"], readers=[READER])
+    valid = write_credentials_file(
+        tmp_path / "valid.yaml", services=["can-gateway", "recorder"], readers=[READER]
+    )
     passwords = [secret.get_secret_value() for secret in load_credentials_file(valid).all_users().values()]
     for i, (kind, data) in enumerate(fuzzed_inputs(valid.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
         path = tmp_path / f"damaged{i}.yaml"
