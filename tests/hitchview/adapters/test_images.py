@@ -22,6 +22,7 @@ from hitchview.adapters.images import (
 from hitchview.core.vocabulary import DECODE_SCALES
 from hitchview.errors import DecodeError
 from hitchview.msgs import CompressedImage, decode, encode
+from hitchview.testing import fuzzed_inputs
 
 WIDTH, HEIGHT = 160, 96
 JPEG_QUALITY = 90
@@ -146,3 +147,33 @@ def test_probe_names_what_is_wrong_with_bytes_that_would_not_decode(
 def test_probe_allows_padding_after_the_end_of_a_jpeg() -> None:
     jpeg = encode_jpeg(smooth_image(), JPEG_QUALITY)
     assert probe_image(jpeg + bytes(16)) == (WIDTH, HEIGHT)
+
+
+# --- damaged image bytes: ValueError (DecodeError for a message), never another exception -------------
+
+FUZZ_CASES = 45
+FUZZ_SEED = 15
+
+
+@pytest.mark.parametrize("encoding", ["jpeg", "png"])
+def test_damaged_image_bytes_are_a_value_error_or_an_image(encoding: str) -> None:
+    image = smooth_image()
+    valid = encode_jpeg(image, JPEG_QUALITY) if encoding == "jpeg" else encode_png(image)
+    for kind, data in fuzzed_inputs(valid, FUZZ_CASES, FUZZ_SEED):
+        try:
+            width, height = probe_image(data)
+            assert width >= 0 and height >= 0, kind
+        except ValueError as exc:
+            assert str(exc).startswith("image data: "), (kind, str(exc))
+        for scale, grey in ((1, False), (2, True)):
+            try:
+                decoded = decode_image(data, scale, grey=grey)
+            except ValueError as exc:
+                assert str(exc).startswith("image data: "), (kind, str(exc))
+            else:  # a cut JPEG or flipped pixel data still decodes: to an image of some size
+                assert decoded.dtype == np.uint8 and decoded.ndim == (2 if grey else 3), kind
+        msg = CompressedImage(data=data, format=encoding, frame_id="cam1")
+        try:
+            image_from_compressed(msg)
+        except DecodeError as exc:
+            assert "'cam1'" in str(exc) and "\n" not in str(exc), (kind, str(exc))
