@@ -49,6 +49,8 @@ _LOG_READ_ERRORS: tuple[type[BaseException], ...] = (
     BLFParseError,
     can.CanError,
 )
+# Opening one also fails for a format python-can knows but cannot read here (e.g. .mf4 without asammdf).
+_LOG_OPEN_ERRORS: tuple[type[BaseException], ...] = (*_LOG_READ_ERRORS, NotImplementedError)
 
 
 def open_bus(interface: str, channel: str | int | None = None, **kwargs: Any) -> can.BusABC:
@@ -100,7 +102,7 @@ def log_messages(path: Path | str, realtime: bool = False) -> Iterator[can.Messa
         raise CanInputError(f"{log_path}: no such CAN log file")
     try:
         reader = can.LogReader(str(log_path))
-    except (*_LOG_READ_ERRORS, NotImplementedError) as exc:
+    except _LOG_OPEN_ERRORS as exc:
         raise CanInputError(f"{log_path}: cannot read as a CAN log ({_reason(exc)})") from exc
     source: Any = reader
     if realtime:

@@ -36,8 +36,8 @@ from pydantic import Field, field_validator
 
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.vocabulary import NS_PER_S
-from hitchview.errors import HitchviewError
 from hitchview.msgs.codec import MCAP_MESSAGE_ENCODING
+from hitchview.recording.recover import MCAP_MAGIC, McapFileError  # the one error of an unreadable recording
 from hitchview.service import HealthStatus, Service, ServiceContext, ServiceSettings
 from hitchview.transport.pubsub import ENCODING_PREFIX
 
@@ -57,14 +57,8 @@ SERVICE_NAME = "replay"
 DEFAULT_KEYS = ("hitchview/**",)
 # The longest wait before looking at the stop again, s.
 POLL_S = 0.1
-# The first bytes of every MCAP file.
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 # Log the first publish error and then one in this many.
 LOG_EVERY_N = 100
-
-
-class McapFileError(HitchviewError):
-    """A recording that cannot be read (not MCAP, or truncated / corrupt)."""
 
 
 class ReplaySettings(ServiceSettings):

@@ -17,9 +17,10 @@ from mcap.reader import make_reader
 
 from hitchview.cli import main
 from hitchview.errors import HitchviewError
-from hitchview.nodes.replay.service import McapFileError, ReplayService, ReplaySettings
+from hitchview.nodes.replay.service import McapFileError, ReplayService, ReplaySettings, read_messages
+from hitchview.recording.recover import MCAP_MAGIC
 from hitchview.service import load_settings, running_service
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SIM_VEHICLE, fuzzed_inputs
 from hitchview.transport import keys
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
@@ -147,3 +148,24 @@ def test_settings() -> None:
     assert (example.rate, example.loop, example.keys) == (1.0, False, ["hitchview/**"])
     with pytest.raises(HitchviewError, match="rate"):
         load_settings(ReplaySettings, EXAMPLE, {"HITCHVIEW_RATE": "-1"})
+
+
+FUZZ_CASES = 45
+FUZZ_SEED = 15
+
+
+def test_a_damaged_recording_is_an_mcap_file_error_naming_it(recording: Path, tmp_path: Path) -> None:
+    """read_messages (the replay's reader) on random bytes, cuts and flips of a recording, and random
+    bytes after the MCAP magic: its messages, then McapFileError naming the file; nothing else."""
+    valid = recording.read_bytes()
+    for i, (kind, data) in enumerate(fuzzed_inputs(valid, FUZZ_CASES, FUZZ_SEED)):
+        for label, content in ((kind, data), ("magic, then " + kind, MCAP_MAGIC + data)):
+            path = tmp_path / f"damaged{i}.mcap"
+            path.write_bytes(content)
+            try:
+                for _ in read_messages(path):
+                    pass
+            except McapFileError as exc:
+                assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc), (label, str(exc))
+            else:  # a flip in a payload leaves a readable file
+                assert kind == "byte flips" and content is data, label
