@@ -3,22 +3,37 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
+import subprocess
+import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from hitchview.cli import build_parser
+from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.vocabulary import now_ns
 from hitchview.errors import ConfigError
+from hitchview.msgs import ArticulationEstimate
+from hitchview.recording.check import check_recording
 from hitchview.stack.launcher import Launcher, LaunchOptions, find_root
+from hitchview.transport import Subscriber, client_config, keys, open_session
 
 # The stack's first BEV: every process imports numpy, OpenCV and Zenoh, the sim builds its world.
 FIRST_BEV_TIMEOUT_S = 90.0
 # The issue's bound: a killed service restarted and the BEV flowing again within this.
 RESUME_WITHIN_S = 5.0
+# Visual estimates to wait for before stopping (the estimator is the slowest service), and how long.
+VISUAL_ESTIMATES_MIN = 2
+VISUAL_ESTIMATES_TIMEOUT_S = 30.0
+# The sim vehicle's cameras (the issue's six camera image channels).
+SIM_CAMERAS = 6
+RERUN_TIMEOUT_S = 60.0
 
 
 def _free_endpoint() -> str:
@@ -36,11 +51,27 @@ def _wait(launcher: Launcher, condition, timeout_s: float) -> float:
     return time.monotonic() - start
 
 
-def test_the_stack_runs_and_a_killed_service_is_restarted_and_the_bev_resumes(tmp_path: Path) -> None:
+@dataclass(frozen=True)
+class StackRun:
+    """One `hitchview up` run with --record (as `make demo` runs it), shared by the tests below."""
+
+    record: Path
+    vehicle: VehicleConfig
+    summary: dict[str, Any]
+    stopped: dict[str, Any]
+    # Visual estimates a client of the router saw before the stop.
+    visual_estimates_seen: int
+
+
+@pytest.fixture(scope="module")
+def stack_run(tmp_path_factory: pytest.TempPathFactory) -> StackRun:
+    """The whole stack with a recorder; its bev-renderer killed once, the BEV waited for again; run
+    until a client saw VISUAL_ESTIMATES_MIN visual estimates (so the recorder has them), then stopped."""
+    tmp_path = tmp_path_factory.mktemp("up")
     record = tmp_path / "drive.mcap"
-    launcher = Launcher(
-        LaunchOptions(out=tmp_path / "up", listen=_free_endpoint(), record=record, backoff_min_s=0.2)
-    )
+    listen = _free_endpoint()
+    options = LaunchOptions(out=tmp_path / "up", listen=listen, record=record, backoff_min_s=0.2)
+    launcher = Launcher(options)
     assert [e.name for e in launcher.entries] == [
         "can-gateway", "visual-estimator", "orientation-fusion", "bev-renderer", "sim", "recorder"
     ]  # fmt: skip
@@ -51,23 +82,104 @@ def test_the_stack_runs_and_a_killed_service_is_restarted_and_the_bev_resumes(tm
             lambda: launcher.monitor is not None and launcher.monitor.bev_frames_since(0) > 0,
             FIRST_BEV_TIMEOUT_S,
         )
-        pid = launcher.supervisor.pid("bev-renderer")
-        assert pid is not None
-        os.kill(pid, signal.SIGKILL)
-        killed_ns = now_ns()
-        assert launcher.monitor is not None
-        monitor = launcher.monitor
-        resumed_s = _wait(launcher, lambda: monitor.bev_frames_since(killed_ns + 100_000_000) > 0, 30.0)
-        assert launcher.supervisor.restarts()["bev-renderer"] == 1
-        assert resumed_s <= RESUME_WITHIN_S, f"BEV resumed {resumed_s:.1f} s after the kill"
+        with (
+            open_session(client_config(listen)) as session,
+            Subscriber(
+                session, keys.articulation_visual(launcher.vehicle.name), ArticulationEstimate
+            ) as visual,
+        ):
+            pid = launcher.supervisor.pid("bev-renderer")
+            assert pid is not None
+            os.kill(pid, signal.SIGKILL)
+            killed_ns = now_ns()
+            assert launcher.monitor is not None
+            monitor = launcher.monitor
+            resumed_s = _wait(launcher, lambda: monitor.bev_frames_since(killed_ns + 100_000_000) > 0, 30.0)
+            assert launcher.supervisor.restarts()["bev-renderer"] == 1
+            assert resumed_s <= RESUME_WITHIN_S, f"BEV resumed {resumed_s:.1f} s after the kill"
+            _wait(launcher, lambda: visual.received >= VISUAL_ESTIMATES_MIN, VISUAL_ESTIMATES_TIMEOUT_S)
+            seen = visual.received
         summary = launcher.summary()
     finally:
         stopped = launcher.stop()
+    return StackRun(record, launcher.vehicle, summary, stopped, seen)
+
+
+def test_the_stack_runs_and_a_killed_service_is_restarted_and_the_bev_resumes(stack_run: StackRun) -> None:
+    summary, stopped = stack_run.summary, stack_run.stopped
     assert summary["bev_frames"] > 0 and summary["restarts"]["bev-renderer"] == 1
     assert summary["fusion_status"] in ("ok", "degraded", "initialising")
     # Every process stopped cleanly on SIGTERM.
     assert all(code == 0 for code in stopped["exit_codes"].values()), repr(stopped["exit_codes"])
-    assert record.is_file() and record.stat().st_size > 0
+    assert stack_run.record.is_file() and stack_run.record.stat().st_size > 0
+
+
+def _image_sizes(vehicle: VehicleConfig) -> dict[str, tuple[int, int]]:
+    """(width, height) px of the images on each image key: each camera's, the BEV grid's."""
+    sizes = {keys.camera_image(vehicle.name, cam.id): (cam.width, cam.height) for cam in vehicle.cameras}
+    sizes[keys.bev_image(vehicle.name)] = (vehicle.bev.width, vehicle.bev.height)
+    return sizes
+
+
+def test_the_recording_reads_back_with_schemas_images_of_their_size_and_increasing_times(
+    stack_run: StackRun,
+) -> None:
+    """The `make demo` recording through the mcap library and the file's own schemas: every channel has
+    a schema and every message decodes; the six cameras, both IMUs, the fused orientation, the visual
+    estimates and the BEV are there; images decode at the camera's / the BEV grid's size; log times
+    increase per channel."""
+    vehicle = stack_run.vehicle
+    result = check_recording(stack_run.record)
+    assert result.problems == []
+    sizes = _image_sizes(vehicle)
+    assert len(vehicle.cameras) == SIM_CAMERAS
+    wanted = [
+        *sizes,
+        *(keys.imu_orientation(vehicle.name, imu.body) for imu in vehicle.imus),
+        keys.orientation_fused(vehicle.name),
+        keys.articulation_visual(vehicle.name),
+    ]
+    for key in wanted:
+        assert key in result.channels and result.channels[key].messages > 0, key
+    for key, size in sizes.items():
+        assert result.channels[key].image_sizes == {size}, key
+    assert result.channels[keys.articulation_visual(vehicle.name)].messages >= 1
+    assert len(vehicle.imus) == 2
+
+
+def _rerun_cli() -> Path | None:
+    """The `rerun` CLI of rerun-sdk (the view extra): beside this interpreter, else on PATH."""
+    beside = Path(sys.executable).with_name("rerun")
+    found = str(beside) if beside.is_file() else shutil.which("rerun")
+    return Path(found) if found else None
+
+
+def test_rerun_imports_the_recording(stack_run: StackRun, tmp_path: Path) -> None:
+    """`rerun mcap convert` turns the recording into an .rrd that `rerun rrd verify` accepts, the
+    camera and BEV images as Rerun images (Foxglove's CompressedImage understood, not raw bytes)."""
+    rerun = _rerun_cli()
+    if rerun is None:
+        pytest.skip("no `rerun` CLI (rerun-sdk, the view extra: pip install -e '.[view]')")
+    rrd = tmp_path / "drive.rrd"
+    converted = subprocess.run(
+        [str(rerun), "mcap", "convert", str(stack_run.record), "-o", str(rrd)],
+        capture_output=True, text=True, timeout=RERUN_TIMEOUT_S, check=False,
+    )  # fmt: skip
+    assert converted.returncode == 0, converted.stderr
+    assert rrd.is_file() and rrd.stat().st_size > 0
+    verified = subprocess.run(
+        [str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=RERUN_TIMEOUT_S
+    )
+    assert verified.returncode == 0, verified.stderr
+    printed = subprocess.run(
+        [str(rerun), "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=RERUN_TIMEOUT_S
+    )
+    assert printed.returncode == 0, printed.stderr
+    for key in _image_sizes(stack_run.vehicle):
+        entity = f"- /{key} - "
+        assert any(entity in line and "EncodedImage:blob" in line for line in printed.stdout.splitlines()), (
+            key
+        )
 
 
 def test_no_service_list_is_a_clear_error(tmp_path: Path) -> None:
