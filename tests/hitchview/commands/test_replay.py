@@ -14,6 +14,8 @@ import zenoh
 from mcap.reader import make_reader
 
 from hitchview.cli import main
+from hitchview.recording.recover import MCAP_MAGIC
+from hitchview.testing import assert_one_line_error, fuzzed_inputs, run_cli
 from hitchview.transport import keys
 
 VEHICLE = "sim-tractor-trailer"
@@ -98,3 +100,21 @@ def test_a_file_that_is_not_mcap_is_one_line_and_nothing_is_played(
     assert sink.count() == 0  # the first, good file was not played either
     rc = main(["replay", str(recording), "--rate", "-1", "--connect", router_endpoint])
     assert rc == 2 and "rate" in capsys.readouterr().err
+
+
+# Damaged copies of the recording (cut, flipped, random bytes after the magic) played at once.
+FUZZ_CASES = 9
+FUZZ_SEED = 15
+
+
+def test_a_damaged_recording_is_played_to_its_damage_then_one_line(
+    recording: Path, tmp_path: Path, router_endpoint: str
+) -> None:
+    for i, (kind, data) in enumerate(fuzzed_inputs(recording.read_bytes(), FUZZ_CASES, FUZZ_SEED)):
+        path = tmp_path / f"damaged{i}.mcap"
+        path.write_bytes(MCAP_MAGIC + data if kind == "random bytes" else data)
+        run = run_cli(["replay", str(path), "--rate", "0", "--connect", router_endpoint])
+        if run.status == 0:  # a flip in a payload: its bytes are played as they are
+            assert kind == "byte flips" and "Traceback" not in run.err, (kind, run.err)
+        else:
+            assert_one_line_error(run, str(path))
