@@ -124,8 +124,16 @@ class Inputs:
 
     def __init__(self, session: zenoh.Session) -> None:
         vehicle = load_vehicle(VEHICLE)
+        # Every frame must arrive: zenoh drops a fragmented sample after 50 ms of congestion, and
+        # the router, the service and this test share one process (and its GIL) while the first
+        # render builds its tables. A camera drops (latest wins); this test blocks instead.
         self.cameras = {
-            cam.id: Publisher(session, keys.camera_image(VEHICLE, cam.id), CompressedImage)
+            cam.id: Publisher(
+                session,
+                keys.camera_image(VEHICLE, cam.id),
+                CompressedImage,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
             for cam in vehicle.cameras
         }
         self.orientation = Publisher(session, keys.orientation_fused(VEHICLE), FusedOrientation)
