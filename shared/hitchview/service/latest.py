@@ -5,8 +5,9 @@
             received = images.wait_newer(timeout_s=0.1)   # None when nothing new arrived
 
 One slot holds the newest decoded sample; a sample that arrives before the previous one was taken
-replaces it and is counted in `superseded`. Decoding, malformed and wrong-schema drops are the
-typed `Subscriber`'s (counted, never raised).
+replaces it and is counted in `superseded`. Samples reach the slot through a zenoh ring buffer and
+a thread of the subscriber's own (never a zenoh thread waiting for the GIL: pubsub.Subscriber).
+Decoding, malformed and wrong-schema drops are the typed `Subscriber`'s (counted, never raised).
 """
 
 from __future__ import annotations
@@ -20,7 +21,13 @@ from google.protobuf.message import Message
 from hitchview.closing import Closeable
 from hitchview.transport import Received, Subscriber
 
-__all__ = ["LatestSubscriber"]
+__all__ = ["RING_CAPACITY", "LatestSubscriber"]
+
+# Samples zenoh keeps for the subscriber's own thread (pubsub.Subscriber's ring_capacity): enough for
+# a burst (a reconnect's, a stalled thread's) to reach the slot, where each replaced sample is
+# counted in `superseded` and each malformed one in `dropped_malformed`; beyond it the oldest are
+# dropped uncounted. Eight 1080p JPEGs are about 3 MB.
+RING_CAPACITY = 8
 
 M = TypeVar("M", bound=Message)
 
@@ -34,7 +41,7 @@ class LatestSubscriber(Closeable, Generic[M]):
         self._superseded = 0
         self._taken = 0
         self._subscriber: Subscriber[M] = Subscriber(
-            session, key, schema, self._on_received, check_key=check_key
+            session, key, schema, self._on_received, check_key=check_key, ring_capacity=RING_CAPACITY
         )
         self.key = key
 

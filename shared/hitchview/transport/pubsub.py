@@ -48,6 +48,8 @@ _MATCH_POLL_S = 0.005
 ROUTE_SETTLE_S = 0.2
 # QueueSubscriber default depth: about one second of the fastest keys (100 Hz).
 DEFAULT_QUEUE_DEPTH = 100
+# How long closing a ring-buffered subscriber waits for its pump thread, s.
+PUMP_JOIN_S = 2.0
 
 
 def _matching(publisher: zenoh.Publisher) -> bool:
@@ -177,7 +179,15 @@ class _TypedSubscriber(_Declared, Generic[M]):
     # Counters a subclass adds; they must exist before the first sample can arrive.
     _EXTRA_COUNTERS: tuple[str, ...] = ()
 
-    def __init__(self, session: zenoh.Session, key: str, schema: type[M], *, check_key: bool) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        schema: type[M],
+        *,
+        check_key: bool,
+        ring_capacity: int | None = None,
+    ) -> None:
         self.schema: type[M] = codec.schema_class(schema)  # type: ignore[assignment]
         if check_key:
             _check_key_schema(key, self.schema)
@@ -194,7 +204,24 @@ class _TypedSubscriber(_Declared, Generic[M]):
             **dict.fromkeys(self._EXTRA_COUNTERS, 0),
         }
         self._closed = False
-        self._subscriber = session.declare_subscriber(key, self._on_sample)
+        self._pump: threading.Thread | None = None
+        self._subscriber: zenoh.Subscriber[None] | zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]
+        if ring_capacity is None:
+            self._subscriber = session.declare_subscriber(key, self._on_sample)
+        else:
+            # Samples wait in zenoh's own ring buffer (newest kept) and a thread of ours takes them:
+            # zenoh's receiving thread never waits for the GIL. With a Python callback it does, for as
+            # long as another thread holds the GIL (a numpy call on a megapixel image: 10 ms and more),
+            # and six large images arriving together then back up to the router, which drops
+            # fragmented samples after 50 ms of congestion.
+            if ring_capacity < 1:
+                raise ValueError(f"ring_capacity must be >= 1, got {ring_capacity}")
+            ring = session.declare_subscriber(key, zenoh.handlers.RingChannel(ring_capacity))
+            self._subscriber = ring
+            self._pump = threading.Thread(
+                target=self._pump_loop, args=(ring.handler,), name=f"pump-{key}", daemon=True
+            )
+            self._pump.start()
 
     # --- counters (read without the lock: int reads are atomic, values are monotonic) ---
     @property
@@ -273,8 +300,20 @@ class _TypedSubscriber(_Declared, Generic[M]):
             if n == 1 or n % LOG_EVERY_N == 0:
                 _log.exception("%s: error #%d handling a sample", self.key, n)
 
+    def _pump_loop(self, handler: zenoh.handlers.Handler[zenoh.Sample]) -> None:
+        while True:
+            try:
+                # On the handler, not the subscriber: undeclaring the subscriber meanwhile closes
+                # the channel (recv raises) instead of contending for the subscriber object.
+                sample = handler.recv()
+            except zenoh.ZError:  # closed: undeclared, or the session closed
+                return
+            self._on_sample(sample)
+
     def _undeclare(self) -> None:
         self._subscriber.undeclare()  # type: ignore[no-untyped-call, unused-ignore]  # zenoh stub: unannotated (strict-only check)
+        if self._pump is not None and self._pump is not threading.current_thread():
+            self._pump.join(PUMP_JOIN_S)
 
     def _deliver(self, received: Received[M]) -> None:
         raise NotImplementedError
@@ -285,6 +324,9 @@ class Subscriber(_TypedSubscriber[M]):
 
     callback(received) runs on a zenoh thread for every decoded sample; keep it short (hand work
     to your own thread). With callback None, only `latest()` is kept (e.g. the newest calibration).
+    ring_capacity: samples wait in a zenoh ring buffer of this many (the oldest dropped, uncounted:
+    for streams where the newest is what counts) and the callback runs on a thread of the
+    subscriber's own, so that zenoh's receiving thread never waits for the GIL.
     Malformed payloads are dropped and counted in `dropped_malformed`, never raised.
     """
 
@@ -296,9 +338,10 @@ class Subscriber(_TypedSubscriber[M]):
         callback: Callable[[Received[M]], None] | None = None,
         *,
         check_key: bool = True,
+        ring_capacity: int | None = None,
     ) -> None:
         self._callback = callback
-        super().__init__(session, key, schema, check_key=check_key)
+        super().__init__(session, key, schema, check_key=check_key, ring_capacity=ring_capacity)
 
     def _deliver(self, received: Received[M]) -> None:
         if self._callback is not None:

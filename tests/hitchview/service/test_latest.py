@@ -29,15 +29,18 @@ def test_only_the_newest_sample_is_kept(connect: Callable[[], zenoh.Session]) ->
         assert latest.wait_newer(timeout_s=NOTHING_NEW_S) is None
         for i in range(N):
             pub.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor"))
+        # Zenoh's ring buffer before the slot may drop some of a burst too (uncounted): the newest
+        # always arrives, and what reached the slot and was replaced is counted.
+        assert wait_until(lambda: (m := latest.latest()) is not None and m.stamp_ns == T0_NS + N - 1, WAIT_S)
         producer.put(key, b"\xff not imu", encoding=encoding_for(ImuOrientation))
-        assert wait_until(lambda: latest.counters()["received"] == N, WAIT_S)
         assert wait_until(lambda: latest.counters()["dropped_malformed"] == 1, WAIT_S)
         newest = latest.wait_newer(timeout_s=WAIT_S)
         assert newest is not None and newest.msg.stamp_ns == T0_NS + N - 1
         # Taken: nothing newer is waiting, and the skipped ones are gone for good.
         assert latest.wait_newer(timeout_s=NOTHING_NEW_S) is None
         counters = latest.counters()
-        assert counters["superseded"] == N - 1 and counters["taken"] == 1
+        assert 1 <= counters["received"] <= N and counters["taken"] == 1
+        assert counters["superseded"] == counters["received"] - 1
         pub.put(ImuOrientation(stamp_ns=T0_NS + N, frame_id="tractor"))
         again = latest.wait_newer(timeout_s=WAIT_S)
         assert again is not None and again.msg.stamp_ns == T0_NS + N
