@@ -510,6 +510,9 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
         shared_segments = shm_segments(os.getpid()) & (
             shm_segments(renderer_pid) if renderer_pid is not None else set()
         )
+        # Before the player stops: with the IMUs silent the fusion turns stale within a second.
+        # Before the player stops: with the IMUs silent the fusion turns stale within a second.
+        summary = launcher.summary()
         player.stop()
         _step_for(launcher, DRAIN_S)
         assert launcher.monitor is not None
@@ -541,7 +544,6 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             if len(received) > 1
             else None
         )
-        summary = launcher.summary()
         figures = {
             "bev_fps": bev_fps,
             "latency_ms_p50": _percentile(latencies, PERCENTILES[0]),
@@ -564,6 +566,7 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             "cpu_count": os.cpu_count(),
             "restarts": summary.get("restarts"),
             "fusion_status": summary.get("fusion_status"),
+            "fusion_status_counts": summary.get("fusion_status_counts"),
             "clip_frames": len(clip.frames),
             "shm_config_enabled": zenoh_shm_enabled(),
             "shm_segments_shared_with_renderer": len(shared_segments),
