@@ -16,8 +16,9 @@ filter still INITIALISING is skipped (the schema: not for rendering).
 
 A render is due when every camera of the last render has brought a newer frame (no sooner than
 RATE_SLACK of a period after the last render, so at most about `rate_hz`), or when a period has
-passed and some camera brought one (a camera that stopped does not hold the others back); it uses
-the newest frame of each camera. A frame older than the renderer's `max_age_ms` behind the newest
+passed, some camera brought one and no frame came for SETTLE_S (a camera that stopped does not
+hold the others back; the rest of a set on its way does not miss the render); it uses the newest
+frame of each camera. A frame older than the renderer's `max_age_ms` behind the newest
 is stale, as the renderer defines it, and left out. The bodies'
 orientation is interpolated on SO(3) to the mean capture stamp of the frames used, extrapolated at
 most `max_extrapolation_ms`, else the nearest output is used (counted, DEGRADED). With no
@@ -103,6 +104,10 @@ DECODE_POLL_S = 0.1
 # after the last: cameras faster than rate_hz are rendered at rate_hz, and a frame that arrives a
 # little early (the cameras' own jitter) does not wait for the next tick.
 RATE_SLACK = 0.8
+# Without every camera's next frame, a render a period on still waits until no frame came for this
+# long, s: the rest of a set on its way (a sender puts its cameras' frames one after the other)
+# joins it, rather than a render of one new frame and five old ones.
+SETTLE_S = 0.015
 # After images arrived, this long without a rendered frame is DEGRADED, s.
 STALE_S = 2.0
 # Log the first malformed input or failed render and then one in this many.
@@ -212,6 +217,7 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         self._keys: dict[str, str] = {}
         self._last_used: set[str] = set()
         self._last_tick_s: float | None = None
+        self._last_arrival_s = 0.0
         # The newest decoded frame of each camera (the render loop's own).
         self._frames: dict[str, Frame] = {}
         self._decoders = ThreadPoolExecutor(max(len(self.camera_ids), 1), thread_name_prefix="decode")
@@ -298,6 +304,7 @@ class BevRendererService(Service[BevRendererServiceSettings]):
             with self._arrived:
                 self._pending[cam] = pending
                 self._keys[cam] = received.key
+                self._last_arrival_s = time.monotonic()
                 self._arrived.notify_all()
             with self._lock:
                 if self._first_image_s is None:
@@ -350,20 +357,29 @@ class BevRendererService(Service[BevRendererServiceSettings]):
 
     def _wait_for_frames(self, stop: threading.Event) -> bool:
         """Waits until a render is due: every camera of the last render has a newer frame (at most
-        1 / (RATE_SLACK rate_hz) after the last render), or one period passed and some frame is new
-        (a camera that stopped does not hold the others back). False when stopped meanwhile."""
+        1 / (RATE_SLACK rate_hz) after the last render), or one period passed, some frame is new and
+        none came for SETTLE_S (the rest of a set that is on its way is waited for; a camera that
+        stopped does not hold the others back). False when stopped meanwhile."""
         period_s = 1.0 / self.settings.rate_hz
         with self._arrived:
             while not stop.is_set():
                 now_s = time.monotonic()
                 since_s = math.inf if self._last_tick_s is None else now_s - self._last_tick_s
+                quiet_s = now_s - self._last_arrival_s
                 fresh = set(self._pending)
+                complete = fresh >= self._last_used
                 if fresh and (
-                    (fresh >= self._last_used and since_s >= RATE_SLACK * period_s) or since_s >= period_s
+                    (complete and since_s >= RATE_SLACK * period_s)
+                    or (since_s >= period_s and quiet_s >= SETTLE_S)
                 ):
                     return True
-                wait_s = (RATE_SLACK if fresh >= self._last_used else 1.0) * period_s - since_s
-                self._arrived.wait(min(max(wait_s, 0.0), DECODE_POLL_S) if fresh else DECODE_POLL_S)
+                if not fresh:
+                    wait_s = DECODE_POLL_S
+                elif complete:
+                    wait_s = RATE_SLACK * period_s - since_s
+                else:
+                    wait_s = max(period_s - since_s, SETTLE_S - quiet_s)
+                self._arrived.wait(min(max(wait_s, 0.0), DECODE_POLL_S))
         return False
 
     def tick(self, ctx: ServiceContext) -> Rendered | None:
