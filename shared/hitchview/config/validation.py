@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
+import yaml
 from pydantic import ValidationError
+
+from hitchview.errors import ConfigError
 
 
 def _location(loc: tuple[int | str, ...], data: Any) -> str:
@@ -34,3 +38,23 @@ def describe_validation_error(exc: ValidationError, data: Any = None) -> str:
     elif err["type"] == "extra_forbidden":
         message = "unknown key: expected one of the documented fields"
     return f"{_location(loc, data)}: {message}"
+
+
+def read_yaml(path: Path, kind: str, expected: str) -> Any:
+    """The parsed YAML document of the file at `path` (None when it is empty).
+
+    ConfigError naming the file for one that cannot be read, is not UTF-8 or is not YAML. kind: what
+    the file is ("vehicle file"); expected: what its YAML should hold ("a mapping of settings").
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the {kind} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML {kind}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: expected {expected}") from None

@@ -16,11 +16,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from hitchview.config.validation import describe_validation_error
+from hitchview.config.validation import describe_validation_error, read_yaml
 from hitchview.core.vocabulary import J1939_MAX_SOURCE_ADDRESS, BodyName
 from hitchview.errors import ConfigError
 from hitchview.geometry.rotations import (
@@ -325,21 +324,7 @@ def resolve_vehicle(reference: str | Path) -> Path:
 def load_vehicle(reference: str | Path) -> VehicleConfig:
     """Load and validate a vehicle file, given its path or a shipped name (see `resolve_vehicle`)."""
     path = resolve_vehicle(reference)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read vehicle file: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML vehicle file"
-        ) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "somewhere"
-        raise ConfigError(f"{path}: invalid YAML at {where}: expected a YAML mapping") from None
-    return parse_vehicle(data, str(path))
+    return parse_vehicle(read_yaml(path, "vehicle file", "a mapping (the vehicle file's fields)"), str(path))
 
 
 def vehicle_to_json(vehicle: VehicleConfig) -> dict[str, Any]:

@@ -22,10 +22,9 @@ import re
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from hitchview.config.validation import describe_validation_error
+from hitchview.config.validation import describe_validation_error, read_yaml
 from hitchview.errors import ConfigError
 
 __all__ = [
@@ -120,16 +119,7 @@ class ServiceList(BaseModel):
 def load_service_list(path: Path | str) -> list[ServiceEntry]:
     """The entries of the service list at `path`; ConfigError names the file and the field."""
     path = Path(path)
-    try:
-        data: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the service list ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML service list"
-        ) from None
-    except yaml.YAMLError:
-        raise ConfigError(f"{path}: not valid YAML: expected 'services:' and a list of entries") from None
+    data: Any = read_yaml(path, "service list", "'services:' and a list of entries")
     try:
         return list(ServiceList.model_validate(data).services)
     except ValidationError as exc:

@@ -21,7 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 from pydantic.fields import FieldInfo
 
-from hitchview.config.validation import describe_validation_error
+from hitchview.config.validation import describe_validation_error, read_yaml
 from hitchview.errors import ConfigError
 from hitchview.transport import DEFAULT_ROUTER_ENDPOINT, client_config
 
@@ -101,20 +101,7 @@ def load_settings(
 
 
 def _read_file(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the settings file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML settings file"
-        ) from None
-    try:
-        loaded = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{where}: expected a mapping of settings") from None
+    loaded = read_yaml(path, "settings file", "a mapping of settings")
     if loaded is None:
         return {}
     if not isinstance(loaded, dict):

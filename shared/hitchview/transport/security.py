@@ -39,7 +39,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-import yaml
 import zenoh
 from pydantic import (
     BaseModel,
@@ -51,7 +50,7 @@ from pydantic import (
     model_validator,
 )
 
-from hitchview.config.validation import describe_validation_error
+from hitchview.config.validation import describe_validation_error, read_yaml
 from hitchview.errors import ConfigError
 from hitchview.transport import keys
 
@@ -165,16 +164,7 @@ class CredentialsFile(BaseModel):
 def load_credentials_file(path: Path | str) -> CredentialsFile:
     """The credentials file at `path`; ConfigError names the file and the field (never a password)."""
     path = Path(path)
-    try:
-        data: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the credentials file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML credentials file"
-        ) from None
-    except yaml.YAMLError:
-        raise ConfigError(f"{path}: not valid YAML: expected services, readers, routers") from None
+    data: Any = read_yaml(path, "credentials file", "services, readers, routers")
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping with services, readers, routers ({{user: password}})")
     try:

@@ -170,7 +170,7 @@ def test_missing_file_and_bad_yaml(tmp_path: Path) -> None:
         load_vehicle(tmp_path / "nope.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("cameras: [unclosed\n")
-    with pytest.raises(ConfigError, match="invalid YAML at line"):
+    with pytest.raises(ConfigError, match="not valid YAML at line"):
         load_vehicle(bad)
 
 
