@@ -54,8 +54,10 @@ def make_detector(kind: FeatureKind, max_features: int) -> cv2.Feature2D:
     if kind == "sift":
         return cv2.SIFT.create(nfeatures=max_features)
     if kind == "akaze":
-        # OpenCV 5 moved AKAZE to the contrib modules: present only in opencv-contrib builds.
-        create = getattr(cv2, "AKAZE_create", None)
+        # OpenCV 4 has cv2.AKAZE_create; OpenCV 5 moved AKAZE to the contrib modules
+        # (cv2.xfeatures2d.AKAZE_create, only in the opencv-contrib builds).
+        contrib = getattr(cv2, "xfeatures2d", None)
+        create = getattr(cv2, "AKAZE_create", None) or getattr(contrib, "AKAZE_create", None)
         if create is None:
             raise ConfigError(
                 f"features 'akaze': this OpenCV ({cv2.__version__}) has no AKAZE (OpenCV 5 moved it to "

@@ -16,8 +16,12 @@ from hitchview.geometry.rotations import rpy_deg_from_matrix
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import run_command
 from hitchview.visual.estimator import VisualEstimator, VisualEstimatorSettings
+from hitchview.visual.features import FeatureKind, detect, make_detector, norm_of
 
 FRAME_TIMES_S = (0.0, 1.0, 2.0, 3.0, 9.0)
+# SIFT on the same frames: within this of the truth when confident (the default ORB is held to
+# 0.7 deg above).
+OTHER_FEATURES_TOLERANCE_DEG = 1.0
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +67,42 @@ def test_estimates_the_articulation_of_simulated_frames(sim_frames) -> None:
         measurement = estimate.measurement()
         assert measurement is not None and measurement.stamp_ns == stamp_ns
         assert any(report.used for report in estimate.pairs)
+
+
+def _has_akaze() -> bool:
+    return hasattr(cv2, "AKAZE_create") or hasattr(getattr(cv2, "xfeatures2d", None), "AKAZE_create")
+
+
+@pytest.mark.parametrize("features", ["sift"])
+def test_the_other_feature_kinds_estimate_too(sim_frames, features: FeatureKind) -> None:
+    estimator = VisualEstimator(
+        load_vehicle("sim-tractor-trailer"), VisualEstimatorSettings(features=features)
+    )
+    confident = 0
+    for stamp_ns, truth_deg, images in sim_frames:
+        estimate = estimator.estimate(images, stamp_ns)
+        if estimate.confident:
+            confident += 1
+            assert estimate.rpy_deg[2] == pytest.approx(truth_deg, abs=OTHER_FEATURES_TOLERANCE_DEG)
+    assert (
+        confident >= len(sim_frames) // 2
+    )  # fewer confident than ORB on these small frames: measured, not tuned
+
+
+@pytest.mark.skipif(not _has_akaze(), reason="this OpenCV build has no AKAZE (opencv-contrib has it)")
+def test_akaze_is_selectable_in_a_build_that_has_it() -> None:
+    detector = make_detector("akaze", max_features=500)
+    rng = np.random.default_rng(0)
+    textured = cv2.GaussianBlur((rng.random((240, 320)) * 255).astype(np.uint8), (5, 5), 1.5)
+    features = detect(detector, textured, None)
+    assert len(features.points_px) > 50 and features.descriptors.dtype == np.uint8  # binary: Hamming
+    assert norm_of("akaze") == cv2.NORM_HAMMING
+
+
+@pytest.mark.skipif(_has_akaze(), reason="this OpenCV build has AKAZE")
+def test_akaze_without_it_in_this_opencv_names_the_build_that_has_it() -> None:
+    with pytest.raises(ConfigError, match="opencv-contrib-python-headless"):
+        VisualEstimator(load_vehicle("sim-tractor-trailer"), VisualEstimatorSettings(features="akaze"))
 
 
 def test_one_side_missing_still_estimates_from_the_other(sim_frames) -> None:
