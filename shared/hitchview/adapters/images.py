@@ -8,6 +8,7 @@ so any input gives the requested scale. A camera model for such an image is
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Final, Literal, cast
 
 import cv2
@@ -21,12 +22,14 @@ from hitchview.msgs import CompressedImage, ns_from_timestamp, timestamp_from_ns
 __all__ = [
     "DEFAULT_JPEG_QUALITY",
     "IMAGE_FORMATS",
+    "EncodedFrame",
     "ImageFormat",
     "compressed_image",
     "decode_image",
     "encode_compressed_image",
     "encode_jpeg",
     "encode_png",
+    "encoded_frame",
     "image_from_compressed",
     "is_jpeg",
     "probe_image",
@@ -193,6 +196,29 @@ def encode_compressed_image(
     """`foxglove.CompressedImage` of a BGR (or grey) image, encoded as `fmt`."""
     data = encode_jpeg(image, jpeg_quality) if fmt == "jpeg" else encode_png(image)
     return compressed_image(data, fmt, stamp_ns, frame_id)
+
+
+@dataclass(frozen=True, slots=True)
+class EncodedFrame:
+    """A received camera frame as it came (encoded, its header checked) and its capture stamp."""
+
+    stamp_ns: int
+    data: bytes
+
+
+def encoded_frame(msg: CompressedImage, width: int, height: int, camera_id: str) -> EncodedFrame:
+    """The frame of a received image, not decoded: for a consumer that decodes only the frames it
+    uses. ValueError when it has no capture stamp or its header is no whole JPEG or PNG of
+    width x height px (`probe_image`); pixels that do not decode are found when it is decoded."""
+    stamp_ns = ns_from_timestamp(msg.timestamp)
+    if stamp_ns <= 0:
+        raise ValueError("no capture stamp")
+    got_width, got_height = probe_image(msg.data)
+    if (got_width, got_height) != (width, height):
+        raise ValueError(
+            f"image of {got_width}x{got_height} px: expected {width}x{height} px (camera {camera_id})"
+        )
+    return EncodedFrame(stamp_ns, msg.data)
 
 
 def image_from_compressed(msg: CompressedImage, scale: int = 1) -> tuple[int, NDArray[np.uint8]]:

@@ -15,6 +15,7 @@ from hitchview.adapters.images import (
     encode_compressed_image,
     encode_jpeg,
     encode_png,
+    encoded_frame,
     image_from_compressed,
     probe_image,
     scaled_size,
@@ -177,3 +178,15 @@ def test_damaged_image_bytes_are_a_value_error_or_an_image(encoding: str) -> Non
             image_from_compressed(msg)
         except DecodeError as exc:
             assert "'cam1'" in str(exc) and "\n" not in str(exc), (kind, str(exc))
+
+
+def test_an_encoded_frame_is_checked_by_its_stamp_and_header_not_decoded() -> None:
+    jpeg = encode_jpeg(smooth_image(), JPEG_QUALITY)
+    frame = encoded_frame(compressed_image(jpeg, "jpeg", 5, "cam1"), WIDTH, HEIGHT, "cam1")
+    assert (frame.stamp_ns, frame.data) == (5, jpeg)
+    with pytest.raises(ValueError, match="no capture stamp"):
+        encoded_frame(compressed_image(jpeg, "jpeg", 0, "cam1"), WIDTH, HEIGHT, "cam1")
+    with pytest.raises(ValueError, match=rf"image of {WIDTH}x{HEIGHT} px: expected 64x48 px \(camera cam1\)"):
+        encoded_frame(compressed_image(jpeg, "jpeg", 5, "cam1"), 64, 48, "cam1")
+    with pytest.raises(ValueError, match="without its end marker"):
+        encoded_frame(compressed_image(jpeg[:-100], "jpeg", 5, "cam1"), WIDTH, HEIGHT, "cam1")

@@ -6,7 +6,7 @@ the bird's-eye view and its metadata out.
 Inputs: `camera/<cam_id>/image` (foxglove.CompressedImage, latest wins) of every camera of the
 vehicle, and `orientation/fused` (hitchview.v1.FusedOrientation). One intake thread per camera
 keeps the newest frame as it came, encoded, after checking its stamp and header (format, size,
-whole: `probe_image`, microseconds); an image that fails is dropped and counted
+whole: `encoded_frame`, microseconds); an image that fails is dropped and counted
 (`dropped_malformed`), never raised. Frames are decoded only when a render uses them, the new ones
 of a render side by side, each at the decode scale the renderer chose for its camera: a renderer
 slower than the cameras decodes no frame it skips (six 1080p JPEGs cost more CPU than the render).
@@ -54,9 +54,10 @@ from hitchview.adapters.fusion import fusion_output
 from hitchview.adapters.images import (
     DEFAULT_JPEG_QUALITY,
     JPEG_QUALITY_MAX,
+    EncodedFrame,
     ImageFormat,
     decode_image,
-    probe_image,
+    encoded_frame,
     scaled_size,
 )
 from hitchview.bev.poses import PlaneMode
@@ -70,7 +71,6 @@ from hitchview.msgs import (
     CompressedImage,
     FusedOrientation,
     ServiceHealth,
-    ns_from_timestamp,
 )
 from hitchview.nodes.bev_renderer.orientation import Orientation, OrientationHistory, OrientationSample
 from hitchview.service import HealthStatus, LatestSubscriber, Service, ServiceContext, ServiceSettings
@@ -84,7 +84,6 @@ __all__ = [
     "BevRendererService",
     "BevRendererServiceSettings",
     "Frame",
-    "Pending",
 ]
 
 _log = logging.getLogger(__name__)
@@ -116,14 +115,6 @@ LOG_EVERY_N = 100
 FLAT: PlaneMode = "flat"
 
 _D = BevSettings()
-
-
-@dataclass(frozen=True, slots=True)
-class Pending:
-    """One camera frame as it arrived (encoded, its header checked) and its capture stamp."""
-
-    stamp_ns: int
-    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,7 +204,7 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         self._lock = threading.Lock()
         # Intake threads put each camera's newest encoded frame here and notify; a render takes them.
         self._arrived = threading.Condition()
-        self._pending: dict[str, Pending] = {}
+        self._pending: dict[str, EncodedFrame] = {}
         self._keys: dict[str, str] = {}
         self._last_used: set[str] = set()
         self._last_tick_s: float | None = None
@@ -310,21 +301,13 @@ class BevRendererService(Service[BevRendererServiceSettings]):
                 if self._first_image_s is None:
                     self._first_image_s = time.monotonic()
 
-    def check(self, cam: str, msg: CompressedImage) -> Pending:
+    def check(self, cam: str, msg: CompressedImage) -> EncodedFrame:
         """The encoded frame of one received image; ValueError when it is no usable image of `cam`
         by its stamp and header (a frame whose pixels do not decode is caught at its render)."""
-        stamp_ns = ns_from_timestamp(msg.timestamp)
-        if stamp_ns <= 0:
-            raise ValueError("no capture stamp")
-        width, height = probe_image(msg.data)
         camera = self.vehicle.camera(cam)
-        if (width, height) != (camera.width, camera.height):
-            raise ValueError(
-                f"image of {width}x{height} px: expected {camera.width}x{camera.height} px (camera {cam})"
-            )
-        return Pending(stamp_ns, msg.data)
+        return encoded_frame(msg, camera.width, camera.height, cam)
 
-    def decode(self, cam: str, pending: Pending) -> Frame:
+    def decode(self, cam: str, pending: EncodedFrame) -> Frame:
         """The frame (BGR at the camera's decode scale); ValueError when its pixels do not decode."""
         image = decode_image(pending.data, self.scales[cam])
         width, height = self.sizes[cam]
@@ -413,7 +396,7 @@ class BevRendererService(Service[BevRendererServiceSettings]):
                 _log.exception("render #%d failed", n)
             return None
 
-    def _try_decode(self, cam: str, pending: Pending) -> Frame | Exception:
+    def _try_decode(self, cam: str, pending: EncodedFrame) -> Frame | Exception:
         try:
             return self.decode(cam, pending)
         except (ValueError, cv2.error) as exc:

@@ -3,7 +3,7 @@
 The cameras are not synchronised: each pair's two frames must be captured within `max_skew_ns` of
 each other, and the whole set within it, so that one stamp stands for all of them. A few frames
 per camera are kept so that a set can be found when the cameras' phases drift apart. They are
-kept as they arrived (encoded, `Pending`); only the chosen set is decoded.
+kept as they arrived (encoded, `adapters.images.EncodedFrame`); only the chosen set is decoded.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Generic, Protocol, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["HISTORY_FRAMES", "Frame", "FrameSet", "FrameStore", "Pending", "select_stamps"]
+__all__ = ["HISTORY_FRAMES", "Frame", "FrameSet", "FrameStore", "select_stamps"]
 
 # Frames kept per camera: about 270 ms at 15 Hz, more than one tick of the estimator at 5 Hz.
 HISTORY_FRAMES = 4
@@ -29,14 +29,6 @@ class Stamped(Protocol):
 
 
 S = TypeVar("S", bound=Stamped)
-
-
-@dataclass(frozen=True, slots=True)
-class Pending:
-    """One camera frame as it arrived (encoded, its header checked) and its capture stamp."""
-
-    stamp_ns: int
-    data: bytes
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,7 @@
 
 Inputs: `camera/<cam_id>/image` (foxglove.CompressedImage, latest wins) of the cameras in the
 vehicle file's `visual_pairs` only. One intake thread per camera checks each frame's stamp and
-header (format, size, whole: `probe_image`, microseconds) and keeps the newest few as they came
+header (format, size, whole: `encoded_frame`, microseconds) and keeps the newest few as they came
 (`frames.FrameStore`); an image that fails, or whose pixels do not decode when its set is chosen,
 is dropped and counted (`dropped_malformed`), never raised. At `rate_hz` the service takes the
 newest frame set whose capture stamps lie within `max_skew_ms` of each other (the most complete
@@ -37,7 +37,7 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 from pydantic import Field, field_validator, model_validator
 
-from hitchview.adapters.images import decode_image, probe_image, scaled_size
+from hitchview.adapters.images import EncodedFrame, decode_image, encoded_frame, scaled_size
 from hitchview.adapters.visual import articulation_estimate
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.vocabulary import DECODE_SCALES, NS_PER_MS
@@ -47,9 +47,8 @@ from hitchview.msgs import (
     CompressedImage,
     PairEstimate,
     ServiceHealth,
-    ns_from_timestamp,
 )
-from hitchview.nodes.visual_estimator.frames import Frame, FrameSet, FrameStore, Pending
+from hitchview.nodes.visual_estimator.frames import Frame, FrameSet, FrameStore
 from hitchview.service import HealthStatus, LatestSubscriber, Service, ServiceContext, ServiceSettings
 from hitchview.transport import Publisher, keys
 from hitchview.visual.estimator import VisualEstimate, VisualEstimator, VisualEstimatorSettings
@@ -164,7 +163,7 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
             cam: scaled_size(vehicle.camera(cam).width, vehicle.camera(cam).height, self.scales[cam])
             for cam in self.camera_ids
         }
-        self.store: FrameStore[Pending] = FrameStore(self.camera_ids)
+        self.store: FrameStore[EncodedFrame] = FrameStore(self.camera_ids)
         self._decoders = ThreadPoolExecutor(max(len(self.camera_ids), 1), thread_name_prefix="decode")
         self._lock = threading.Lock()
         self._counters = dict.fromkeys(
@@ -222,24 +221,17 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
         if n == 1 or n % LOG_EVERY_N == 0:
             _log.warning("%s: dropped malformed image #%d: %s", key, n, exc)
 
-    def check(self, cam: str, msg: CompressedImage) -> Pending:
+    def check(self, cam: str, msg: CompressedImage) -> EncodedFrame:
         """The encoded frame of one received image; ValueError when it is no usable image of `cam`
         by its stamp and header (a frame whose pixels do not decode is caught when it is used)."""
-        stamp_ns = ns_from_timestamp(msg.timestamp)
-        if stamp_ns <= 0:
-            raise ValueError("no capture stamp")
-        width, height = probe_image(msg.data)
         camera = self.vehicle.camera(cam)
-        if (width, height) != (camera.width, camera.height):
-            raise ValueError(
-                f"image of {width}x{height} px: expected {camera.width}x{camera.height} px (camera {cam})"
-            )
+        frame = encoded_frame(msg, camera.width, camera.height, cam)
         with self._lock:
             if self._first_image_s is None:
                 self._first_image_s = time.monotonic()
-        return Pending(stamp_ns, msg.data)
+        return frame
 
-    def decode(self, cam: str, pending: Pending) -> Frame:
+    def decode(self, cam: str, pending: EncodedFrame) -> Frame:
         """The frame, grey at the camera's decode scale; ValueError when its pixels do not decode."""
         image = decode_image(pending.data, self.scales[cam], grey=True)
         width, height = self.sizes[cam]
@@ -250,7 +242,7 @@ class VisualEstimatorService(Service[VisualEstimatorServiceSettings]):
             )
         return Frame(pending.stamp_ns, image)
 
-    def _try_decode(self, cam: str, pending: Pending) -> Frame | Exception:
+    def _try_decode(self, cam: str, pending: EncodedFrame) -> Frame | Exception:
         try:
             return self.decode(cam, pending)
         except (ValueError, cv2.error) as exc:
