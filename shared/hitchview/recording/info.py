@@ -8,12 +8,14 @@ recorder killed without SIGTERM) is said to be truncated, and where it stops.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from mcap.reader import SeekingReader
+from mcap.records import Channel, Schema
 
 from hitchview.core.vocabulary import NS_PER_S
 from hitchview.recording.recover import MCAP_MAGIC, McapFileError, ScanResult, scan
@@ -111,6 +113,26 @@ def _rate_hz(count: int, start_ns: int, end_ns: int) -> float:
     return (count - 1) / span_s if count > 1 and span_s > 0 else 0.0
 
 
+def _channel_infos(
+    channels: Mapping[int, Channel],
+    schemas: Mapping[int, Schema],
+    counts: Mapping[int, int],
+    start_ns: int,
+    end_ns: int,
+) -> list[ChannelInfo]:
+    """Each channel's topic, schema name, message count and mean rate over [start_ns, end_ns]."""
+    return [
+        ChannelInfo(
+            topic=ch.topic,
+            schema=schemas[ch.schema_id].name if ch.schema_id in schemas else "(none)",
+            message_encoding=ch.message_encoding,
+            messages=counts.get(ch.id, 0),
+            rate_hz=_rate_hz(counts.get(ch.id, 0), start_ns, end_ns),
+        )
+        for ch in channels.values()
+    ]
+
+
 def _from_summary(path: Path, size: int) -> McapInfo | None:
     """From the file's summary; None when it has none with statistics (truncated, or written without)."""
     try:
@@ -126,18 +148,13 @@ def _from_summary(path: Path, size: int) -> McapInfo | None:
     if summary is None or summary.statistics is None:
         return None
     stats = summary.statistics
-    channels = [
-        ChannelInfo(
-            topic=ch.topic,
-            schema=summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "(none)",
-            message_encoding=ch.message_encoding,
-            messages=stats.channel_message_counts.get(ch.id, 0),
-            rate_hz=_rate_hz(
-                stats.channel_message_counts.get(ch.id, 0), stats.message_start_time, stats.message_end_time
-            ),
-        )
-        for ch in summary.channels.values()
-    ]
+    channels = _channel_infos(
+        summary.channels,
+        summary.schemas,
+        stats.channel_message_counts,
+        stats.message_start_time,
+        stats.message_end_time,
+    )
     return McapInfo(
         path=str(path),
         size_bytes=size,
@@ -159,18 +176,13 @@ def _from_summary(path: Path, size: int) -> McapInfo | None:
 
 
 def _from_scan(result: ScanResult) -> McapInfo:
-    channels = [
-        ChannelInfo(
-            topic=ch.topic,
-            schema=result.schemas[ch.schema_id].name if ch.schema_id in result.schemas else "(none)",
-            message_encoding=ch.message_encoding,
-            messages=result.channel_message_counts.get(ch.id, 0),
-            rate_hz=_rate_hz(
-                result.channel_message_counts.get(ch.id, 0), result.message_start_ns, result.message_end_ns
-            ),
-        )
-        for ch in result.channels.values()
-    ]
+    channels = _channel_infos(
+        result.channels,
+        result.schemas,
+        result.channel_message_counts,
+        result.message_start_ns,
+        result.message_end_ns,
+    )
     return McapInfo(
         path=str(result.path),
         size_bytes=result.file_size,
