@@ -29,8 +29,11 @@ camera: cam1
 # The default points at an RTSP server on this host (e.g. mediamtx relaying the cameras); until
 # it answers, the agent retries and says so in its health.
 source: {kind: stream, url: "rtsp://127.0.0.1:8554/{camera}", delay_ms: 0.0}
-# JPEG quality of the published images, 1..100.
+# JPEG quality of the images encoded here, 1..100.
 jpeg_quality: 90
+# A source that delivers JPEG (MJPEG stream or video file, .jpg files) is published as its own
+# bytes, never decoded or re-encoded (about 13 ms of CPU per 1080p frame saved); false re-encodes.
+jpeg_passthrough: true
 # The calibration and the mounting transform (static) are sent this often, Hz.
 static_rate_hz: 1.0
 # A live source: opening, and one frame, may take this long before it counts as lost, s.

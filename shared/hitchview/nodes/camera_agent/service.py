@@ -10,7 +10,8 @@ file. The health and alive name is `camera-agent-<camera>` unless `service_name`
 The capture thread (`capture.Capture`) reads the source and keeps only the newest frame; the
 service's own thread takes it, checks it has the calibrated size (a frame of another size is
 dropped, counted and recorded as an error: the calibration must match the images, nothing is
-resized), encodes it as JPEG at `jpeg_quality` and publishes `foxglove.CompressedImage` on
+resized), encodes it as JPEG at `jpeg_quality` (or, with `jpeg_passthrough`, publishes a JPEG
+source's own bytes as they came: `sources`) and publishes `foxglove.CompressedImage` on
 `camera/<camera>/image` with the capture stamp and the camera's optical frame (`<camera>_optical`).
 At `static_rate_hz` it publishes the camera's `foxglove.CameraCalibration` on
 `camera/<camera>/calibration` and its mounting (its body -> `<camera>_optical`) on `tf`, both from
@@ -18,8 +19,8 @@ the vehicle file, stamped when sent.
 
 Settings (`CameraAgentSettings`, each overridable by `HITCHVIEW_<FIELD>`): the base fields (vehicle,
 router, connect_timeout_s, service_name), `camera`, `source` (`sources.SourceSettings`: stream,
-device, video, folder), `jpeg_quality`, `static_rate_hz`, `open_timeout_s`, `read_timeout_s`,
-`reconnect_min_s`, `reconnect_max_s`.
+device, video, folder), `jpeg_quality`, `jpeg_passthrough`, `static_rate_hz`, `open_timeout_s`,
+`read_timeout_s`, `reconnect_min_s`, `reconnect_max_s`.
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ import cv2
 from pydantic import Field, model_validator
 
 from hitchview.adapters.calibration import camera_calibration, camera_frame_id
-from hitchview.adapters.images import DEFAULT_JPEG_QUALITY, JPEG_QUALITY_MAX, encode_compressed_image
+from hitchview.adapters.images import (
+    DEFAULT_JPEG_QUALITY,
+    JPEG_QUALITY_MAX,
+    compressed_image,
+    encode_compressed_image,
+)
 from hitchview.adapters.transforms import camera_transforms
 from hitchview.config.vehicle import CameraConfig, CameraId, VehicleConfig
 from hitchview.core.vocabulary import now_ns
@@ -79,6 +85,9 @@ class CameraAgentSettings(ServiceSettings):
     camera: CameraId
     source: SourceSettings
     jpeg_quality: int = Field(default=DEFAULT_JPEG_QUALITY, ge=1, le=JPEG_QUALITY_MAX)
+    # A source's own JPEG frames are published as they came (their quality is the camera's);
+    # jpeg_quality applies to the frames that are encoded here.
+    jpeg_passthrough: bool = True
     static_rate_hz: float = Field(default=DEFAULT_STATIC_RATE_HZ, gt=0.0)
     open_timeout_s: float = Field(default=DEFAULT_OPEN_TIMEOUT_S, gt=0.0)
     read_timeout_s: float = Field(default=DEFAULT_READ_TIMEOUT_S, gt=0.0)
@@ -133,7 +142,14 @@ class CameraAgentService(Service[CameraAgentSettings]):
         self.slot = LatestFrame()
         self._lock = threading.Lock()
         self._counters = dict.fromkeys(
-            ("frames_published", "frames_wrong_size", "encode_errors", "static_published"), 0
+            (
+                "frames_published",
+                "frames_passed_through",
+                "frames_wrong_size",
+                "encode_errors",
+                "static_published",
+            ),
+            0,
         )
         self._last_wrong_size = ""
         self._capture: Capture | None = None
@@ -144,7 +160,13 @@ class CameraAgentService(Service[CameraAgentSettings]):
     def _open(self) -> FrameReader:
         settings = self.settings
         timeouts = Timeouts(settings.open_timeout_s, settings.read_timeout_s)
-        return open_source(settings.source, self.camera.id, timeouts, (self.camera.width, self.camera.height))
+        return open_source(
+            settings.source,
+            self.camera.id,
+            timeouts,
+            (self.camera.width, self.camera.height),
+            settings.jpeg_passthrough,
+        )
 
     def setup(self, ctx: ServiceContext) -> None:
         vehicle, cam = ctx.vehicle_name, self.camera.id
@@ -197,7 +219,7 @@ class CameraAgentService(Service[CameraAgentSettings]):
 
     def _publish(self, ctx: ServiceContext, frame: CapturedFrame) -> None:
         assert self._images is not None
-        height, width = frame.image.shape[:2]
+        width, height = frame.size_px
         if (width, height) != (self.camera.width, self.camera.height):
             text = (
                 f"{self.source_name}: frame {frame.index} is {width}x{height}, the calibration of "
@@ -212,18 +234,23 @@ class CameraAgentService(Service[CameraAgentSettings]):
             if n == 1 or n % LOG_EVERY_N == 0:
                 _log.warning("wrong-size frame #%d: %s", n, text)
             return
-        try:
-            msg = encode_compressed_image(
-                frame.image, "jpeg", frame.stamp_ns, self.frame_id, self.settings.jpeg_quality
-            )
-        except (ValueError, cv2.error) as exc:
-            ctx.record_error(f"{self.source_name}: frame {frame.index} does not encode: {exc}")
-            self._count("encode_errors")
-            return
+        if frame.jpeg is not None:
+            msg = compressed_image(frame.jpeg, "jpeg", frame.stamp_ns, self.frame_id)
+        else:
+            assert frame.image is not None, "a frame is decoded or passed through"
+            try:
+                msg = encode_compressed_image(
+                    frame.image, "jpeg", frame.stamp_ns, self.frame_id, self.settings.jpeg_quality
+                )
+            except (ValueError, cv2.error) as exc:
+                ctx.record_error(f"{self.source_name}: frame {frame.index} does not encode: {exc}")
+                self._count("encode_errors")
+                return
         self._images.put(msg)
         ctx.record_latency(frame.stamp_ns)
         with self._lock:
             self._counters["frames_published"] += 1
+            self._counters["frames_passed_through"] += frame.jpeg is not None
             self._last_wrong_size = ""
 
     def _count(self, name: str) -> int:

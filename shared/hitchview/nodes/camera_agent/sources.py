@@ -14,6 +14,12 @@ source's `delay_ms` (exposure and transfer before it reached us; FFmpeg's own ti
 stream-relative, not epoch times). A file's or folder's frame is stamped with the wall-clock time
 it is released at its pace: recorded files have no capture time of now.
 
+JPEG passthrough (`passthrough=True`): a source that already delivers JPEG (an MJPEG stream or
+video file, read as FFmpeg's undecoded packets, one JPEG each; a folder's .jpg files) gives its own
+bytes (`CapturedFrame.jpeg`), checked by their header (`probe_image`), never decoded or encoded
+again: at 1080p a decode and a re-encode cost about 20 ms of CPU per frame, more than a core for
+six cameras at 15 fps. Other codecs (H.264 streams, PNG files) and devices are decoded as before.
+
 `read` raises `SourceLostError` when a live source drops, fails or stalls past its read timeout (the
 caller reconnects), and `MalformedFrameError` for one frame that cannot be used (the caller counts it and
 reads on). `open_source` raises `SourceLostError` when the source cannot be opened.
@@ -33,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from hitchview.adapters.images import is_jpeg, probe_image
 from hitchview.core.vocabulary import NS_PER_MS, now_ns
 from hitchview.errors import HitchviewError
 
@@ -56,6 +63,10 @@ __all__ = [
 DEFAULT_FOLDER_FPS = 15.0
 # The files an image folder source reads (lower-cased suffixes).
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+JPEG_SUFFIXES = (".jpg", ".jpeg")
+# FFmpeg's four-character codes of Motion JPEG, and the capture format of its undecoded packets.
+MJPEG_FOURCCS = (b"MJPG", b"mjpg")
+RAW_PACKETS = -1
 # A paced source sleeps in steps of at most this, so that a stop is seen, s.
 PACE_POLL_S = 0.05
 # The text `{camera}` in a URL, device or path is replaced by the camera id: one settings file
@@ -138,11 +149,35 @@ class Timeouts:
 
 @dataclass(frozen=True, slots=True)
 class CapturedFrame:
-    """One frame: BGR uint8, its capture stamp (ns since the epoch), and its number in the source."""
+    """One frame: its capture stamp (ns since the epoch), its pixels and its number in the source.
+
+    image: (h, w, 3) uint8 BGR, or None when the source's own JPEG is passed through: `jpeg`, of
+    `jpeg_size_px` (width, height) by its header.
+    """
 
     stamp_ns: int
-    image: NDArray[np.uint8]
+    image: NDArray[np.uint8] | None
     index: int
+    jpeg: bytes | None = None
+    jpeg_size_px: tuple[int, int] = (0, 0)
+
+    @classmethod
+    def of_jpeg(cls, stamp_ns: int, data: bytes, index: int, what: str) -> CapturedFrame:
+        """A passed-through JPEG frame; MalformedFrameError when its header is not a whole JPEG's."""
+        if not is_jpeg(data):
+            raise MalformedFrameError(f"{what}: frame {index} is not a JPEG ({len(data)} bytes)")
+        try:
+            size_px = probe_image(data)
+        except ValueError as exc:
+            raise MalformedFrameError(f"{what}: frame {index}: {exc}") from exc
+        return cls(stamp_ns, None, index, data, size_px)
+
+    @property
+    def size_px(self) -> tuple[int, int]:
+        """(width, height) of the frame."""
+        if self.image is None:
+            return self.jpeg_size_px
+        return self.image.shape[1], self.image.shape[0]
 
 
 class FrameReader(Protocol):
@@ -190,15 +225,30 @@ class _Pacer:
         return not stop.is_set()
 
 
+def _raw_jpeg_packets(capture: cv2.VideoCapture) -> bool:
+    """Switches an FFmpeg capture of an MJPEG stream to undecoded packets (each one JPEG); whether
+    it did (False for any other codec: its frames are decoded)."""
+    fourcc = int(capture.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little")
+    return fourcc in MJPEG_FOURCCS and bool(capture.set(cv2.CAP_PROP_FORMAT, RAW_PACKETS))
+
+
+def _packet_bytes(packet: object, what: str, index: int) -> bytes:
+    if not isinstance(packet, np.ndarray) or packet.dtype != np.uint8 or packet.size == 0:
+        raise MalformedFrameError(f"{what}: frame {index} is no packet of bytes")
+    return packet.tobytes()
+
+
 class _LiveReader:
-    """A stream or device: `grab` (stamped at once), then `retrieve` (the decode)."""
+    """A stream or device: `grab` (stamped at once), then `retrieve` (the decode, or the undecoded
+    JPEG packet where `raw`)."""
 
     live = True
 
-    def __init__(self, capture: cv2.VideoCapture, what: str, delay_ns: int) -> None:
+    def __init__(self, capture: cv2.VideoCapture, what: str, delay_ns: int, raw: bool = False) -> None:
         self._capture = capture
         self._what = what
         self._delay_ns = delay_ns
+        self._raw = raw
         self._index = 0
 
     def read(self, stop: threading.Event) -> CapturedFrame | None:
@@ -207,10 +257,13 @@ class _LiveReader:
             raise SourceLostError(f"{self._what}: no frame (the stream dropped, ended or stalled)")
         stamp_ns = now_ns() - self._delay_ns
         ok, image = self._capture.retrieve()
-        if not ok:
-            raise MalformedFrameError(f"{self._what}: frame {self._index} does not decode")
+        index = self._index
         self._index += 1
-        return CapturedFrame(stamp_ns, _bgr(image, self._what), self._index - 1)
+        if not ok:
+            raise MalformedFrameError(f"{self._what}: frame {index} does not decode")
+        if self._raw:
+            return CapturedFrame.of_jpeg(stamp_ns, _packet_bytes(image, self._what, index), index, self._what)
+        return CapturedFrame(stamp_ns, _bgr(image, self._what), index)
 
     def close(self) -> None:
         self._capture.release()
@@ -221,8 +274,10 @@ class _VideoFileReader:
 
     live = False
 
-    def __init__(self, path: Path, fps: float | None, loop: bool) -> None:
+    def __init__(self, path: Path, fps: float | None, loop: bool, passthrough: bool = False) -> None:
         self._path = path
+        self._passthrough = passthrough
+        self._raw = False
         self._capture = self._open()
         declared = self._capture.get(cv2.CAP_PROP_FPS)
         own_fps = declared if math.isfinite(declared) and declared > 0.0 else DEFAULT_FOLDER_FPS
@@ -235,6 +290,7 @@ class _VideoFileReader:
         if not capture.isOpened():
             capture.release()
             raise SourceLostError(f"{self._path}: not a video file OpenCV's FFmpeg backend can open")
+        self._raw = self._passthrough and _raw_jpeg_packets(capture)
         return capture
 
     def read(self, stop: threading.Event) -> CapturedFrame | None:
@@ -248,6 +304,9 @@ class _VideoFileReader:
         if not self._pacer.wait(stop):
             return None
         self._index += 1
+        if self._raw:
+            data = _packet_bytes(image, str(self._path), self._index - 1)
+            return CapturedFrame.of_jpeg(now_ns(), data, self._index - 1, str(self._path))
         return CapturedFrame(now_ns(), _bgr(image, str(self._path)), self._index - 1)
 
     def close(self) -> None:
@@ -259,7 +318,8 @@ class _FolderReader:
 
     live = False
 
-    def __init__(self, path: Path, fps: float, loop: bool) -> None:
+    def __init__(self, path: Path, fps: float, loop: bool, passthrough: bool = False) -> None:
+        self._passthrough = passthrough
         if not path.is_dir():
             raise SourceLostError(f"{path}: no such image folder")
         self._files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
@@ -276,6 +336,12 @@ class _FolderReader:
         if not self._pacer.wait(stop):
             return None
         self._index += 1
+        if self._passthrough and file.suffix.lower() in JPEG_SUFFIXES:
+            try:
+                data = file.read_bytes()
+            except OSError as exc:
+                raise MalformedFrameError(f"{file}: cannot read: {exc}") from exc
+            return CapturedFrame.of_jpeg(now_ns(), data, self._index - 1, str(file))
         image = cv2.imread(str(file), cv2.IMREAD_COLOR)
         if image is None:
             raise MalformedFrameError(f"{file}: not an image OpenCV can decode")
@@ -285,19 +351,28 @@ class _FolderReader:
         pass
 
 
-def _open_live(target: str | int, api: int, params: list[int], what: str, delay_ms: float) -> _LiveReader:
+def _open_live(
+    target: str | int, api: int, params: list[int], what: str, delay_ms: float, passthrough: bool = False
+) -> _LiveReader:
     capture = cv2.VideoCapture(target, api, params)
     if not capture.isOpened():
         capture.release()
         raise SourceLostError(f"{what}: cannot open")
-    return _LiveReader(capture, what, round(delay_ms * NS_PER_MS))
+    raw = passthrough and _raw_jpeg_packets(capture)
+    return _LiveReader(capture, what, round(delay_ms * NS_PER_MS), raw)
 
 
 def open_source(
-    source: SourceSettings, camera: str, timeouts: Timeouts, size: tuple[int, int] | None = None
+    source: SourceSettings,
+    camera: str,
+    timeouts: Timeouts,
+    size: tuple[int, int] | None = None,
+    passthrough: bool = False,
 ) -> FrameReader:
     """An open reader of `source` for `camera` (`{camera}` in it replaced); SourceLostError if it cannot be
-    opened. `size` (width, height) is requested from a device (its mode), never used to resize."""
+    opened. `size` (width, height) is requested from a device (its mode), never used to resize.
+    passthrough: JPEG frames of streams, video files and folders come as their own bytes (see the
+    module docstring); a device's are decoded (V4L2's undecoded buffers are not FFmpeg's packets)."""
     what = source.describe(camera)
     if isinstance(source, StreamSource):
         params = [
@@ -306,7 +381,7 @@ def open_source(
             cv2.CAP_PROP_READ_TIMEOUT_MSEC,
             round(timeouts.read_s * 1000),
         ]
-        return _open_live(what, cv2.CAP_FFMPEG, params, what, source.delay_ms)
+        return _open_live(what, cv2.CAP_FFMPEG, params, what, source.delay_ms, passthrough)
     if isinstance(source, DeviceSource):
         device_params: list[int] = []
         if source.fourcc is not None:
@@ -317,8 +392,8 @@ def open_source(
         api = cv2.CAP_V4L2 if _has_v4l2() else cv2.CAP_ANY
         return _open_live(what, api, device_params, what, source.delay_ms)
     if isinstance(source, VideoFileSource):
-        return _VideoFileReader(Path(what), source.fps, source.loop)
-    return _FolderReader(Path(what), source.fps, source.loop)
+        return _VideoFileReader(Path(what), source.fps, source.loop, passthrough)
+    return _FolderReader(Path(what), source.fps, source.loop, passthrough)
 
 
 def _has_v4l2() -> bool:

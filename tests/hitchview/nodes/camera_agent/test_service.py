@@ -222,6 +222,26 @@ def test_a_slow_consumer_gets_the_newest_frames_and_a_dropped_stream_comes_back(
         assert counters["frames_wrong_size"] == 0 and counters["dropped_malformed"] == 0
 
 
+@pytest.mark.parametrize("passthrough", [True, False])
+def test_an_mjpeg_stream_is_published_as_the_cameras_own_jpeg_or_encoded_here(
+    router_endpoint: str, mjpeg: MjpegCamera, connect: Callable[[], zenoh.Session], passthrough: bool
+) -> None:
+    images = QueueSubscriber(connect(), keys.camera_image(VEHICLE, CAMERA), CompressedImage)
+    settings = _settings(
+        router_endpoint, {"kind": "stream", "url": mjpeg.url}, jpeg_passthrough=passthrough, jpeg_quality=50
+    )
+    with images, running_service(CameraAgentService, settings) as svc:
+        received = [images.get(WAIT_S) for _ in range(3)]
+        counters = svc.ctx.health.counters()
+    for msg in received:
+        assert msg is not None, "no frame"
+        # The server's own bytes for that frame (cv2.imencode is deterministic), or not.
+        served = cv2.imencode(".jpg", numbered_frame(received_number(msg.msg)))[1].tobytes()
+        assert (msg.msg.data == served) is passthrough
+        assert msg.msg.format == "jpeg" and decode_image(msg.msg.data).shape == (SIZE, SIZE, 3)
+    assert (counters["frames_passed_through"] == counters["frames_published"] >= 3) is passthrough
+
+
 def test_wrong_size_stream_frames_are_dropped_and_counted(
     router_endpoint: str, connect: Callable[[], zenoh.Session]
 ) -> None:
