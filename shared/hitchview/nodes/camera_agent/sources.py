@@ -17,7 +17,7 @@ it is released at its pace: recorded files have no capture time of now.
 JPEG passthrough (`passthrough=True`): a source that already delivers JPEG (an MJPEG stream or
 video file, read as FFmpeg's undecoded packets, one JPEG each; a folder's .jpg files) gives its own
 bytes (`CapturedFrame.jpeg`), checked by their header (`probe_image`), never decoded or encoded
-again: at 1080p a decode and a re-encode cost about 20 ms of CPU per frame, more than a core for
+again: at 1080p a decode and a re-encode cost about 13 ms of CPU per frame, more than a core for
 six cameras at 15 fps. Other codecs (H.264 streams, PNG files) and devices are decoded as before.
 
 `read` raises `SourceLostError` when a live source drops, fails or stalls past its read timeout (the
