@@ -1,5 +1,6 @@
 """The library's rooms: argument parsing only in the commands, plain imports, no test helpers in
-product code, and packages that import one another without cycles."""
+product code, rerun only in the view package (and that only in the commands), and packages that
+import one another without cycles."""
 
 from __future__ import annotations
 
@@ -64,6 +65,21 @@ def test_product_code_does_not_import_the_test_helpers() -> None:
         if _relative(p) != "testing.py" and any(n.startswith(TESTING_MODULE) for n in _imports(p))
     ]
     assert offenders == []
+
+
+def test_only_the_view_package_imports_rerun_and_only_the_commands_import_the_view() -> None:
+    rerun_importers: set[str] = set()
+    view_importers: set[str] = set()
+    for path in _sources():
+        where = _relative(path)
+        modules = _imports(path)
+        if any(name.split(".")[0] == "rerun" for name in modules):
+            rerun_importers.add(where)
+        if any(name.startswith("hitchview.view") for name in modules) and not where.startswith("view/"):
+            view_importers.add(where)
+    assert rerun_importers == {"view/viewer.py"}
+    # The vehicle's services (hitchview.nodes, hitchview.service) never reach rerun.
+    assert all(where.startswith("commands/") for where in view_importers), view_importers
 
 
 def test_packages_import_one_another_without_cycles() -> None:

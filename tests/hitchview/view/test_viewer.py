@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ast
 import json
 import subprocess
 import sys
@@ -266,34 +265,6 @@ def test_without_rerun_the_command_says_to_install_the_extra(
     assert main([*argv, "--duration", "0"]) == 2
     err = capsys.readouterr().err
     assert RERUN_MISSING in err and "install hitchview[view]" in err
-
-
-def _imported_modules(path: Path) -> list[str]:
-    names: list[str] = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names.extend(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module is not None:
-            names.append(node.module)
-    return names
-
-
-def test_only_the_view_package_imports_rerun_and_only_the_commands_import_the_view() -> None:
-    library = Path(hitchview.__file__).resolve().parent
-    rerun_importers: set[str] = set()
-    view_importers: set[str] = set()
-    for path in sorted(library.rglob("*.py")):
-        if "_pb2" in path.name:
-            continue
-        where = path.relative_to(library).as_posix()
-        modules = _imported_modules(path)
-        if any(name.split(".")[0] == "rerun" for name in modules):
-            rerun_importers.add(where)
-        if any(name.startswith("hitchview.view") for name in modules) and not where.startswith("view/"):
-            view_importers.add(where)
-    assert rerun_importers == {"view/viewer.py"}
-    # The vehicle's services (hitchview.nodes, hitchview.service) never reach rerun.
-    assert all(where.startswith("commands/") for where in view_importers), view_importers
 
 
 def test_malformed_messages_and_undecodable_images_are_dropped_and_counted(
