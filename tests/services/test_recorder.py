@@ -80,11 +80,14 @@ def _health(sub: QueueSubscriber[ServiceHealth], done: Callable[[ServiceHealth],
     raise AssertionError("no such health report")
 
 
-def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Path) -> None:
+def _start_recorder(
+    tmp_path: Path, router: str, more_settings: str = ""
+) -> tuple[Path, subprocess.Popen[str]]:
+    """The recorder's process (services/recorder/main.py) recording into tmp_path/drive.mcap, with
+    `more_settings` (YAML lines) beside the vehicle, router and output; the output's path and the process."""
     out = tmp_path / "drive.mcap"
     settings = tmp_path / "recorder.yaml"
-    settings.write_text(f"vehicle: {SIM_VEHICLE}\nrouter: {router}\noutput: {out}\n")
-    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    settings.write_text(f"vehicle: {SIM_VEHICLE}\nrouter: {router}\noutput: {out}\n{more_settings}")
     process = subprocess.Popen(
         [sys.executable, str(MAIN), "--settings", str(settings)],
         env=_environment(),
@@ -92,6 +95,12 @@ def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Pa
         stderr=subprocess.PIPE,
         text=True,
     )
+    return out, process
+
+
+def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Path) -> None:
+    health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
+    out, process = _start_recorder(tmp_path, router)
     try:
         _wait(lambda: _alive(observer), process, START_WAIT_S)
         first = _health(health, lambda h: True)
@@ -135,19 +144,8 @@ def test_sigkill_mid_write_loses_at_most_the_last_chunk(
 ) -> None:
     """Publishing goes on while the recorder is killed with SIGKILL; `hitchview mcap recover` then
     restores every message but those of the open chunk (received within its flush period of the kill)."""
-    out = tmp_path / "drive.mcap"
-    settings = tmp_path / "recorder.yaml"
-    settings.write_text(
-        f"vehicle: {SIM_VEHICLE}\nrouter: {router}\noutput: {out}\nflush_period_s: {FLUSH_PERIOD_S}\n"
-    )
     health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
-    process = subprocess.Popen(
-        [sys.executable, str(MAIN), "--settings", str(settings)],
-        env=_environment(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    out, process = _start_recorder(tmp_path, router, f"flush_period_s: {FLUSH_PERIOD_S}\n")
     sent: list[int] = []
     stop_publishing = threading.Event()
     key = keys.imu_orientation(VEHICLE, "tractor")
