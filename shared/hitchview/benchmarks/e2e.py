@@ -13,6 +13,8 @@ Figures, over the measurement window (after the first BEV and a warm-up):
   stamp (the oldest frame a BEV used) to the BEV metadata's arrival at the bench's subscriber on
   the same host (the capture-to-publish latency plus one hop through the router);
 - dropped_frames: camera frames sent (every camera) whose stamp no BEV's `camera_stamps_ns` holds;
+- recorder_frames_missing: camera frames sent in the window that the recording lacks (no image
+  message of that camera with that capture stamp): whether the recorder keeps up under this load;
 - cpu_percent: the stack's processes (the router and every service, the supervisor's children)
   utime + stime over the window / wall time * 100 (200 is both cores); the bench's own process (the
   player and the monitor) is left out and reported apart as bench_process_cpu_percent;
@@ -43,6 +45,7 @@ from typing import Any
 import can
 import numpy as np
 import zenoh
+from mcap.reader import make_reader
 
 from hitchview.adapters.calibration import camera_calibration, camera_frame_id
 from hitchview.adapters.images import compressed_image, encode_jpeg
@@ -50,7 +53,13 @@ from hitchview.adapters.transforms import camera_transforms
 from hitchview.can.j1939 import frame_stamp_ns
 from hitchview.config.vehicle import WHEEL_LOADER_NAME, VehicleConfig, load_vehicle
 from hitchview.core.vocabulary import CAN_BATCH_PERIOD_NS, DEFAULT_CAN_BUS, NS_PER_MS, NS_PER_S, now_ns
-from hitchview.msgs import CameraCalibration, CanFrameBatch, CompressedImage, FrameTransforms
+from hitchview.msgs import (
+    CameraCalibration,
+    CanFrameBatch,
+    CompressedImage,
+    FrameTransforms,
+    ns_from_timestamp,
+)
 from hitchview.sim.recording import CALIBRATION_PERIOD_NS, can_batches
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.stack.launcher import Launcher, LaunchOptions
@@ -256,11 +265,29 @@ def count_dropped(sent_stamps_ns: Mapping[str, Iterable[int]], records: Iterable
     for record in records:
         for cam, stamp_ns in record.camera_stamps_ns.items():
             used.setdefault(cam, set()).add(stamp_ns)
+    return _count_missing(sent_stamps_ns, used)
+
+
+def count_unrecorded(sent_stamps_ns: Mapping[str, Iterable[int]], recording: Path, vehicle_name: str) -> int:
+    """Frames sent (every camera's stamps) that the MCAP recording lacks: no message on the camera's
+    image key with that capture stamp."""
+    cam_of_topic = {keys.camera_image(vehicle_name, cam): cam for cam in sent_stamps_ns}
+    recorded: dict[str, set[int]] = {}
+    with recording.open("rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages(
+            topics=list(cam_of_topic), log_time_order=False
+        ):
+            stamp_ns = ns_from_timestamp(CompressedImage.FromString(message.data).timestamp)
+            recorded.setdefault(cam_of_topic[channel.topic], set()).add(stamp_ns)
+    return _count_missing(sent_stamps_ns, recorded)
+
+
+def _count_missing(sent_stamps_ns: Mapping[str, Iterable[int]], found_ns: Mapping[str, set[int]]) -> int:
     return sum(
         1
         for cam, stamps in sent_stamps_ns.items()
         for stamp_ns in stamps
-        if stamp_ns not in used.get(cam, ())
+        if stamp_ns not in found_ns.get(cam, ())
     )
 
 
@@ -468,13 +495,14 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
         file=log,
     )
     tmp = Path(tempfile.mkdtemp(prefix="hitchview-bench-e2e-"))
+    recording = tmp / "e2e.mcap"
     endpoint = loopback_endpoint()
     launcher = Launcher(
         LaunchOptions(
             out=options.out,
             vehicle=options.vehicle,
             external_sensors=True,
-            record=tmp / "e2e.mcap",
+            record=recording,
             listen=endpoint,
         )
     )
@@ -583,7 +611,11 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
         if session is not None:
             session.close()
         launcher.stop()
-        shutil.rmtree(tmp, ignore_errors=True)  # the recording
+        try:
+            if figures:  # the window was measured; the recorder has closed the file
+                figures["recorder_frames_missing"] = count_unrecorded(sent, recording, vehicle.name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)  # the recording
     _print(figures, options, log)
     return figures
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hitchview.adapters.images import encode_jpeg
+from hitchview.adapters.images import compressed_image, encode_jpeg
 from hitchview.benchmarks.e2e import (
     CanRecord,
     Clip,
@@ -18,6 +18,7 @@ from hitchview.benchmarks.e2e import (
     SensorPlayer,
     clip_key,
     count_dropped,
+    count_unrecorded,
     load_clip,
     save_clip,
     shm_segments,
@@ -25,6 +26,7 @@ from hitchview.benchmarks.e2e import (
 from hitchview.config.vehicle import WHEEL_LOADER_NAME, load_vehicle
 from hitchview.core.vocabulary import NS_PER_S, now_ns
 from hitchview.msgs import CanFrameBatch, CompressedImage, ns_from_timestamp
+from hitchview.recording.mcap_writer import McapWriter
 from hitchview.stack.monitor import BevRecord
 from hitchview.transport import keys
 from hitchview.transport.config import client_config, open_session
@@ -62,6 +64,22 @@ def test_dropped_frames_are_the_sent_stamps_no_bev_used() -> None:
     # cam1: 2 dropped; cam2: 2 and 3 dropped.
     assert count_dropped(sent, records) == 3
     assert count_dropped(sent, []) == 6
+
+
+def test_unrecorded_frames_are_the_sent_stamps_the_recording_lacks(tmp_path: Path) -> None:
+    vehicle = "wheel-loader"
+    recording = tmp_path / "e2e.mcap"
+    jpeg = encode_jpeg(np.zeros((8, 8, 3), np.uint8), 90)
+    with recording.open("wb") as stream, McapWriter(stream, library="test") as writer:
+        for cam, stamp_ns in (("cam1", 1), ("cam1", 3), ("cam2", 1), ("cam2", 2), ("cam2", 3)):
+            msg = compressed_image(jpeg, "jpeg", stamp_ns, f"{cam}_optical")
+            writer.write(keys.camera_image(vehicle, cam), msg, log_time_ns=stamp_ns)
+        # Another key with a stamp of a missing frame does not count as that frame.
+        writer.write(keys.bev_image(vehicle), compressed_image(jpeg, "jpeg", 2, "bev"), log_time_ns=2)
+    sent = {"cam1": [1, 2, 3], "cam2": [1, 2, 3], "cam3": [1]}
+    # cam1's frame 2 and cam3's frame 1 (cam3 has no channel at all).
+    assert count_unrecorded(sent, recording, vehicle) == 2
+    assert count_unrecorded({"cam2": [1, 2, 3]}, recording, vehicle) == 0
 
 
 def test_the_player_publishes_restamped_frames_and_can_batches(router_endpoint: str) -> None:
