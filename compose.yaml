@@ -76,6 +76,9 @@ services:
       - *credentials_file
     environment:
       HITCHVIEW_ACCESS_CONTROL: *credentials_path
+      # More endpoints to listen on, e.g. tcp/192.168.1.10:7447 on the vehicle network for services
+      # on other ECUs (README.md, Across ECUs); empty: loopback only.
+      HITCHVIEW_ROUTER_LISTEN: "${HITCHVIEW_ROUTER_LISTEN:-}"
     healthcheck:
       # Healthy once the router accepts TCP connections on its endpoint (tcp/HOST:PORT).
       test:

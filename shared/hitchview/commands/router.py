@@ -4,6 +4,9 @@ With `--access-control FILE` (default $HITCHVIEW_ACCESS_CONTROL; empty: off) the
 a user and password of every session, from that credentials file, and lets each service of the
 service list (`--services`) put only on its own keys (hitchview.transport.security,
 deploy/security/README.md). `--tls-*` set the PEM files of its tls/ endpoints (links between ECUs).
+$HITCHVIEW_ROUTER_LISTEN names more endpoints to listen on (separated by spaces or commas) beside
+`--listen` or its default: compose.yaml's router listens on the vehicle network that way, for
+services on other ECUs, while its own services stay on loopback.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from hitchview.transport.security import AccessControl, TlsFiles, load_credentia
 
 # The deployment's switch (compose.yaml): the path of the credentials file, or empty for off.
 ACCESS_CONTROL_VARIABLE = "HITCHVIEW_ACCESS_CONTROL"
+# More endpoints to listen on, beside --listen (compose.yaml: the vehicle network's).
+EXTRA_LISTEN_VARIABLE = "HITCHVIEW_ROUTER_LISTEN"
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -35,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help=f"endpoint to listen on (repeat; default {DEFAULT_ROUTER_ENDPOINT})",
+        help=f"endpoint to listen on (repeat; default {DEFAULT_ROUTER_ENDPOINT}); "
+        f"${EXTRA_LISTEN_VARIABLE} adds more (separated by spaces or commas)",
     )
     parser.add_argument(
         "--connect",
@@ -100,11 +106,22 @@ def _access_control(args: argparse.Namespace) -> AccessControl | None:
     return AccessControl(users, load_service_list(services), source=str(services), link_user=args.link_user)
 
 
+def _listen(args: argparse.Namespace) -> list[str]:
+    """--listen (or its default), then the endpoints of $HITCHVIEW_ROUTER_LISTEN."""
+    extra = os.environ.get(EXTRA_LISTEN_VARIABLE, "").replace(",", " ").split()
+    listen = [*(args.listen or [DEFAULT_ROUTER_ENDPOINT]), *extra]
+    return list(dict.fromkeys(listen))  # an endpoint given twice is listened on once
+
+
 def run(args: argparse.Namespace) -> int:
+    listen = _listen(args)
     try:
-        config = router_config(*args.listen, connect=tuple(args.connect), tls=_tls(args))
+        config = router_config(*listen, connect=tuple(args.connect), tls=_tls(args))
     except ValidationError as exc:
-        raise ConfigError(f"--{describe_validation_error(exc)}") from None
+        text = f"--{describe_validation_error(exc)}"
+        if text.startswith("--listen") and os.environ.get(EXTRA_LISTEN_VARIABLE, "").strip():
+            text += f" (--listen and ${EXTRA_LISTEN_VARIABLE} together: {' '.join(listen)})"
+        raise ConfigError(text) from None
     access = _access_control(args)
 
     def ready(_session: object) -> None:

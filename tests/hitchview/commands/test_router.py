@@ -46,6 +46,46 @@ def test_router_command_relays_between_clients() -> None:
         router.wait(timeout=STARTUP_TIMEOUT_S)
 
 
+def test_router_command_also_listens_on_the_endpoints_of_its_environment() -> None:
+    own, extra = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen(
+        [sys.executable, "-m", "hitchview.cli", "router", "--listen", own],
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "HITCHVIEW_ROUTER_LISTEN": f" {extra}, {own} "},
+    )
+    try:
+        assert router.stdout is not None
+        ready = router.stdout.readline()
+        assert f"router listening on {own}, {extra}" in ready, ready  # each endpoint once
+        key = keys.health("demo", "svc")
+        # A client on either endpoint reaches one on the other: one router behind both.
+        with (
+            open_session(client_config(own)) as a,
+            open_session(client_config(extra)) as b,
+            QueueSubscriber(b, key, ServiceHealth) as sub,
+            Publisher(a, key, ServiceHealth) as pub,
+        ):
+            assert pub.wait_for_subscribers(STARTUP_TIMEOUT_S)
+            pub.put(ServiceHealth(stamp_ns=1, frame_id="svc"))
+            received = sub.get(timeout_s=STARTUP_TIMEOUT_S)
+            assert received is not None and received.msg.frame_id == "svc"
+    finally:
+        router.terminate()
+        router.wait(timeout=STARTUP_TIMEOUT_S)
+
+
+def test_router_command_names_its_environment_with_a_bad_endpoint_there() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "hitchview.cli", "router"],
+        capture_output=True,
+        text=True,
+        check=False,
+        env={**os.environ, "HITCHVIEW_ROUTER_LISTEN": "bogus"},
+    )
+    assert result.returncode != 0 and "bogus" in result.stderr and "$HITCHVIEW_ROUTER_LISTEN" in result.stderr
+
+
 def test_router_command_rejects_a_bad_endpoint() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "hitchview.cli", "router", "--listen", "bogus"],
