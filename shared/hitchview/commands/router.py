@@ -106,20 +106,15 @@ def _access_control(args: argparse.Namespace) -> AccessControl | None:
     return AccessControl(users, load_service_list(services), source=str(services), link_user=args.link_user)
 
 
-def _listen(args: argparse.Namespace) -> list[str]:
-    """--listen (or its default), then the endpoints of $HITCHVIEW_ROUTER_LISTEN."""
-    extra = os.environ.get(EXTRA_LISTEN_VARIABLE, "").replace(",", " ").split()
-    listen = [*(args.listen or [DEFAULT_ROUTER_ENDPOINT]), *extra]
-    return list(dict.fromkeys(listen))  # an endpoint given twice is listened on once
-
-
 def run(args: argparse.Namespace) -> int:
-    listen = _listen(args)
+    extra = os.environ.get(EXTRA_LISTEN_VARIABLE, "").replace(",", " ").split()
+    # --listen (or its default), then the environment's; an endpoint given twice is listened on once.
+    listen = list(dict.fromkeys([*(args.listen or [DEFAULT_ROUTER_ENDPOINT]), *extra]))
     try:
         config = router_config(*listen, connect=tuple(args.connect), tls=_tls(args))
     except ValidationError as exc:
         text = f"--{describe_validation_error(exc)}"
-        if text.startswith("--listen") and os.environ.get(EXTRA_LISTEN_VARIABLE, "").strip():
+        if text.startswith("--listen") and extra:
             text += f" (--listen and ${EXTRA_LISTEN_VARIABLE} together: {' '.join(listen)})"
         raise ConfigError(text) from None
     access = _access_control(args)
