@@ -118,7 +118,9 @@ def test_the_gateway_process(
     assert first.frame_id == SERVICE and first.pid == gateway.pid
 
     frames_key = keys.can_frames(VEHICLE, BUS)
-    with Publisher(observer, frames_key, CanFrameBatch) as bus:
+    with Publisher(
+        observer, frames_key, CanFrameBatch, congestion_control=zenoh.CongestionControl.BLOCK
+    ) as bus:
         assert bus.wait_for_subscribers(WAIT_S)
         # A malformed payload on the remote-bus input: dropped and counted, the gateway goes on.
         observer.put(frames_key, b"\xff\x00 not a CanFrameBatch", encoding=encoding_for(CanFrameBatch))

@@ -106,7 +106,9 @@ def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Pa
         first = _health(health, lambda h: True)
         assert first.frame_id == SERVICE and first.pid == process.pid
         key = keys.imu_orientation(VEHICLE, "tractor")
-        with Publisher(observer, key, ImuOrientation) as imu:
+        with Publisher(
+            observer, key, ImuOrientation, congestion_control=zenoh.CongestionControl.BLOCK
+        ) as imu:
             assert imu.wait_for_subscribers(WAIT_S)
             for i in range(N_MESSAGES):
                 imu.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor", source_address=0x80))
@@ -151,7 +153,9 @@ def test_sigkill_mid_write_loses_at_most_the_last_chunk(
     key = keys.imu_orientation(VEHICLE, "tractor")
     try:
         _wait(lambda: _alive(observer), process, START_WAIT_S)
-        with Publisher(observer, key, ImuOrientation) as imu:
+        with Publisher(
+            observer, key, ImuOrientation, congestion_control=zenoh.CongestionControl.BLOCK
+        ) as imu:
             assert imu.wait_for_subscribers(WAIT_S)
 
             def publish() -> None:

@@ -138,7 +138,15 @@ def test_the_estimator_process(
     first = _health(health, lambda h: True)
     assert first.frame_id == SERVICE and first.pid == estimator.pid
 
-    cameras = {cam: Publisher(observer, keys.camera_image(VEHICLE, cam), CompressedImage) for cam in jpegs}
+    cameras = {
+        cam: Publisher(
+            observer,
+            keys.camera_image(VEHICLE, cam),
+            CompressedImage,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        for cam in jpegs
+    }
     try:
         for publisher in cameras.values():
             assert publisher.wait_for_subscribers(WAIT_S)

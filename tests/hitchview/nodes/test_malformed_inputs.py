@@ -79,6 +79,8 @@ from hitchview.transport.testing import local_router, wait_until
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 BUS = "can0"
 TRACTOR_SA = 0x80  # the sim vehicle's tractor IMU
+# The counts below are exact: a put must not be dropped under congestion on a loaded machine.
+BLOCK = zenoh.CongestionControl.BLOCK
 WAIT_S = 10.0  # bound on each wait (a loaded 2-core machine; the first BEV render takes ~0.5 s)
 RANDOM_BYTES = 200
 RANDOM_SEED = 14
@@ -427,7 +429,7 @@ def _send_valid(
         stamp_ns = stamps()
         publisher.put(inp.valid(stamp_ns))  # the table pairs key and schema
         for key, msg in inp.with_valid(stamp_ns) if inp.with_valid is not None else []:
-            session.put(key, encode(msg), encoding=encoding_for(type(msg)))
+            session.put(key, encode(msg), encoding=encoding_for(type(msg)), congestion_control=BLOCK)
         return wait_until(lambda: inp.processed(health.counters()) > before, 0.5)
 
     assert wait_until(went_through, WAIT_S), f"{inp.key}: a valid {inp.schema.__name__} was not processed"
@@ -441,19 +443,22 @@ def test_malformed_input_is_dropped_and_counted_and_the_service_goes_on(
     svc, session, stamps = running.service, running.session, running.stamps
     health = svc.ctx.health
     case = CASES[name]
-    with Publisher(session, inp.key, inp.schema) as publisher:
+    with Publisher(session, inp.key, inp.schema, congestion_control=BLOCK) as publisher:
         assert publisher.wait_for_subscribers(WAIT_S), inp.key
         _send_valid(publisher, session, inp, svc, stamps)  # routes up, the service takes this input
         before = health.counters()
         encoding = encoding_for(inp.schema)
 
-        session.put(inp.key, _random_bytes(inp.schema), encoding=encoding)
-        session.put(inp.key, _truncated(inp.schema, encode(inp.valid(stamps()))), encoding=encoding)
+        def put(payload: bytes, encoding: zenoh.Encoding = encoding) -> None:
+            session.put(inp.key, payload, encoding=encoding, congestion_control=BLOCK)
+
+        put(_random_bytes(inp.schema))
+        put(_truncated(inp.schema, encode(inp.valid(stamps()))))
         other = _other_schema(inp.schema, stamps())
-        session.put(inp.key, encode(other), encoding=encoding_for(type(other)))  # says what it is
-        session.put(inp.key, encode(other), encoding=encoding)  # says it is the key's schema
+        put(encode(other), encoding_for(type(other)))  # says what it is
+        put(encode(other))  # says it is the key's schema
         for bad, _units in inp.bad_content:
-            session.put(inp.key, encode(bad(stamps()), validate=False), encoding=encoding)
+            put(encode(bad(stamps()), validate=False))
         lie_rejected = _rejected(inp.schema, encode(other))
         malformed = 2 + int(lie_rejected) + sum(units for _, units in inp.bad_content)
 

@@ -10,8 +10,10 @@ consumers go by the stamps (architecture.md: a replay publishes on the original 
 channel that is not protobuf is skipped and counted (`channels_skipped`).
 
 Timing: message i goes out `(log_time_i - log_time_0) / rate` after the first one; `rate` 1.0 is
-real time, 2.0 twice as fast, 0 as fast as possible (zenoh then blocks rather than drops under
-congestion, so that a recorder downstream keeps every message). With `loop` the file starts over
+real time, 2.0 twice as fast, 0 as fast as possible. At every rate zenoh blocks rather than drops
+under congestion: a replay reproduces a recording, so a message late by a few ms (the due times are
+from the start, so the timeline catches up) is better than a missing one, and a recorder downstream
+keeps every message. With `loop` the file starts over
 after its last message (the timeline again from its start). A complete file is read in log-time
 order through its index; a file without a summary (truncated: a recorder killed without its
 SIGTERM) is read in file order and its complete messages are published, then the replay ends with a
@@ -193,11 +195,10 @@ class ReplayService(Service[ReplaySettings]):
         wanted = any(f.intersects(zenoh.KeyExpr(channel.topic)) for f in self._filters)
         if wanted and channel.message_encoding == MCAP_MESSAGE_ENCODING and schema is not None:
             assert self._session is not None
-            rate = self.settings.rate
             publisher = self._session.declare_publisher(
                 channel.topic,
                 encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{schema.name}"),
-                congestion_control=zenoh.CongestionControl.BLOCK if rate == 0.0 else None,
+                congestion_control=zenoh.CongestionControl.BLOCK,
             )
             if self.settings.wait_subscribers_s > 0.0:
                 _wait_matching(publisher, self.settings.wait_subscribers_s)

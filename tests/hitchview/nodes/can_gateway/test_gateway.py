@@ -248,7 +248,12 @@ def remote(stack: _Stack) -> Iterator[tuple[ZenohBus, CanGateway, Publisher[CanF
     with (
         open_session(client_config(stack.endpoint)) as publisher_session,
         ZenohBus(stack.gateway_session, VEHICLE, BUS) as bus,
-        Publisher(publisher_session, keys.can_frames(VEHICLE, BUS), CanFrameBatch) as publisher,
+        Publisher(
+            publisher_session,
+            keys.can_frames(VEHICLE, BUS),
+            CanFrameBatch,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        ) as publisher,
     ):
         gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS)  # publish_frames left on
         assert gateway.wait_for_subscribers(WAIT_S)

@@ -80,7 +80,12 @@ def cameras(connect: Callable[[], zenoh.Session]) -> Iterator[dict[str, Publishe
     session = connect()
     vehicle = load_vehicle(VEHICLE)
     publishers = {
-        cam.id: Publisher(session, keys.camera_image(VEHICLE, cam.id), CompressedImage)
+        cam.id: Publisher(
+            session,
+            keys.camera_image(VEHICLE, cam.id),
+            CompressedImage,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         for cam in vehicle.cameras
     }
     yield publishers
