@@ -9,14 +9,15 @@ and mounting rotations) come from the vehicle file.
 `hitchview can gateway --vehicle CONFIG (--interface NAME --channel CH | --log FILE [--realtime] |
 --zenoh-bus BUS) [--connect ENDPOINT] [--max-seconds S]` runs the can-gateway service
 (`hitchview.nodes.can_gateway.service`, the same as `services/can-gateway/main.py`) on settings built from its
-options, as a client of the stack's router, multicast scouting off; unlike the service, it fails at
-once when the router is not up.
+options, as a client of the stack's router (--connect, default $HITCHVIEW_ROUTER as the services
+take it), multicast scouting off; unlike the service, it fails at once when the router is not up.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 from collections.abc import Sequence
@@ -98,9 +99,9 @@ def _register_gateway(tools: argparse._SubParsersAction[argparse.ArgumentParser]
     )
     gateway.add_argument(
         "--connect",
-        default=DEFAULT_ROUTER_ENDPOINT,
+        default=os.environ.get("HITCHVIEW_ROUTER") or DEFAULT_ROUTER_ENDPOINT,
         metavar="ENDPOINT",
-        help=f"the router's endpoint, one per vehicle (default {DEFAULT_ROUTER_ENDPOINT})",
+        help="the router's endpoint, one per vehicle (default $HITCHVIEW_ROUTER or %(default)s)",
     )
     gateway.add_argument("--max-seconds", type=float, metavar="S", help="stop after S seconds")
     gateway.add_argument(

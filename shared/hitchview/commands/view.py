@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
 import urllib.parse
+from collections.abc import Mapping
 from pathlib import Path
 from types import FrameType
 
@@ -35,7 +37,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     parser.add_argument(
-        "--connect", default=None, metavar="ENDPOINT", help=f"the router (default {DEFAULT_ROUTER_ENDPOINT})"
+        "--connect",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"the router (default $HITCHVIEW_ROUTER, else the settings', else {DEFAULT_ROUTER_ENDPOINT})",
     )
     parser.add_argument(
         "--vehicle", default=None, help=f"vehicle file: a path or a shipped name (default {SIM_VEHICLE_NAME})"
@@ -87,10 +92,11 @@ def free_rrd_path(path: Path) -> Path:
     return candidate
 
 
-def settings_from_args(args: argparse.Namespace) -> ViewSettings:
-    """The settings file (or the defaults) with the command line's --connect and --vehicle on top."""
-    base = load_settings(ViewSettings, args.settings) if args.settings is not None else ViewSettings()
-    data = base.model_dump()
+def settings_from_args(args: argparse.Namespace, environ: Mapping[str, str] | None = None) -> ViewSettings:
+    """The settings file (or the defaults), then `environ`'s HITCHVIEW_<FIELD> variables (as every
+    service reads them: $HITCHVIEW_ROUTER, $HITCHVIEW_VEHICLE), then the command line's --connect
+    and --vehicle on top."""
+    data = load_settings(ViewSettings, args.settings, environ).model_dump()
     if args.connect is not None:
         data["router"] = args.connect
     if args.vehicle is not None:
@@ -119,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         # A supervised viewer restarted after a crash must not overwrite what it wrote before.
         args.save = free_rrd_path(args.save)
     viewer_module = import_viewer()  # a clear error without the `view` extra, before connecting
-    settings = settings_from_args(args)
+    settings = settings_from_args(args, os.environ)
     vehicle = load_vehicle(settings.vehicle)
     stop = threading.Event()
 

@@ -1,4 +1,5 @@
-"""`hitchview view`'s settings: the file, then the command line on top."""
+"""`hitchview view`'s settings: the file, then the HITCHVIEW_<FIELD> variables, then the command line
+on top."""
 
 from __future__ import annotations
 
@@ -31,6 +32,24 @@ def test_the_settings_file_sets_the_rates_and_the_flags_override_it(tmp_path: Pa
         DEFAULT_ROUTER_ENDPOINT,
         2.0,
     )
+
+
+def test_the_environment_s_router_and_vehicle_are_taken_as_every_service_takes_them(tmp_path: Path) -> None:
+    path = tmp_path / "view.yaml"
+    path.write_text("router: tcp/127.0.0.1:7500\n", encoding="utf-8")
+    environ = {"HITCHVIEW_ROUTER": "tcp/127.0.0.1:7700", "HITCHVIEW_VEHICLE": "wheel-loader"}
+    parser = build_parser()
+    over_file = settings_from_args(parser.parse_args(["view", "--serve", "--settings", str(path)]), environ)
+    assert (over_file.router, over_file.vehicle) == ("tcp/127.0.0.1:7700", "wheel-loader")
+    flags = parser.parse_args(
+        ["view", "--serve", "--connect", "tcp/127.0.0.1:7600", "--vehicle", SIM_VEHICLE_NAME]
+    )
+    assert (settings_from_args(flags, environ).router, settings_from_args(flags, environ).vehicle) == (
+        "tcp/127.0.0.1:7600",
+        SIM_VEHICLE_NAME,
+    )
+    with pytest.raises(ConfigError, match="HITCHVIEW_CAMERA_HZ: camera_hz"):
+        settings_from_args(parser.parse_args(["view", "--serve"]), {"HITCHVIEW_CAMERA_HZ": "fast"})
 
 
 def test_keep_existing_never_overwrites_a_view(tmp_path: Path) -> None:
