@@ -5,9 +5,9 @@ of the raw image over only the part of the grid it contributes to (lut.py, cache
 moves less than a threshold), photometric gains from the blend zones, one-camera copies outside
 the blend zones and feather blending (eq. 3.47) inside them, then the vehicle's outlines. The grid
 is rendered in row blocks, one job each on worker threads: a block remaps, copies and blends all
-its pixels while they are in cache, and no two jobs write the same rows. Meanwhile the main thread
-plans what the cameras fill in for region owners that do not see (fallback), and a block's fill
-job follows once that block is composed.
+its pixels while they are in cache, then fills in what the region owners do not see from the
+cameras that do (fallback, planned on the main thread before the jobs start), and no two jobs
+write the same rows.
 """
 
 from __future__ import annotations
@@ -764,15 +764,16 @@ class BevRenderer(Closeable):
         else:
             # The first frame estimates its gains before it is composed with them; the second pass
             # reuses the remap tables the first one made.
-            overlaps = [overlap for wait in compose(ones)[1] for overlap in wait()]
+            overlaps = [overlap for wait in compose(ones, [], None)[1] for overlap in wait()]
             self._update_gains(overlaps, ones)
             self._gains_estimated = True
             gains = self._gains.copy()
             cameras = [replace(cam, build=None) for cam in cameras]
             compose = partial(self._compose, cameras, zones, labels, zone_ids)
-        composed = compose(gains)
-        # While the workers compose, the cells that the owners of their regions do not see are
-        # planned here: from the cameras that fill them, after the composition, what it left.
+        # The cells that the owners of their regions do not see, planned before the workers start:
+        # planning here while they compose would hold the GIL that each of their OpenCV calls
+        # takes back on return (measured: 5-9 % more CPU a frame). Each block fills them right after it is
+        # composed, from the cameras that see them, where the composition left them empty.
         fallback_cells, unseen_cells = self._plan_fallback(
             present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
         )
@@ -783,13 +784,11 @@ class BevRenderer(Closeable):
                 # Not widened: at a constant pose the cells repeat exactly and the tables are
                 # kept; cameras that move change their cells with the seams anyway.
                 fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
-        # Per pixel, made here while the workers compose: the fill's strips only slice it.
+        # Per pixel: the fill's strips only slice it.
         fallback_px = (
             None if not fills or fallback_cells is None else _cells_over(fallback_cells, Roi(0, 0, W, H))
         )
-        targets, waits, order = composed
-        if fallback_px is not None:
-            self._fill_in(fills, targets, fallback_px, gains, waits, order)
+        targets, waits = compose(gains, fills if fallback_px is not None else [], fallback_px)
         overlaps = [overlap for wait in waits for overlap in wait()]
         if update_gains:
             self._update_gains(overlaps, gains)
@@ -989,20 +988,30 @@ class BevRenderer(Closeable):
         labels: NDArray[np.uint8],
         zone_ids: NDArray[np.uint8],
         gains: NDArray[np.float64],
-    ) -> tuple[_FrameTargets, list[Callable[[], list[_Overlap]]], list[int]]:
-        """The frame's image and validity over the cameras' regions and blend zones, and the blend
-        zones' gain statistics, by row blocks on the worker threads: the targets, per block a
-        function waiting for its job (and its overlaps), and the order the jobs started in."""
+        fills: list[_CameraWork],
+        fallback_ids: NDArray[np.uint8] | None,
+    ) -> tuple[_FrameTargets, list[Callable[[], list[_Overlap]]]]:
+        """The frame's image and validity over the cameras' regions and blend zones, then what the
+        fills' cameras see where the region owners did not (fallback_ids: (H, W), 1 + the camera
+        filling each pixel's cell; None without fills), and the blend zones' gain statistics, by
+        row blocks on the worker threads: the targets, and per block a function waiting for its
+        job (and its overlaps)."""
         H, W = self.grid.height, self.grid.width
         targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
         work = self._with_gains(cameras, gains)
+        fill_work = self._with_gains(fills, gains)
         blocks = range(len(self._row_bounds) - 1)
         # A block costs about as much as the pixels its cameras remap.
-        cost = [sum(part[0].width * part[0].height for cam in work if (part := cam.parts[b])) for b in blocks]
+        cost = [
+            sum(part[0].width * part[0].height for cam in work + fill_work if (part := cam.parts[b]))
+            for b in blocks
+        ]
         # Costliest first, so that the last ones to finish are short.
         order = sorted(blocks, key=lambda b: -cost[b])
-        waits = self._submit([partial(self._compose_block, b, work, zones, targets) for b in blocks], order)
-        return targets, waits, order
+        jobs = [
+            partial(self._compose_block, b, work, zones, targets, fill_work, fallback_ids) for b in blocks
+        ]
+        return targets, self._submit(jobs, order)
 
     def _with_gains(self, cameras: list[_CameraWork], gains: NDArray[np.float64]) -> list[_CameraWork]:
         return [
@@ -1011,9 +1020,16 @@ class BevRenderer(Closeable):
         ]
 
     def _compose_block(
-        self, b: int, cameras: list[_CameraWork], zones: list[_ZoneWork], targets: _FrameTargets
+        self,
+        b: int,
+        cameras: list[_CameraWork],
+        zones: list[_ZoneWork],
+        targets: _FrameTargets,
+        fills: list[_CameraWork],
+        fallback_ids: NDArray[np.uint8] | None,
     ) -> list[_Overlap]:
-        """Row block b: each camera's strips remapped, its own region copied, then the blend zones."""
+        """Row block b: each camera's strips remapped, its own region copied, then the blend zones,
+        then the fills where the composition left pixels empty."""
         remapped: dict[int, _Remapped] = {}
         for cam in cameras:
             got = self._remap_part(b, cam)
@@ -1033,42 +1049,20 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
+        for cam in fills if fallback_ids is not None else ():
+            assert fallback_ids is not None
+            if (got := self._remap_part(b, cam)) is None:
+                continue
+            at = got.roi.slices
+            fill = cv2.compare(fallback_ids[at], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
+            cv2.bitwise_and(fill, got.valid, dst=fill)
+            # Not where the composition left a pixel valid (255 - 255 saturates to 0).
+            cv2.subtract(fill, targets.valid[at], dst=fill)
+            cv2.copyTo(got.image, fill, targets.image[at])
+            cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
+            # The label where filled is the filling camera's, as fallback_ids holds it there.
+            cv2.copyTo(fallback_ids[at], fill, targets.labels[at])
         return overlaps
-
-    def _fill_in(
-        self,
-        cameras: list[_CameraWork],
-        targets: _FrameTargets,
-        fallback_ids: NDArray[np.uint8],
-        gains: NDArray[np.float64],
-        composed: list[Callable[[], list[_Overlap]]],
-        order: list[int],
-    ) -> None:
-        """What no region owner saw, from the cameras filling in for them (fallback_ids: (H, W),
-        1 + the camera that fills each pixel's cell), by row blocks on the worker threads, each
-        block once its composition (`composed`, started in `order`) is done: a worker that has no
-        block left to compose fills in, instead of waiting for the last one."""
-        work = self._with_gains(cameras, gains)
-
-        def fill_block(b: int) -> None:
-            # The tables first: they need no composition.
-            ready = [replace(cam, build=None) for cam in work if self._maps_part(b, cam) is not None]
-            composed[b]()
-            for cam in ready:
-                if (got := self._remap_part(b, cam)) is None:
-                    continue
-                at = got.roi.slices
-                fill = cv2.compare(fallback_ids[at], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
-                cv2.bitwise_and(fill, got.valid, dst=fill)
-                # Not where the composition left a pixel valid (255 - 255 saturates to 0).
-                cv2.subtract(fill, targets.valid[at], dst=fill)
-                cv2.copyTo(got.image, fill, targets.image[at])
-                cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
-                # The label where filled is the filling camera's, as fallback_ids holds it there.
-                cv2.copyTo(fallback_ids[at], fill, targets.labels[at])
-
-        for wait in self._submit([partial(fill_block, b) for b in range(len(self._row_bounds) - 1)], order):
-            wait()
 
     def _maps_part(self, b: int, cam: _CameraWork) -> StripMaps | None:
         """The camera's remap tables in row block b (made first where needed); None where it has
