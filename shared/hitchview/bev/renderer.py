@@ -784,11 +784,7 @@ class BevRenderer(Closeable):
                 # Not widened: at a constant pose the cells repeat exactly and the tables are
                 # kept; cameras that move change their cells with the seams anyway.
                 fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
-        # Per pixel: the fill's strips only slice it.
-        fallback_px = (
-            None if not fills or fallback_cells is None else _cells_over(fallback_cells, Roi(0, 0, W, H))
-        )
-        targets, waits = compose(gains, fills if fallback_px is not None else [], fallback_px)
+        targets, waits = compose(gains, fills, fallback_cells if fills else None)
         overlaps = [overlap for wait in waits for overlap in wait()]
         if update_gains:
             self._update_gains(overlaps, gains)
@@ -989,13 +985,13 @@ class BevRenderer(Closeable):
         zone_ids: NDArray[np.uint8],
         gains: NDArray[np.float64],
         fills: list[_CameraWork],
-        fallback_ids: NDArray[np.uint8] | None,
+        fallback_cells: NDArray[np.uint8] | None,
     ) -> tuple[_FrameTargets, list[Callable[[], list[_Overlap]]]]:
         """The frame's image and validity over the cameras' regions and blend zones, then what the
-        fills' cameras see where the region owners did not (fallback_ids: (H, W), 1 + the camera
-        filling each pixel's cell; None without fills), and the blend zones' gain statistics, by
-        row blocks on the worker threads: the targets, and per block a function waiting for its
-        job (and its overlaps)."""
+        fills' cameras see where the region owners did not (fallback_cells: (Hc, Wc), 1 + the
+        camera filling each FALLBACK_CELL_PX cell; None without fills), and the blend zones' gain
+        statistics, by row blocks on the worker threads: the targets, and per block a function
+        waiting for its job (and its overlaps)."""
         H, W = self.grid.height, self.grid.width
         targets = _FrameTargets(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint8), labels, zone_ids)
         work = self._with_gains(cameras, gains)
@@ -1009,7 +1005,7 @@ class BevRenderer(Closeable):
         # Costliest first, so that the last ones to finish are short.
         order = sorted(blocks, key=lambda b: -cost[b])
         jobs = [
-            partial(self._compose_block, b, work, zones, targets, fill_work, fallback_ids) for b in blocks
+            partial(self._compose_block, b, work, zones, targets, fill_work, fallback_cells) for b in blocks
         ]
         return targets, self._submit(jobs, order)
 
@@ -1026,7 +1022,7 @@ class BevRenderer(Closeable):
         zones: list[_ZoneWork],
         targets: _FrameTargets,
         fills: list[_CameraWork],
-        fallback_ids: NDArray[np.uint8] | None,
+        fallback_cells: NDArray[np.uint8] | None,
     ) -> list[_Overlap]:
         """Row block b: each camera's strips remapped, its own region copied, then the blend zones,
         then the fills where the composition left pixels empty."""
@@ -1049,19 +1045,26 @@ class BevRenderer(Closeable):
                 overlap = _blend_zone(zone, roi, remapped, targets)
                 if overlap is not None:
                     overlaps.append(overlap)
-        for cam in fills if fallback_ids is not None else ():
-            assert fallback_ids is not None
+        filling = [cam for cam in fills if cam.parts[b] is not None] if fallback_cells is not None else []
+        if not filling:
+            return overlaps
+        assert fallback_cells is not None
+        # The filling camera of each of the block's pixels, made here: the fills' strips slice it.
+        r0, r1 = self._row_bounds[b], self._row_bounds[b + 1]
+        block = Roi(0, r0, self.grid.width, r1 - r0)
+        fallback_ids = _cells_over(fallback_cells, block)
+        for cam in filling:
             if (got := self._remap_part(b, cam)) is None:
                 continue
-            at = got.roi.slices
-            fill = cv2.compare(fallback_ids[at], cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
+            at, ids = got.roi.slices, fallback_ids[block.sub(got.roi)]
+            fill = cv2.compare(ids, cam.index + 1, cv2.CMP_EQ)  # type: ignore[call-overload]  # cv2 takes a scalar src2, its stubs do not
             cv2.bitwise_and(fill, got.valid, dst=fill)
             # Not where the composition left a pixel valid (255 - 255 saturates to 0).
             cv2.subtract(fill, targets.valid[at], dst=fill)
             cv2.copyTo(got.image, fill, targets.image[at])
             cv2.bitwise_or(targets.valid[at], fill, dst=targets.valid[at])
             # The label where filled is the filling camera's, as fallback_ids holds it there.
-            cv2.copyTo(fallback_ids[at], fill, targets.labels[at])
+            cv2.copyTo(ids, fill, targets.labels[at])
         return overlaps
 
     def _maps_part(self, b: int, cam: _CameraWork) -> StripMaps | None:
