@@ -23,8 +23,8 @@ from hitchview.config.vehicle import load_vehicle
 from hitchview.msgs import BevFrameMetadata, CompressedImage, ServiceHealth
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
-from hitchview.transport.testing import local_router, loopback_endpoint
+from hitchview.transport import QueueSubscriber, client_config, keys, open_session
+from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "bev-renderer" / "main.py"
@@ -135,13 +135,7 @@ def test_the_renderer_process(
     assert first.frame_id == SERVICE and first.pid == renderer.pid
 
     cameras = {
-        cam: Publisher(
-            observer,
-            keys.camera_image(VEHICLE, cam),
-            CompressedImage,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-        for cam in jpegs
+        cam: lossless_publisher(observer, keys.camera_image(VEHICLE, cam), CompressedImage) for cam in jpegs
     }
     try:
         for publisher in cameras.values():

@@ -22,8 +22,8 @@ from hitchview.core.samples import ImuSample
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import local_router, loopback_endpoint
+from hitchview.transport import QueueSubscriber, client_config, encoding_for, keys, open_session
+from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "can-gateway" / "main.py"
@@ -118,9 +118,7 @@ def test_the_gateway_process(
     assert first.frame_id == SERVICE and first.pid == gateway.pid
 
     frames_key = keys.can_frames(VEHICLE, BUS)
-    with Publisher(
-        observer, frames_key, CanFrameBatch, congestion_control=zenoh.CongestionControl.BLOCK
-    ) as bus:
+    with lossless_publisher(observer, frames_key, CanFrameBatch) as bus:
         assert bus.wait_for_subscribers(WAIT_S)
         # A malformed payload on the remote-bus input: dropped and counted, the gateway goes on.
         observer.put(frames_key, b"\xff\x00 not a CanFrameBatch", encoding=encoding_for(CanFrameBatch))

@@ -25,8 +25,8 @@ from hitchview.core.samples import VisualMeasurement
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.msgs import ArticulationEstimate, FusedOrientation, ImuOrientation, ServiceHealth
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import local_router, loopback_endpoint
+from hitchview.transport import QueueSubscriber, client_config, encoding_for, keys, open_session
+from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "orientation-fusion" / "main.py"
@@ -133,12 +133,11 @@ def test_the_fusion_process(fusion: subprocess.Popen[str], observer: zenoh.Sessi
     first = _first(health, lambda h: True)
     assert isinstance(first, ServiceHealth) and first.frame_id == SERVICE and first.pid == fusion.pid
 
-    block = {"congestion_control": zenoh.CongestionControl.BLOCK}
     imus = {
-        body: Publisher(observer, keys.imu_orientation(VEHICLE, body), ImuOrientation, **block)
+        body: lossless_publisher(observer, keys.imu_orientation(VEHICLE, body), ImuOrientation)
         for body in ("tractor", "trailer")
     }
-    visual = Publisher(observer, keys.articulation_visual(VEHICLE), ArticulationEstimate, **block)
+    visual = lossless_publisher(observer, keys.articulation_visual(VEHICLE), ArticulationEstimate)
     for publisher in (*imus.values(), visual):
         assert publisher.wait_for_subscribers(WAIT_S)
     # A malformed payload on an IMU input: dropped and counted, the service goes on.

@@ -23,8 +23,8 @@ from mcap.reader import make_reader
 from hitchview.core.vocabulary import NS_PER_S, now_ns
 from hitchview.msgs import ImuOrientation, ServiceHealth
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
-from hitchview.transport.testing import local_router
+from hitchview.transport import QueueSubscriber, client_config, keys, open_session
+from hitchview.transport.testing import local_router, lossless_publisher
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "recorder" / "main.py"
@@ -106,9 +106,7 @@ def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Pa
         first = _health(health, lambda h: True)
         assert first.frame_id == SERVICE and first.pid == process.pid
         key = keys.imu_orientation(VEHICLE, "tractor")
-        with Publisher(
-            observer, key, ImuOrientation, congestion_control=zenoh.CongestionControl.BLOCK
-        ) as imu:
+        with lossless_publisher(observer, key, ImuOrientation) as imu:
             assert imu.wait_for_subscribers(WAIT_S)
             for i in range(N_MESSAGES):
                 imu.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor", source_address=0x80))
@@ -153,9 +151,7 @@ def test_sigkill_mid_write_loses_at_most_the_last_chunk(
     key = keys.imu_orientation(VEHICLE, "tractor")
     try:
         _wait(lambda: _alive(observer), process, START_WAIT_S)
-        with Publisher(
-            observer, key, ImuOrientation, congestion_control=zenoh.CongestionControl.BLOCK
-        ) as imu:
+        with lossless_publisher(observer, key, ImuOrientation) as imu:
             assert imu.wait_for_subscribers(WAIT_S)
 
             def publish() -> None:

@@ -24,8 +24,8 @@ from hitchview.geometry.rotations import rpy_deg_from_matrix
 from hitchview.msgs import ArticulationEstimate, CompressedImage, ServiceHealth
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
-from hitchview.transport.testing import local_router, loopback_endpoint
+from hitchview.transport import QueueSubscriber, client_config, keys, open_session
+from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "visual-estimator" / "main.py"
@@ -139,13 +139,7 @@ def test_the_estimator_process(
     assert first.frame_id == SERVICE and first.pid == estimator.pid
 
     cameras = {
-        cam: Publisher(
-            observer,
-            keys.camera_image(VEHICLE, cam),
-            CompressedImage,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-        for cam in jpegs
+        cam: lossless_publisher(observer, keys.camera_image(VEHICLE, cam), CompressedImage) for cam in jpegs
     }
     try:
         for publisher in cameras.values():

@@ -16,8 +16,10 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
+import zenoh
 
 from hitchview.transport.config import router_config
+from hitchview.transport.pubsub import M, Publisher
 from hitchview.transport.router import open_router
 from hitchview.transport.security import AccessControl
 
@@ -26,6 +28,7 @@ __all__ = [
     "free_port",
     "local_router",
     "loopback_endpoint",
+    "lossless_publisher",
     "wait_until",
     "write_credentials_file",
 ]
@@ -72,6 +75,13 @@ def write_credentials_file(
     }
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
     return path
+
+
+def lossless_publisher(session: zenoh.Session, key: str, schema: type[M]) -> Publisher[M]:
+    """A publisher that blocks rather than drops under congestion, for tests that count every
+    message: zenoh drops a sample after 1 ms of a full queue, which a loaded 2-core host reaches
+    (CI lost a burst of a replay and one camera frame of a set that way)."""
+    return Publisher(session, key, schema, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = DEFAULT_WAIT_S) -> bool:

@@ -74,7 +74,7 @@ from hitchview.service import RunningService, Service, ServiceSettings, running_
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE, recording_subscriptions
 from hitchview.transport import Publisher, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import local_router, wait_until
+from hitchview.transport.testing import local_router, lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 BUS = "can0"
@@ -443,7 +443,7 @@ def test_malformed_input_is_dropped_and_counted_and_the_service_goes_on(
     svc, session, stamps = running.service, running.session, running.stamps
     health = svc.ctx.health
     case = CASES[name]
-    with Publisher(session, inp.key, inp.schema, congestion_control=BLOCK) as publisher:
+    with lossless_publisher(session, inp.key, inp.schema) as publisher:
         assert publisher.wait_for_subscribers(WAIT_S), inp.key
         _send_valid(publisher, session, inp, svc, stamps)  # routes up, the service takes this input
         before = health.counters()

@@ -26,7 +26,7 @@ from hitchview.msgs import CompressedImage
 from hitchview.testing import load_shipped
 from hitchview.transport import Publisher, keys
 from hitchview.transport.pubsub import encoding_for
-from hitchview.transport.testing import free_port, wait_until
+from hitchview.transport.testing import free_port, lossless_publisher, wait_until
 from hitchview.view import RERUN_MISSING, ViewSettings, import_viewer
 
 rr = pytest.importorskip("rerun")
@@ -51,9 +51,7 @@ def _publish(session: zenoh.Session, messages: Iterable[tuple[int, str, Message]
     for _stamp, key, msg in messages:
         publisher = publishers.get(key)
         if publisher is None:
-            publisher = publishers[key] = Publisher(
-                session, key, type(msg), congestion_control=zenoh.CongestionControl.BLOCK
-            )
+            publisher = publishers[key] = lossless_publisher(session, key, type(msg))
             assert publisher.wait_for_subscribers(DELIVERY_S), key
         publisher.put(msg)
         sent += 1

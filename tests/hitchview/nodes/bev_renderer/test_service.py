@@ -40,7 +40,7 @@ from hitchview.sim.motion import VehiclePose
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import Publisher, QueueSubscriber, Received, Subscriber, encoding_for, keys
-from hitchview.transport.testing import wait_until
+from hitchview.transport.testing import lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 SERVICE = "bev-renderer"
@@ -128,12 +128,7 @@ class Inputs:
         # the router, the service and this test share one process (and its GIL) while the first
         # render builds its tables. A camera drops (latest wins); this test blocks instead.
         self.cameras = {
-            cam.id: Publisher(
-                session,
-                keys.camera_image(VEHICLE, cam.id),
-                CompressedImage,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
+            cam.id: lossless_publisher(session, keys.camera_image(VEHICLE, cam.id), CompressedImage)
             for cam in vehicle.cameras
         }
         self.orientation = Publisher(session, keys.orientation_fused(VEHICLE), FusedOrientation)

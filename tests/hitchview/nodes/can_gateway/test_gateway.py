@@ -32,7 +32,7 @@ from hitchview.nodes.can_gateway.gateway import SERVICE_NAME, CanGateway, ZenohB
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE, run_command, write_candump
 from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import free_port, local_router, wait_until
+from hitchview.transport.testing import free_port, local_router, lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 BUS = "can0"
@@ -248,12 +248,7 @@ def remote(stack: _Stack) -> Iterator[tuple[ZenohBus, CanGateway, Publisher[CanF
     with (
         open_session(client_config(stack.endpoint)) as publisher_session,
         ZenohBus(stack.gateway_session, VEHICLE, BUS) as bus,
-        Publisher(
-            publisher_session,
-            keys.can_frames(VEHICLE, BUS),
-            CanFrameBatch,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        ) as publisher,
+        lossless_publisher(publisher_session, keys.can_frames(VEHICLE, BUS), CanFrameBatch) as publisher,
     ):
         gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS)  # publish_frames left on
         assert gateway.wait_for_subscribers(WAIT_S)

@@ -42,8 +42,8 @@ from hitchview.nodes.orientation_fusion.service import (
 from hitchview.service import load_settings, running_service
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, Received, Subscriber, encoding_for, keys
-from hitchview.transport.testing import wait_until
+from hitchview.transport import QueueSubscriber, Received, Subscriber, encoding_for, keys
+from hitchview.transport.testing import lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 SERVICE = "orientation-fusion"
@@ -105,13 +105,12 @@ class Inputs:
     """The test's publishers of the service's inputs (congestion blocks: none of them is lost)."""
 
     def __init__(self, session: zenoh.Session) -> None:
-        block = {"congestion_control": zenoh.CongestionControl.BLOCK}
         self.session = session
         self.imus = {
-            body: Publisher(session, keys.imu_orientation(VEHICLE, body), ImuOrientation, **block)
+            body: lossless_publisher(session, keys.imu_orientation(VEHICLE, body), ImuOrientation)
             for body in ("tractor", "trailer")
         }
-        self.visual = Publisher(session, keys.articulation_visual(VEHICLE), ArticulationEstimate, **block)
+        self.visual = lossless_publisher(session, keys.articulation_visual(VEHICLE), ArticulationEstimate)
         self.mounts = imu_mounts(load_vehicle(VEHICLE))
 
     def wait_for_service(self) -> None:

@@ -38,7 +38,7 @@ from hitchview.recording.recover import recover, scan
 from hitchview.service import load_settings, running_service
 from hitchview.testing import SIM_VEHICLE, mounted_tmpfs
 from hitchview.transport import Publisher, encoding_for, keys
-from hitchview.transport.testing import wait_until
+from hitchview.transport.testing import lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 EXAMPLE = Path(__file__).resolve().parents[4] / "services" / "recorder" / "settings.example.yaml"
@@ -249,7 +249,7 @@ def test_chunks_close_every_flush_period(
         flush_period_s=FLUSH_PERIOD_S,
     )
     with running_service(RecorderService, settings) as svc:
-        images = _every_message_publisher(connect(), key)
+        images = lossless_publisher(connect(), key, CompressedImage)
         assert images.wait_for_subscribers(WAIT_S)
         for i in range(N_IMAGES):
             images.put(_camera_image(T0_NS + i))
@@ -260,13 +260,6 @@ def test_chunks_close_every_flush_period(
     assert not result.complete and result.message_count == N_IMAGES
     recover(killed, tmp_path / "fixed.mcap")
     assert _stamps(tmp_path / "fixed.mcap", key) == [T0_NS + i for i in range(N_IMAGES)]
-
-
-def _every_message_publisher(session: zenoh.Session, key: str) -> Publisher[CompressedImage]:
-    """A publisher that blocks rather than drops: zenoh drops a sample after 1 ms of congestion by
-    default, and here the router, the recorder and the test share one process and its GIL, so a
-    burst could lose samples before they reached the recorder (these tests count every one)."""
-    return Publisher(session, key, CompressedImage, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 @pytest.mark.parametrize("split", ["size", "duration"])
@@ -286,7 +279,7 @@ def test_files_split_by_size_or_duration(
     )
     rng = random.Random(15)
     with running_service(RecorderService, settings) as svc:
-        images = _every_message_publisher(connect(), key)
+        images = lossless_publisher(connect(), key, CompressedImage)
         assert images.wait_for_subscribers(WAIT_S)
         for i in range(N_SPLIT):
             images.put(_noise_image(rng, T0_NS + i))
@@ -348,7 +341,7 @@ def test_a_full_disk_stops_the_recording_not_the_service(
     sent = 0
     expected = "disk full" if min_free_mb > 0.0 else "No space left on device"
     with caplog.at_level(logging.ERROR), running_service(RecorderService, settings) as svc:
-        images = _every_message_publisher(connect(), key)
+        images = lossless_publisher(connect(), key, CompressedImage)
         assert images.wait_for_subscribers(WAIT_S)
 
         def full() -> bool:

@@ -23,7 +23,7 @@ from hitchview.service import load_settings, running_service
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import Publisher, QueueSubscriber, Received, Subscriber, encoding_for, keys
-from hitchview.transport.testing import wait_until
+from hitchview.transport.testing import lossless_publisher, wait_until
 from hitchview.visual.estimator import VisualEstimatorSettings
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
@@ -80,12 +80,7 @@ def cameras(connect: Callable[[], zenoh.Session]) -> Iterator[dict[str, Publishe
     session = connect()
     vehicle = load_vehicle(VEHICLE)
     publishers = {
-        cam.id: Publisher(
-            session,
-            keys.camera_image(VEHICLE, cam.id),
-            CompressedImage,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        cam.id: lossless_publisher(session, keys.camera_image(VEHICLE, cam.id), CompressedImage)
         for cam in vehicle.cameras
     }
     yield publishers
