@@ -21,6 +21,9 @@ rate_hz: 50.0
 restart_gap_s: 2.0
 # A visual estimate stamped more than this (s) ahead of the IMUs' timeline is dropped (a wrong clock).
 visual_max_lead_s: 0.5
+# An IMU sample waits at most this far (s) behind the newest one for the other body's of its time
+# (the two keys' samples can arrive interleaved in any order).
+imu_reorder_window_s: 0.2
 
 # The filter (hitchview.fusion.filter.FusionConfig); the values below are its defaults, except
 # init_yaw_from_visual (the library's default is false).

@@ -6,9 +6,11 @@ fused articulation out.
 Inputs: `imu/tractor/orientation`, `imu/trailer/orientation` (ImuOrientation) and
 `articulation/visual` (ArticulationEstimate), every sample (no latest-wins: the filter pairs every
 IMU sample, and a visual estimate is applied at its own stamp). The zenoh callbacks only append
-to one bounded inbox, so the filter sees the inputs in arrival order; the service's own thread
-(`run`) drains it into `hitchview.fusion.filter.ArticulationFilter` and, at `rate_hz`, publishes
-`FusedOrientation` on `orientation/fused` and the bodies' tf tree on `tf`.
+to one bounded inbox; the service's own thread (`run`) drains it, merges the two IMUs' samples
+into stamp order (`hitchview.fusion.merge.ImuMerge`: the two keys' samples may arrive interleaved
+in any order, a sample waits at most `imu_reorder_window_s` for the other body's), feeds them to
+`hitchview.fusion.filter.ArticulationFilter` and, at `rate_hz`, publishes `FusedOrientation` on
+`orientation/fused` and the bodies' tf tree on `tf`.
 
 Time: the filter runs on the inputs' capture stamps, never on this host's clock. The status needs a
 "now" on that timeline: the newest IMU stamp received plus the wall time elapsed since it arrived
@@ -28,8 +30,9 @@ roll, pitch and yaw is dropped as `imu_invalid`.
 
 Settings (`OrientationFusionServiceSettings`, each overridable by `HITCHVIEW_<FIELD>`): the base
 fields (vehicle, router, connect_timeout_s, service_name), `rate_hz`, `restart_gap_s`,
-`visual_max_lead_s`, and every field of `hitchview.fusion.filter.FusionConfig` under its own name
-with the same default, except `init_yaw_from_visual`, True here.
+`visual_max_lead_s`, `imu_reorder_window_s`, and every field of
+`hitchview.fusion.filter.FusionConfig` under its own name with the same default, except
+`init_yaw_from_visual`, True here.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from hitchview.core.samples import ImuSample, VisualMeasurement
 from hitchview.core.vocabulary import BODIES, FRAME_TRACTOR, FRAME_TRAILER, NS_PER_S
 from hitchview.errors import ConfigError, DecodeError
 from hitchview.fusion.filter import ArticulationFilter, FusionConfig, FusionOutput
+from hitchview.fusion.merge import ImuMerge
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.msgs import (
     ArticulationEstimate,
@@ -84,6 +88,9 @@ DEFAULT_RESTART_GAP_S = 2.0
 # A visual estimate stamped further ahead of the IMUs' timeline than this is from a wrong clock: the
 # filter would predict its state that far forward.
 DEFAULT_VISUAL_MAX_LEAD_S = 0.5
+# An IMU sample waits at most this far behind the newest sample for the other body's of its time:
+# two periods of a 10 Hz IMU, and no wait at all while both IMUs' samples flow.
+DEFAULT_IMU_REORDER_WINDOW_S = 0.2
 # Inputs waiting for the service's thread: about 2 s of two 100 Hz IMUs and the visual estimates.
 INBOX_DEPTH = 500
 # Log the first malformed input and then one in this many.
@@ -120,6 +127,7 @@ class OrientationFusionServiceSettings(ServiceSettings):
     rate_hz: float = Field(default=DEFAULT_RATE_HZ, gt=0.0)
     restart_gap_s: float = Field(default=DEFAULT_RESTART_GAP_S, gt=0.0)
     visual_max_lead_s: float = Field(default=DEFAULT_VISUAL_MAX_LEAD_S, ge=0.0)
+    imu_reorder_window_s: float = Field(default=DEFAULT_IMU_REORDER_WINDOW_S, ge=0.0)
     # --- FusionConfig ---
     roll_pitch_stiffness_per_s2: float = Field(default=_D.roll_pitch_stiffness_per_s2, ge=0.0)
     roll_pitch_damping_per_s: float = Field(default=_D.roll_pitch_damping_per_s, ge=0.0)
@@ -164,6 +172,10 @@ class OrientationFusionServiceSettings(ServiceSettings):
         return round(self.restart_gap_s * NS_PER_S)
 
     @property
+    def imu_reorder_window_ns(self) -> int:
+        return round(self.imu_reorder_window_s * NS_PER_S)
+
+    @property
     def visual_max_lead_ns(self) -> int:
         return round(self.visual_max_lead_s * NS_PER_S)
 
@@ -206,6 +218,9 @@ class OrientationFusionService(Service[OrientationFusionServiceSettings]):
         self.config = settings.fusion_config()
         self.filter = ArticulationFilter(self.config)
         self._clock = _StampClock()
+        self._merge = ImuMerge(
+            settings.imu_reorder_window_ns, round(self.config.imu_pair_max_skew_s * NS_PER_S)
+        )
         self._inbox: collections.deque[_ImuInput | _VisualInput] = collections.deque(maxlen=INBOX_DEPTH)
         self._ready = threading.Condition()
         self._lock = threading.Lock()  # counters and status, read by the health thread
@@ -213,6 +228,7 @@ class OrientationFusionService(Service[OrientationFusionServiceSettings]):
             (
                 "imu_samples",
                 "imu_invalid",
+                "imu_released_by_window",
                 "imu_malformed",
                 "visual_received",
                 "visual_malformed",
@@ -323,7 +339,11 @@ class OrientationFusionService(Service[OrientationFusionServiceSettings]):
         if body == FRAME_TRACTOR:
             self._latest_tractor = sample
         self._count("imu_samples")
-        self.filter.process_imu(sample)
+        before = self._merge.released_by_window
+        for due in self._merge.push(sample):
+            self.filter.process_imu(due)
+        for _ in range(self._merge.released_by_window - before):
+            self._count("imu_released_by_window")
         return None
 
     def _feed_visual(self, ctx: ServiceContext, msg: ArticulationEstimate, key: str) -> None:
@@ -361,6 +381,7 @@ class OrientationFusionService(Service[OrientationFusionServiceSettings]):
                 self._retired[name] += value
             self.filter = ArticulationFilter(self.config)
         self._clock.reset(stamp_ns)
+        self._merge.clear()  # samples of the old timeline
         self._newest_imu_ns = None
         self._last_visual_stamp_ns = 0
         self._latest_tractor = None
