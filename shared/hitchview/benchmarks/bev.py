@@ -4,8 +4,9 @@ Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, seams, ble
 compensation on. The orientation sweep moves every body angle by a fixed step each frame (so every
 camera moves past the reuse threshold every frame, whatever the number of frames), the trailer
 tilting relative to the tractor. Measured in one run: each plane mode against the seed's method
-(their frames alternate in a few rounds), a floor (the same renderer holding poses of the sweep
-still, every table reused: what a rigid vehicle's surround view costs), and the frame cost with
+(their frames alternate in a few rounds), a floor (a renderer holding poses of the sweep still,
+every table reused: what a rigid vehicle's surround view costs; its frames alternate with the
+headline mode's sweep), and the frame cost with
 decoding six JPEG frames at full scale and at the decode scales the renderer chose.
 """
 
@@ -204,37 +205,46 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     timed: dict[str, _Timed] = {}
     reused = 0
     k = 0
-    for mode in modes:
-        # The seed's frames alternate with the renderer's in BENCH_ROUNDS rounds in every mode,
-        # each round long enough to reach the steady state (short rounds run cold: measured).
-        schedule = baseline_schedule(frames, max(options.baseline_frames, 1), BENCH_ROUNDS)
-        timed[mode] = _Timed([], [])
-        with BevRenderer(vehicle, BevSettings(plane_mode=mode)) as renderer:
-            # One frame before the sweep makes the one-off tables (plane tables, views).
-            renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k - 1)))
-            for f in range(frames):
-                poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
-                k += 1
-                before = _tables_built(renderer)
-                _timed(functools.partial(renderer.render, images, poses), timed[mode])
-                reused += _reused(before, _tables_built(renderer), renderer)
-                for _ in range(schedule[f]):
-                    _timed(functools.partial(baseline.render, images, poses, mode), base)
-    headline = timed[options.plane]
-    # The floor: the same renderer holding each of FLOOR_POSES poses of the sweep still for a
-    # share of the frames (the first frame at a pose makes its tables and is not timed), so that
-    # it renders what the sweep renders with every table reused.
+    # The floor: another renderer holding each of FLOOR_POSES poses of the headline sweep still for
+    # a share of its frames (the first frame at a pose makes its tables and is not timed), so that
+    # it renders what the sweep renders with every table reused. Its frames alternate with the
+    # sweep's, so that both see the host in the same state (it changes within minutes).
     floor = _Timed([], [])
     floor_reused = 0
-    held = max(frames // FLOOR_POSES, 1)
-    with BevRenderer(vehicle, BevSettings(plane_mode=options.plane)) as renderer:
-        for n in range(min(FLOOR_POSES, frames)):
-            poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(n * frames // FLOOR_POSES))
-            renderer.render(images, poses)
-            for _ in range(held):
-                before = _tables_built(renderer)
-                _timed(functools.partial(renderer.render, images, poses), floor)
-                floor_reused += _reused(before, _tables_built(renderer), renderer)
+    floor_renderer = BevRenderer(vehicle, BevSettings(plane_mode=options.plane))
+    floor_pose: int | None = None
+
+    def floor_frame(f: int) -> None:
+        nonlocal floor_pose, floor_reused
+        n = f * FLOOR_POSES // frames
+        poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(n * frames // FLOOR_POSES))
+        if n != floor_pose:
+            floor_renderer.render(images, poses)
+            floor_pose = n
+        before = _tables_built(floor_renderer)
+        _timed(functools.partial(floor_renderer.render, images, poses), floor)
+        floor_reused += _reused(before, _tables_built(floor_renderer), floor_renderer)
+
+    with floor_renderer:
+        for mode in modes:
+            # The seed's frames alternate with the renderer's in BENCH_ROUNDS rounds in every mode,
+            # each round long enough to reach the steady state (short rounds run cold: measured).
+            schedule = baseline_schedule(frames, max(options.baseline_frames, 1), BENCH_ROUNDS)
+            timed[mode] = _Timed([], [])
+            with BevRenderer(vehicle, BevSettings(plane_mode=mode)) as renderer:
+                # One frame before the sweep makes the one-off tables (plane tables, views).
+                renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k - 1)))
+                for f in range(frames):
+                    poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
+                    k += 1
+                    before = _tables_built(renderer)
+                    _timed(functools.partial(renderer.render, images, poses), timed[mode])
+                    reused += _reused(before, _tables_built(renderer), renderer)
+                    if mode == options.plane:
+                        floor_frame(f)
+                    for _ in range(schedule[f]):
+                        _timed(functools.partial(baseline.render, images, poses, mode), base)
+    headline = timed[options.plane]
     # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render;
     # on stderr only, for comparison, everything at COMPARISON_SCALE whatever the rule says.
     decode_frames = max(round(frames * DECODE_FRAMES_FRACTION), 1)

@@ -72,11 +72,11 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
     assert set(decode) == {"full_ms", "scaled_ms", "scale_by_camera", "fps_with_decode"}
     assert set(decode["scale_by_camera"]) == {f"cam{k}" for k in range(1, 7)}
     assert decode["fps_with_decode"] == pytest.approx(1000.0 / decode["scaled_ms"], rel=0.01)
-    # Three baseline frames per plane mode; the floor holds FLOOR_POSES poses for 6 // FLOOR_POSES
-    # frames each, every one of the six cameras' tables reused.
+    # Three baseline frames per plane mode; one floor frame after each of the headline mode's six
+    # (its FLOOR_POSES poses held in turn), every one of the six cameras' tables reused.
     assert "over 9 frames" in captured.err
-    floor_frames = min(FLOOR_POSES, 6) * max(6 // FLOOR_POSES, 1)
-    assert f"{6 * floor_frames} tables reused" in captured.err
+    assert f"floor (tilted, {FLOOR_POSES} poses held)" in captured.err
+    assert f"{6 * 6} tables reused" in captured.err
     assert "host: bilinear remap" in captured.err
 
 
