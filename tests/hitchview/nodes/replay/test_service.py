@@ -110,9 +110,12 @@ def test_replays_everything_by_default_at_twice_the_speed(
 ) -> None:
     everything = _recorded(recording)
     sink = _Sink(connect())
-    started = time.monotonic()
     _replay(router_endpoint, recording, sink, len(everything), rate=2.0)
-    assert time.monotonic() - started < DURATION_S  # half the timeline, plus setup
+    # Half the recorded timeline between the first and the last message: never sooner, and well
+    # short of real time even on a loaded host (the service's start-up is not part of it).
+    recorded_span_s = (everything[-1][3] - everything[0][3]) / NS_PER_S
+    received_s = [t for *_, t in sink.samples]
+    assert recorded_span_s / 2 - TIMING_TOLERANCE_S < received_s[-1] - received_s[0] < 0.75 * recorded_span_s
     assert sorted(data for _, data, _, _ in sink.samples) == sorted(data for _, data, _, _ in everything)
     topics = {key for key, *_ in sink.samples}
     assert keys.can_frames(VEHICLE, "can0") in topics and keys.camera_image(VEHICLE, "cam1") in topics
