@@ -16,7 +16,8 @@ import yaml
 from hitchview.commands import health
 from hitchview.msgs import ServiceHealth
 from hitchview.service import load_service_list
-from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
+from hitchview.transport import QueueSubscriber, client_config, keys, open_session
+from hitchview.transport.testing import relays
 
 REPO = Path(__file__).resolve().parents[2]
 # Set by deploy/docker/compose-test.sh once `docker compose up` has started the stack.
@@ -76,17 +77,7 @@ def test_router_listens_on_loopback_by_default() -> None:
 @needs_stack
 def test_running_router_relays_between_host_clients() -> None:
     assert RUNNING_ROUTER is not None
-    key = keys.health("compose-test", "probe")
-    with (
-        open_session(client_config(RUNNING_ROUTER)) as a,
-        open_session(client_config(RUNNING_ROUTER)) as b,
-        QueueSubscriber(b, key, ServiceHealth) as sub,
-        Publisher(a, key, ServiceHealth) as pub,
-    ):
-        assert pub.wait_for_subscribers(WAIT_S)
-        pub.put(ServiceHealth(stamp_ns=1, frame_id="probe"))
-        received = sub.get(timeout_s=WAIT_S)
-        assert received is not None and received.msg.frame_id == "probe"
+    assert relays(RUNNING_ROUTER, RUNNING_ROUTER, keys.health("compose-test", "probe"), WAIT_S)
 
 
 @needs_stack

@@ -18,8 +18,9 @@ from pathlib import Path
 import yaml
 import zenoh
 
-from hitchview.transport.config import router_config
-from hitchview.transport.pubsub import M, Publisher
+from hitchview.msgs import ServiceHealth
+from hitchview.transport.config import client_config, open_session, router_config
+from hitchview.transport.pubsub import M, Publisher, QueueSubscriber
 from hitchview.transport.router import open_router
 from hitchview.transport.security import AccessControl
 
@@ -29,6 +30,7 @@ __all__ = [
     "local_router",
     "loopback_endpoint",
     "lossless_publisher",
+    "relays",
     "wait_until",
     "write_credentials_file",
 ]
@@ -82,6 +84,23 @@ def lossless_publisher(session: zenoh.Session, key: str, schema: type[M]) -> Pub
     message: zenoh drops a sample after 1 ms of a full queue, which a loaded 2-core host reaches
     (CI lost a burst of a replay and one camera frame of a set that way)."""
     return Publisher(session, key, schema, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def relays(from_endpoint: str, to_endpoint: str, key: str, timeout_s: float = DEFAULT_WAIT_S) -> bool:
+    """Whether a ServiceHealth that a client of `from_endpoint` puts on `key` reaches a client of
+    `to_endpoint` (through whatever routers stand behind the two), each wait bounded by timeout_s."""
+    probe = ServiceHealth(stamp_ns=1, frame_id="probe")
+    with (
+        open_session(client_config(from_endpoint)) as sender,
+        open_session(client_config(to_endpoint)) as receiver,
+        QueueSubscriber(receiver, key, ServiceHealth) as sub,
+        Publisher(sender, key, ServiceHealth) as pub,
+    ):
+        if not pub.wait_for_subscribers(timeout_s):
+            return False
+        pub.put(probe)
+        received = sub.get(timeout_s=timeout_s)
+        return received is not None and received.msg.frame_id == probe.frame_id
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = DEFAULT_WAIT_S) -> bool:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -14,65 +16,42 @@ from hitchview.msgs import ServiceHealth
 from hitchview.service.catalog import load_service_list
 from hitchview.transport import Publisher, QueueSubscriber, client_config, keys, open_session
 from hitchview.transport.security import load_credentials_file
-from hitchview.transport.testing import free_port, write_credentials_file
+from hitchview.transport.testing import free_port, relays, write_credentials_file
 
 STARTUP_TIMEOUT_S = 10.0
 SERVICE_LIST = Path(__file__).resolve().parents[3] / "services" / "services.yaml"
 
 
-def test_router_command_relays_between_clients() -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+@contextmanager
+def _router(listen: str, environ: dict[str, str] | None = None) -> Iterator[str]:
+    """`hitchview router --listen LISTEN` running (stopped after the block); its first line."""
     router = subprocess.Popen(
-        [sys.executable, "-m", "hitchview.cli", "router", "--listen", endpoint],
+        [sys.executable, "-m", "hitchview.cli", "router", "--listen", listen],
         stdout=subprocess.PIPE,
         text=True,
+        env=environ,
     )
     try:
         assert router.stdout is not None
-        assert "router listening on" in router.stdout.readline()
-        key = keys.health("demo", "svc")
-        with (
-            open_session(client_config(endpoint)) as a,
-            open_session(client_config(endpoint)) as b,
-            QueueSubscriber(b, key, ServiceHealth) as sub,
-            Publisher(a, key, ServiceHealth) as pub,
-        ):
-            assert pub.wait_for_subscribers(STARTUP_TIMEOUT_S)
-            pub.put(ServiceHealth(stamp_ns=1, frame_id="svc"))
-            received = sub.get(timeout_s=STARTUP_TIMEOUT_S)
-            assert received is not None and received.msg.frame_id == "svc"
+        yield router.stdout.readline()
     finally:
         router.terminate()
         router.wait(timeout=STARTUP_TIMEOUT_S)
+
+
+def test_router_command_relays_between_clients() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with _router(endpoint) as ready:
+        assert "router listening on" in ready
+        assert relays(endpoint, endpoint, keys.health("demo", "svc"), STARTUP_TIMEOUT_S)
 
 
 def test_router_command_also_listens_on_the_endpoints_of_its_environment() -> None:
     own, extra = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen(
-        [sys.executable, "-m", "hitchview.cli", "router", "--listen", own],
-        stdout=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "HITCHVIEW_ROUTER_LISTEN": f" {extra}, {own} "},
-    )
-    try:
-        assert router.stdout is not None
-        ready = router.stdout.readline()
+    with _router(own, {**os.environ, "HITCHVIEW_ROUTER_LISTEN": f" {extra}, {own} "}) as ready:
         assert f"router listening on {own}, {extra}" in ready, ready  # each endpoint once
-        key = keys.health("demo", "svc")
         # A client on either endpoint reaches one on the other: one router behind both.
-        with (
-            open_session(client_config(own)) as a,
-            open_session(client_config(extra)) as b,
-            QueueSubscriber(b, key, ServiceHealth) as sub,
-            Publisher(a, key, ServiceHealth) as pub,
-        ):
-            assert pub.wait_for_subscribers(STARTUP_TIMEOUT_S)
-            pub.put(ServiceHealth(stamp_ns=1, frame_id="svc"))
-            received = sub.get(timeout_s=STARTUP_TIMEOUT_S)
-            assert received is not None and received.msg.frame_id == "svc"
-    finally:
-        router.terminate()
-        router.wait(timeout=STARTUP_TIMEOUT_S)
+        assert relays(own, extra, keys.health("demo", "svc"), STARTUP_TIMEOUT_S)
 
 
 def test_router_command_names_its_environment_with_a_bad_endpoint_there() -> None:
