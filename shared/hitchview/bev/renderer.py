@@ -583,10 +583,7 @@ class BevRenderer(Closeable):
         self, jobs: Sequence[Callable[[], _T]], order: Sequence[int] | None = None
     ) -> list[Callable[[], _T]]:
         """The jobs started on the worker threads in `order` (or run here, with a single worker):
-        per job, in the jobs' order, a function waiting for its result.
-
-        The pool takes jobs first in first out: a job may wait for one submitted before it.
-        """
+        per job, in the jobs' order, a function waiting for its result."""
         if self.settings.worker_threads == 1 or len(jobs) < 2:
             done = [job() for job in jobs]
             return [partial(lambda result: result, result) for result in done]
