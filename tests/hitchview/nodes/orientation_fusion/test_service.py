@@ -172,6 +172,19 @@ class Outputs:
         assert wait_until(look, WAIT_S), "no such FusedOrientation"
         return found[0]
 
+    def wait_tf(self, stamp_ns: int) -> FrameTransforms:
+        """The first tf of that stamp: it is put after the FusedOrientation of its tick, on another key,
+        so it may arrive after it."""
+        found: list[FrameTransforms] = []
+
+        def look() -> bool:
+            with self._lock:
+                found[:] = [msg for msg in self.tf if poses_from_frame_transforms(msg)[0] == stamp_ns]
+            return bool(found)
+
+        assert wait_until(look, WAIT_S), f"no tf stamped {stamp_ns}"
+        return found[0]
+
     def wait_health(self, done: Callable[[ServiceHealth], bool]) -> ServiceHealth:
         last: list[ServiceHealth] = []
 
@@ -229,12 +242,10 @@ def test_fuses_a_simulated_articulated_drive_then_goes_stale(
         settled_ns = articulating.scenario.config.start_stamp_ns + NS_PER_S
         with outputs._lock:
             fused = [m for m in outputs.fused if m.stamp_ns >= settled_ns]
-            tf = list(outputs.tf)
         assert fused and max(_error_deg(m, articulating) for m in fused) < TOLERANCE_DEG
         assert max(abs(m.relative.yaw_deg) for m in fused) > PEAK_ARTICULATION_DEG  # it did articulate
         # tf carries the same articulation: bev -> tractor -> hitch -> trailer.
-        stamp_ns, poses = poses_from_frame_transforms(tf[-1])
-        assert stamp_ns == last_ns
+        _, poses = poses_from_frame_transforms(outputs.wait_tf(last_ns))
         assert angle_between(poses.R_tractor_from_trailer, matrix_from_rotation(final.relative)) < 1e-6
 
         report = outputs.wait_health(lambda h: h.counters["imu_samples"] == len(articulating.samples))
