@@ -50,9 +50,11 @@ class GroundPlane:
         return o[2] - (n[0] * (x_m - o[0]) + n[1] * (y_m - o[1])) / n[2]
 
     def tilt_to(self, other: GroundPlane) -> float:
-        """Angle (radians) between the two planes' normals."""
-        c = float(np.clip(self.normal_in_bev @ other.normal_in_bev, -1.0, 1.0))
-        return math.acos(c)
+        """Angle (radians) between the two planes' normals (atan2 of their cross and dot products:
+        exact at hundredths of a degree, where acos of the dot is not)."""
+        a, b = self.normal_in_bev.tolist(), other.normal_in_bev.tolist()
+        cross = math.hypot(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+        return math.atan2(cross, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
 
 
 def planes_for_mode(

@@ -403,7 +403,7 @@ class BevRenderer(Closeable):
             return math.inf
         T_then, plane_then = source
         shift_m = max(
-            float(np.linalg.norm(T_then[:3, 3] - T_bev_from_camera[:3, 3])),
+            math.dist(T_then[:3, 3].tolist(), T_bev_from_camera[:3, 3].tolist()),
             abs(float(plane_then.normal_in_bev @ (plane.origin_in_bev - plane_then.origin_in_bev))),
         )
         return max(
@@ -507,24 +507,27 @@ class BevRenderer(Closeable):
         c0, c1 = spans[0]
         return strips_from_spans(c0[n], c1[n], self.grid.height, STRIP_ROWS_PX)
 
-    def _cell_strips(self, cells: NDArray[np.bool_]) -> _Strips | None:
-        """Strips over cells (Hc, Wc): per band of STRIP_ROWS_PX rows, one strip per run of cells
-        in it (runs less than FALLBACK_GAP_CELLS apart merged), spanning only the rows of the
-        band that the run's cells occupy (only whole cells are filled: no margin is needed)."""
+    def _cell_strips(self, cells: NDArray[np.uint8], cameras: Sequence[int]) -> dict[int, _Strips]:
+        """Per camera i (with any), strips over the cells (Hc, Wc) equal to i + 1: per band of
+        STRIP_ROWS_PX rows, one strip per run of its cells in it (runs less than
+        FALLBACK_GAP_CELLS apart merged), spanning only the rows of the band that the run's cells
+        occupy (only whole cells are filled: no margin is needed). All cameras in one pass."""
         per_strip = STRIP_ROWS_PX // FALLBACK_CELL_PX
         Hc, Wc = cells.shape
         H, W = self.grid.height, self.grid.width
         bands = -(-H // STRIP_ROWS_PX)
-        padded = np.zeros((bands * per_strip, Wc + 2), bool)
-        padded[:Hc, 1:-1] = cells
-        by_band = padded.reshape(bands, per_strip, Wc + 2)
+        ids = np.array(cameras, np.uint8) + 1
+        # Per camera, its cells padded by a column each side: (cameras, bands, per_strip, Wc + 2).
+        padded = np.zeros((len(ids), bands * per_strip, Wc + 2), bool)
+        np.equal(cells[None, :, :], ids[:, None, None], out=padded[:, :Hc, 1:-1])
+        by_band = padded.reshape(len(ids) * bands, per_strip, Wc + 2)
         # cast: numpy's stubs type any(axis=...) as bool | array; on a 3-D array it is an array
         in_band = cast("NDArray[np.bool_]", by_band.any(axis=1))
-        # Runs of cells: where a band switches on and off (columns of the unpadded cells).
+        # Runs of cells: where a (camera, band) switches on and off (columns of the unpadded cells).
         band_on, start = np.nonzero(in_band[:, 1:] & ~in_band[:, :-1])
         _, stop = np.nonzero(~in_band[:, 1:] & in_band[:, :-1])
         if band_on.size == 0:
-            return None
+            return {}
         # Merge runs of one band whose gap is short: a remap call costs more than a few pixels.
         new_run = np.ones(band_on.size, bool)
         new_run[1:] = (band_on[1:] != band_on[:-1]) | (start[1:] - stop[:-1] >= FALLBACK_GAP_CELLS)
@@ -532,14 +535,14 @@ class BevRenderer(Closeable):
         lasts = np.append(firsts[1:], band_on.size) - 1
         band, c_start, c_stop = band_on[firsts], start[firsts], stop[lasts]
         # The rows of its band each run's cells occupy: cells per cell row, counted along columns.
-        counts = np.concatenate(
-            [np.zeros((bands, per_strip, 1), np.int32), np.cumsum(by_band, axis=2, dtype=np.int32)], axis=2
-        )
+        counts = np.zeros((len(ids) * bands, per_strip, Wc + 3), np.int32)
+        np.cumsum(by_band, axis=2, dtype=np.int32, out=counts[:, :, 1:])
         # Padded column c + 1 holds cell column c: run [c_start, c_stop) is padded [c_start + 1, c_stop + 1).
         rows_used = (counts[band, :, c_stop + 1] - counts[band, :, c_start + 1]) > 0
         first_row = np.argmax(rows_used, axis=1)
         last_row = per_strip - 1 - np.argmax(rows_used[:, ::-1], axis=1)
-        r0 = band * STRIP_ROWS_PX
+        camera, r0 = np.divmod(band, bands)
+        r0 *= STRIP_ROWS_PX
         spans = np.stack(
             [
                 r0 + first_row * FALLBACK_CELL_PX,
@@ -549,7 +552,13 @@ class BevRenderer(Closeable):
             ],
             axis=1,
         ).tolist()
-        return bounded_strips(spans)
+        # Runs come camera by camera (nonzero's row-major order), each camera's in row order.
+        bounds = np.searchsorted(camera, np.arange(len(ids) + 1)).tolist()
+        return {
+            cameras[n]: bounded_strips(spans[bounds[n] : bounds[n + 1]])
+            for n in range(len(ids))
+            if bounds[n + 1] > bounds[n]
+        }
 
     def _plan_zone(
         self, k: int, seam: Seam, c0: NDArray[np.int64], c1: NDArray[np.int64]
@@ -775,12 +784,11 @@ class BevRenderer(Closeable):
             present, scales, region_px, T_cams, planes, T_bev_from_bodies, own_body_px
         )
         fills: list[_CameraWork] = []
-        for i in present if fallback_cells is not None else ():
-            assert fallback_cells is not None
-            if (cells := self._cell_strips(np.equal(fallback_cells, i + 1))) is not None:
-                # Not widened: at a constant pose the cells repeat exactly and the tables are
-                # kept; cameras that move change their cells with the seams anyway.
-                fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
+        fill_strips = {} if fallback_cells is None else self._cell_strips(fallback_cells, present)
+        for i, cells in fill_strips.items():
+            # Not widened: at a constant pose the cells repeat exactly and the tables are kept;
+            # cameras that move change their cells with the seams anyway.
+            fills += plan(i, frame_images[i], scales[i], [(True, cells, lambda: None)], T_cams[i])
         targets, waits = compose(gains, fills, fallback_cells if fills else None)
         overlaps = [overlap for wait in waits for overlap in wait()]
         if update_gains:

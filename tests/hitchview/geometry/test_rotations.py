@@ -101,6 +101,17 @@ def test_so3_exp_is_axis_angle() -> None:
     np.testing.assert_allclose(so3_exp([0.0, 0.0, 0.5]), rot_z(0.5), atol=1e-12)
 
 
+@pytest.mark.parametrize("angle_rad", [0.0, 1e-9, 1e-5, 3e-4, 0.1, 1.0, 3.0, math.pi - 1e-7])
+def test_angle_between_is_the_relative_rotation_s_angle_at_every_size(angle_rad: float) -> None:
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=3)
+    R_a = so3_exp(rng.normal(size=3))
+    R_b = R_a @ so3_exp(axis / np.linalg.norm(axis) * angle_rad)
+    # Relative to the angle: the renderer compares angles of hundredths of a degree.
+    assert angle_between(R_a, R_b) == pytest.approx(angle_rad, rel=1e-9, abs=1e-15)
+    assert angle_between(R_b, R_a) == pytest.approx(angle_rad, rel=1e-9, abs=1e-15)
+
+
 def test_articulation_on_so3_differs_from_euler_subtraction() -> None:
     """Tractor rolled 10 deg, trailer turned 30 deg: Euler subtraction (seed eq. 3.1) is wrong."""
     R_world_from_tractor = matrix_from_rpy_deg(10.0, 0.0, 0.0)
