@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+import queue
 import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import IO
 
 import numpy as np
+import zenoh
 
 from hitchview.adapters.images import compressed_image, encode_jpeg
 from hitchview.benchmarks.e2e import (
@@ -30,8 +33,8 @@ from hitchview.recording.mcap_writer import McapWriter
 from hitchview.stack.monitor import BevRecord
 from hitchview.transport import keys
 from hitchview.transport.config import client_config, open_session
-from hitchview.transport.pubsub import Received, Subscriber
-from hitchview.transport.testing import local_router, wait_until
+from hitchview.transport.pubsub import Publisher, Received, Subscriber
+from hitchview.transport.testing import local_router
 
 # Generous: the player's first frames and a CAN batch arrive well within this on a loaded host.
 ARRIVAL_TIMEOUT_S = 20.0
@@ -141,6 +144,20 @@ session.close()
 """
 # Above zenoh's shared-memory threshold (a few kB): an image's size.
 SHM_PAYLOAD_BYTES = 1_000_000
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+def _lines(stream: IO[str]) -> queue.Queue[str]:
+    """The lines of `stream` as they come ("" at its end), read on a thread: a wait on them is bounded."""
+    lines: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        for line in stream:
+            lines.put(line.strip())
+        lines.put("")
+
+    threading.Thread(target=read, daemon=True).start()
+    return lines
 
 
 def test_a_subscriber_in_another_process_maps_the_publisher_s_shared_memory_segment() -> None:
@@ -155,14 +172,19 @@ def test_a_subscriber_in_another_process_maps_the_publisher_s_shared_memory_segm
             env=env,
         )
         assert child.stdin is not None and child.stdout is not None
+        lines = _lines(child.stdout)
         try:
-            assert child.stdout.readline().strip() == "ready"
+            assert lines.get(timeout=ARRIVAL_TIMEOUT_S) == "ready"
             session = open_session(client_config(endpoint))
             try:
-                publisher = session.declare_publisher("bench/shm")
-                assert wait_until(lambda: publisher.matching_status.matching, ARRIVAL_TIMEOUT_S)
-                publisher.put(bytes(SHM_PAYLOAD_BYTES))
-                assert child.stdout.readline().strip() == str(SHM_PAYLOAD_BYTES)
+                # Blocking, not dropping, under congestion; its wait includes the route's settling
+                # after the match (a sample put at the match itself was sometimes lost).
+                publisher = Publisher(
+                    session, "bench/shm", CompressedImage, check_key=False, congestion_control=BLOCK
+                )
+                assert publisher.wait_for_subscribers(ARRIVAL_TIMEOUT_S)
+                publisher.put_encoded(bytes(SHM_PAYLOAD_BYTES))  # raw bytes: the child counts them
+                assert lines.get(timeout=ARRIVAL_TIMEOUT_S) == str(SHM_PAYLOAD_BYTES)
                 shared = shm_segments(os.getpid()) & shm_segments(child.pid)
                 assert shared and all(name.endswith(".zenoh") for name in shared)
             finally:

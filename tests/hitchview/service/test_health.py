@@ -10,7 +10,7 @@ import hitchview
 from hitchview.msgs import ImuOrientation, ServiceHealth, now_ns
 from hitchview.service import ERROR_DEGRADES_S, Health, HealthStatus
 from hitchview.transport import Publisher, QueueSubscriber, encoding_for, keys
-from hitchview.transport.testing import wait_until
+from hitchview.transport.testing import lossless_publisher, wait_until
 
 VEHICLE = "truck1"
 SERVICE = "probe"
@@ -32,7 +32,7 @@ def test_counters_flow_in_from_subscribers_publishers_and_the_service(
         Health(service_session, VEHICLE, SERVICE) as health,
         QueueSubscriber(service_session, key_in, ImuOrientation, depth=2) as sub,
         Publisher(service_session, key_out, ImuOrientation) as out,
-        Publisher(other, key_in, ImuOrientation) as source,
+        lossless_publisher(other, key_in, ImuOrientation) as source,
     ):
         health.watch(sub)
         health.watch_publisher(out)
@@ -40,8 +40,16 @@ def test_counters_flow_in_from_subscribers_publishers_and_the_service(
         assert source.wait_for_subscribers(WAIT_S)
         for i in range(5):
             source.put(_imu(i))
-        other.put(key_in, b"\xff garbage", encoding=encoding_for(ImuOrientation))
-        assert wait_until(lambda: sub.received == 5 and sub.dropped_malformed == 1, WAIT_S)
+        other.put(
+            key_in,
+            b"\xff garbage",
+            encoding=encoding_for(ImuOrientation),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        # `received` counts a sample before its delivery counts the overflow: wait on both.
+        assert wait_until(
+            lambda: sub.received == 5 and sub.dropped_overflow == 3 and sub.dropped_malformed == 1, WAIT_S
+        )
         out.put(ImuOrientation(stamp_ns=T0_NS, frame_id="trailer"))
         health.count_input(2)
         health.count_output(3)

@@ -7,6 +7,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -26,7 +27,13 @@ from hitchview.transport import Publisher, QueueSubscriber, client_config, encod
 from hitchview.transport.config import router_config
 from hitchview.transport.router import open_router
 from hitchview.transport.security import AccessControl, load_credentials_file
-from hitchview.transport.testing import local_router, loopback_endpoint, wait_until, write_credentials_file
+from hitchview.transport.testing import (
+    local_router,
+    loopback_endpoint,
+    lossless_publisher,
+    wait_until,
+    write_credentials_file,
+)
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 SERVICE = "relay"
@@ -48,7 +55,12 @@ class Relay(Service[RelaySettings]):
 
     def setup(self, ctx: ServiceContext) -> None:
         self.inbox = ctx.queue(keys.imu_orientation(ctx.vehicle_name, "tractor"), ImuOrientation)
-        self.out = ctx.publisher(keys.imu_orientation(ctx.vehicle_name, "trailer"), ImuOrientation)
+        # Blocks rather than drops under congestion: the tests count every output.
+        self.out = ctx.publisher(
+            keys.imu_orientation(ctx.vehicle_name, "trailer"),
+            ImuOrientation,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         self.relayed = 0
 
     def run(self, ctx: ServiceContext, stop: threading.Event) -> None:
@@ -68,7 +80,7 @@ class Relay(Service[RelaySettings]):
         return {"relayed": getattr(self, "relayed", 0)}
 
 
-def _settings(endpoint: str, **extra: object) -> RelaySettings:
+def _settings(endpoint: str, **extra: Any) -> RelaySettings:
     return RelaySettings(vehicle=str(SIM_VEHICLE), router=endpoint, **extra)
 
 
@@ -92,31 +104,43 @@ def test_a_service_end_to_end(router_endpoint: str, connect: Callable[[], zenoh.
     observer = connect()
     health = QueueSubscriber(observer, keys.health(VEHICLE, SERVICE), ServiceHealth, depth=100)
     out = QueueSubscriber(observer, keys.imu_orientation(VEHICLE, "trailer"), ImuOrientation, depth=100)
-    with (
-        running_service(Relay, _settings(router_endpoint)) as service,
-        Publisher(observer, keys.imu_orientation(VEHICLE, "tractor"), ImuOrientation) as source,
-    ):
-        assert wait_until(lambda: _alive(observer), WAIT_S)
-        first = _health_until(health, lambda h: True)
-        assert first.frame_id == SERVICE and first.status == ServiceHealth.STATUS_STARTING
-        assert source.wait_for_subscribers(WAIT_S)
-        for i in range(3):
-            source.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor"))
-        observer.put(
-            keys.imu_orientation(VEHICLE, "tractor"), b"\xff\xfe", encoding=encoding_for(ImuOrientation)
-        )
-        got = [out.get(timeout_s=WAIT_S) for _ in range(3)]
-        assert [r.msg.stamp_ns for r in got if r is not None] == [T0_NS, T0_NS + 1, T0_NS + 2]
-        report = _health_until(health, lambda h: h.counters["dropped_malformed"] == 1)
-        assert report.counters["received"] == 3 and report.counters["published"] == 3
-        assert report.counters["relayed"] == 3
-        assert service.ctx.health.counters()["dropped_malformed"] == 1
+    # Whether a report carried latencies: each report holds those of its own period only.
+    latency_reported: list[bool] = []
+
+    def relayed_all(h: ServiceHealth) -> bool:
+        latency_reported.append("latency_p50_ms" in h.metrics)
+        c = h.counters
+        return c["dropped_malformed"] == 1 and c["received"] == c["published"] == c["relayed"] == 3
+
+    with running_service(Relay, _settings(router_endpoint)) as service:
+        with lossless_publisher(observer, keys.imu_orientation(VEHICLE, "tractor"), ImuOrientation) as source:
+            assert wait_until(lambda: _alive(observer), WAIT_S)
+            first = _health_until(health, lambda h: True)
+            assert first.frame_id == SERVICE and first.status == ServiceHealth.STATUS_STARTING
+            assert source.wait_for_subscribers(WAIT_S)
+            for i in range(3):
+                source.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor"))
+            observer.put(
+                keys.imu_orientation(VEHICLE, "tractor"),
+                b"\xff\xfe",
+                encoding=encoding_for(ImuOrientation),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            got = [out.get(timeout_s=WAIT_S) for _ in range(3)]
+            assert [r.msg.stamp_ns for r in got if r is not None] == [T0_NS, T0_NS + 1, T0_NS + 2]
+            # One report with every count: a report taken between two of them is passed over.
+            _health_until(health, relayed_all)
+            assert service.ctx.health.counters()["dropped_malformed"] == 1
         stopped_at = time.monotonic()
-    assert time.monotonic() - stopped_at < STOP_BOUND_S
+        service.stop(STOP_BOUND_S)
+        stop_s = time.monotonic() - stopped_at
+    assert stop_s < STOP_BOUND_S
     last = _health_until(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
+    latency_reported.append("latency_p50_ms" in last.metrics)
     assert last.counters["published"] == 3 and last.message == ""
-    assert "latency_p50_ms" in report.metrics or "latency_p50_ms" in last.metrics
-    assert not _alive(observer)
+    assert any(latency_reported)
+    # The router drops the token when it sees the session close, a moment after the stop.
+    assert wait_until(lambda: not _alive(observer), WAIT_S)
 
 
 def test_a_failing_service_says_why_and_raises(

@@ -94,7 +94,11 @@ def stack_run(tmp_path_factory: pytest.TempPathFactory) -> StackRun:
             killed_ns = now_ns()
             assert launcher.monitor is not None
             monitor = launcher.monitor
-            resumed_s = _wait(launcher, lambda: monitor.bev_frames_since(killed_ns + 100_000_000) > 0, 30.0)
+            # Resumed: a BEV of camera frames captured after the kill, which only the restarted renderer
+            # can have made (one the killed renderer sent may still arrive after the kill on a loaded host).
+            resumed_s = _wait(
+                launcher, lambda: any(r.stamp_ns > killed_ns for r in monitor.bev_records(killed_ns)), 30.0
+            )
             assert launcher.supervisor.restarts()["bev-renderer"] == 1
             assert resumed_s <= RESUME_WITHIN_S, f"BEV resumed {resumed_s:.1f} s after the kill"
             _wait(launcher, lambda: visual.received >= VISUAL_ESTIMATES_MIN, VISUAL_ESTIMATES_TIMEOUT_S)

@@ -19,8 +19,8 @@ from hitchview.sim.recording import encode_truth_png, truth_transforms_at
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame
 from hitchview.stack.monitor import MARKS_FIGURES, MARKS_THREAD, MarksTruth, StackMonitor
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, keys
-from hitchview.transport.testing import loopback_endpoint, wait_until
+from hitchview.transport import keys
+from hitchview.transport.testing import loopback_endpoint, lossless_publisher, wait_until
 
 WORLD = "parking"
 WAIT_S = 15.0  # the check builds the world (~2 s) and searches (~0.2 s) on a loaded machine
@@ -36,10 +36,12 @@ class Stack:
     def __init__(self, session: zenoh.Session, vehicle: VehicleConfig) -> None:
         self.grid = vehicle.bev
         vehicle_name = vehicle.name
-        self.truth_tf = Publisher(session, keys.truth_tf(vehicle_name), FrameTransforms)
-        self.truth_bev = Publisher(session, keys.truth_bev_image(vehicle_name), CompressedImage)
-        self.bev = Publisher(session, keys.bev_image(vehicle_name), CompressedImage)
-        self.metadata = Publisher(session, keys.bev_metadata(vehicle_name), BevFrameMetadata)
+        # Lossless: the test expects the one complete frame checked, and each frame's large images
+        # go in fragments, any of which a drop-mode publisher may lose under congestion.
+        self.truth_tf = lossless_publisher(session, keys.truth_tf(vehicle_name), FrameTransforms)
+        self.truth_bev = lossless_publisher(session, keys.truth_bev_image(vehicle_name), CompressedImage)
+        self.bev = lossless_publisher(session, keys.bev_image(vehicle_name), CompressedImage)
+        self.metadata = lossless_publisher(session, keys.bev_metadata(vehicle_name), BevFrameMetadata)
 
     def wait(self) -> None:
         for publisher in (self.truth_tf, self.truth_bev, self.bev, self.metadata):

@@ -24,7 +24,7 @@ from hitchview.transport import (
     schema_from_encoding,
 )
 from hitchview.transport.testing import DEFAULT_WAIT_S as WAIT_S
-from hitchview.transport.testing import free_port, wait_until
+from hitchview.transport.testing import free_port, lossless_publisher, wait_until
 
 VEHICLE = "test"
 Connect = Callable[[], zenoh.Session]
@@ -156,13 +156,14 @@ def test_queue_overflow_drops_oldest(connect: Connect) -> None:
     depth = 2
     with (
         QueueSubscriber(receiver, key, ImuOrientation, depth=depth) as sub,
-        Publisher(sender, key, ImuOrientation) as pub,
+        lossless_publisher(sender, key, ImuOrientation) as pub,
     ):
         assert pub.wait_for_subscribers(WAIT_S)
         for i in range(1, 5):
             pub.put(_imu(stamp_ns=i))
-        assert wait_until(lambda: sub.received == 4)
-        assert sub.dropped_overflow == 2
+        # `received` counts a sample before its delivery counts the overflow and queues it; once
+        # dropped_overflow is 2 the 4th is queued (drain waits for the queue lock it holds meanwhile).
+        assert wait_until(lambda: sub.received == 4 and sub.dropped_overflow == 2)
         assert [r.msg.stamp_ns for r in sub.drain()] == [3, 4]
 
 

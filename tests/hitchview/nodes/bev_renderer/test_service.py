@@ -9,7 +9,7 @@ go on."""
 from __future__ import annotations
 
 import collections
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,11 +35,11 @@ from hitchview.msgs import (
 )
 from hitchview.nodes.bev_renderer.orientation import OrientationHistory, OrientationSample
 from hitchview.nodes.bev_renderer.service import BevRendererService, BevRendererServiceSettings
-from hitchview.service import load_settings, running_service
+from hitchview.service import Health, load_settings, running_service
 from hitchview.sim.motion import VehiclePose
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.testing import SIM_VEHICLE
-from hitchview.transport import Publisher, QueueSubscriber, Received, Subscriber, encoding_for, keys
+from hitchview.transport import QueueSubscriber, Received, Subscriber, encoding_for, keys
 from hitchview.transport.testing import lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
@@ -131,7 +131,8 @@ class Inputs:
             cam.id: lossless_publisher(session, keys.camera_image(VEHICLE, cam.id), CompressedImage)
             for cam in vehicle.cameras
         }
-        self.orientation = Publisher(session, keys.orientation_fused(VEHICLE), FusedOrientation)
+        # Every fused output must arrive too: the test waits for orientations_received to match.
+        self.orientation = lossless_publisher(session, keys.orientation_fused(VEHICLE), FusedOrientation)
 
     def wait(self) -> None:
         for publisher in [*self.cameras.values(), self.orientation]:
@@ -152,6 +153,12 @@ def inputs(connect: Callable[[], zenoh.Session]) -> Iterator[Inputs]:
     publishers = Inputs(connect())
     yield publishers
     publishers.close()
+
+
+def _counted(health: Health, predicate: Callable[[Mapping[str, int]], bool]) -> bool:
+    """Whether the service's counters come to satisfy `predicate`: a render is put before it is
+    counted (`published`, then `renders` and its kind), so a BEV can arrive ahead of its counts."""
+    return wait_until(lambda: predicate(health.counters()), WAIT_S)
 
 
 class Outputs:
@@ -233,7 +240,7 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
         assert dict(metadata.camera_stamps_ns) == {c: straight.stamp_ns for c in metadata.cameras_used}
         assert set(metadata.camera_decode_scales) == set(metadata.cameras_used)
         assert metadata.m_per_px == vehicle.bev.m_per_px
-        assert svc.ctx.health.counters()["renders_without_orientation"] >= 1
+        assert _counted(svc.ctx.health, lambda c: c["renders_without_orientation"] >= 1)
 
         # Outputs at 20 Hz around the turned frames' stamp, then all six frames.
         for msg in turned.fused:
@@ -245,7 +252,7 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
         assert list(metadata.cameras_used) == all_cams and not metadata.cameras_missing
         assert metadata.plane_mode == "tilted"
         assert metadata.orientation_stamp_ns == turned.stamp_ns  # interpolated to the frames' time
-        assert svc.ctx.health.counters()["renders_orientation_interpolated"] >= 1
+        assert _counted(svc.ctx.health, lambda c: c["renders_orientation_interpolated"] >= 1)
 
         # The BEV is the one the true poses give (mean difference ~1 with JPEG and the gains' history;
         # the flat one differs by ~17): the poses came from the orientation messages.
@@ -295,9 +302,9 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
         _, metadata = outputs.wait(straight.stamp_ns, len(all_cams))
         assert metadata.orientation_stamp_ns == turned.fused[0].stamp_ns
         assert len(metadata.cameras_used) == len(all_cams)
-        counters = svc.ctx.health.counters()
-        assert counters["renders_orientation_nearest"] >= 1
-        assert counters["published"] == counters["renders"]  # one per BEV frame (image + metadata)
+        assert _counted(svc.ctx.health, lambda c: c["renders_orientation_nearest"] >= 1)
+        # One per BEV frame (image + metadata), once the last render's counts are in.
+        assert _counted(svc.ctx.health, lambda c: c["published"] == c["renders"])
 
         # Health says why this BEV is less than whole, at its next report.
         reports: list[ServiceHealth] = []

@@ -14,7 +14,7 @@ import itertools
 import socketserver
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +57,13 @@ SLOW_CONSUMER_S = 0.3  # the consumer's pause after each frame: 9 stream frames
 # of 0.3 s pauses would be far more); generous for a loaded 2-core machine.
 MAX_BEHIND_FRAMES = 12
 MAX_AGE_S = 0.5
+# A 1 s video file: at 10 fps a frame is skipped only if the agent's publishing thread stalls for a
+# whole 100 ms, which keeps most of the frames coming on a loaded 2-core machine.
+VIDEO_FRAMES = 10
+VIDEO_FPS = 10.0
+# The calibration and the mounting are sent at run start and then every 1 / rate: at the default
+# 1 Hz the file ends before the second send, and the first can precede the subscriptions' match.
+VIDEO_STATIC_RATE_HZ = 20.0
 WAIT_S = 10.0
 UNUSED_ROUTER = "tcp/127.0.0.1:7447"  # services constructed, never connected
 
@@ -188,11 +195,13 @@ def test_a_slow_consumer_gets_the_newest_frames_and_a_dropped_stream_comes_back(
         for _ in range(6):
             received = images.wait_newer(WAIT_S)
             assert received is not None, "no frame"
-            taken_ns = now_ns()
+            newest = mjpeg.newest  # read before this test's own decode of the frame
             number = received_number(received.msg)
-            assert mjpeg.newest - number <= MAX_BEHIND_FRAMES, (mjpeg.newest, number)
+            assert newest - number <= MAX_BEHIND_FRAMES, (newest, number)
             stamp_ns = ns_from_timestamp(received.msg.timestamp)
-            assert 0 <= taken_ns - stamp_ns < MAX_AGE_S * NS_PER_S  # captured just now: no backlog
+            # Captured just now, no backlog: capture to arrival here (the agent and the transport),
+            # not counting how late this thread woke to take it.
+            assert 0 <= received.received_ns - stamp_ns < MAX_AGE_S * NS_PER_S
             assert received.msg.frame_id == f"{CAMERA}_optical" and received.msg.format == "jpeg"
             numbers.append(number)
             stamps.append(stamp_ns)
@@ -232,7 +241,10 @@ def test_an_mjpeg_stream_is_published_as_the_cameras_own_jpeg_or_encoded_here(
     )
     with images, running_service(CameraAgentService, settings) as svc:
         received = [images.get(WAIT_S) for _ in range(3)]
-        counters = svc.ctx.health.counters()
+        # A frame is counted after it is put: wait for the counts of those three.
+        health = svc.ctx.health
+        assert wait_until(lambda: health.counters()["frames_published"] >= 3, WAIT_S)
+        counters = health.counters()
     for msg in received:
         assert msg is not None, "no frame"
         # The server's own bytes for that frame (cv2.imencode is deterministic), or not.
@@ -282,15 +294,29 @@ def test_an_image_folder_in_order_with_bad_files_counted(
             received = images.get(timeout_s=WAIT_S)
             assert received is not None, f"frames so far: {got}"
             got.append((received_number(received.msg), ns_from_timestamp(received.msg.timestamp)))
-        counters = svc.ctx.health.counters()
+        # A bad file is counted by the capture (frames_malformed) and the runtime (dropped_malformed)
+        # one after the other, a wrong-size one by the runtime and then the service: wait for a
+        # snapshot taken between two such drops.
+        health = svc.ctx.health
+
+        def counted(c: Mapping[str, int]) -> bool:
+            return (
+                c["frames_malformed"] >= 1
+                and c["frames_wrong_size"] >= 1
+                and c["dropped_malformed"] == c["frames_malformed"] + c["frames_wrong_size"]
+            )
+
+        assert wait_until(lambda: counted(health.counters()), WAIT_S), health.counters()
+        superseded = health.counters()["superseded"]
     numbers = [n for n, _ in got]
     cycle = [0, 1, 4]
-    start = cycle.index(numbers[0])
-    assert numbers == [cycle[(start + i) % 3] for i in range(7)]  # name order, looping
+    # Name order, looping. The agent keeps only the newest frame for folders too (latest wins, the
+    # README), so a stalled publishing thread skips one: each skip the order implies must be counted.
+    # How far each frame is along the cycle from the one before (a whole lap back to the same one).
+    steps = [(cycle.index(b) - cycle.index(a) - 1) % len(cycle) + 1 for a, b in itertools.pairwise(numbers)]
+    assert sum(step - 1 for step in steps) <= superseded, (numbers, superseded)
     stamps = [s for _, s in got]
     assert stamps == sorted(stamps)
-    assert counters["frames_malformed"] >= 1 and counters["frames_wrong_size"] >= 1
-    assert counters["dropped_malformed"] == counters["frames_malformed"] + counters["frames_wrong_size"]
     images.close()
 
 
@@ -298,26 +324,37 @@ def test_a_video_file_without_loop_ends_the_service(
     router_endpoint: str, tmp_path: Path, connect: Callable[[], zenoh.Session]
 ) -> None:
     path = tmp_path / "drive.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 25.0, (SIZE, SIZE))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), VIDEO_FPS, (SIZE, SIZE))
     assert writer.isOpened()
-    for number in range(10):
+    for number in range(VIDEO_FRAMES):
         writer.write(numbered_frame(number))
     writer.release()
     session = connect()
     images = QueueSubscriber(session, keys.camera_image(VEHICLE, CAMERA), CompressedImage, depth=100)
     calibration = QueueSubscriber(session, keys.camera_calibration(VEHICLE, CAMERA), CameraCalibration)
     tf = QueueSubscriber(session, keys.tf(VEHICLE), FrameTransforms)
-    settings = _settings(router_endpoint, {"kind": "video", "path": str(path), "loop": False})
+    settings = _settings(
+        router_endpoint,
+        {"kind": "video", "path": str(path), "loop": False},
+        static_rate_hz=VIDEO_STATIC_RATE_HZ,
+    )
     svc = running_service(CameraAgentService, settings).start()
     try:
         assert svc.join(WAIT_S), "the service did not end with its file"
     finally:
         svc.stop()
-    numbers = []
-    while (received := images.get(timeout_s=0.5)) is not None:
-        numbers.append(received_number(received.msg))
-    # Every frame from the first one delivered (the first may precede the subscription's match).
-    assert len(numbers) >= 5 and numbers == list(range(numbers[0], 10))
+    numbers: list[int] = []
+
+    def last_frame_in() -> bool:
+        numbers.extend(received_number(received.msg) for received in images.drain())
+        return numbers[-1:] == [VIDEO_FRAMES - 1]
+
+    assert wait_until(last_frame_in, WAIT_S), f"the file's last frame is not out: {numbers}"
+    # In order, from the first one delivered (the first may precede the subscription's match) to
+    # the last; each one missing a skip the agent counted (latest wins for files too, as above).
+    missing = set(range(numbers[0], VIDEO_FRAMES)) - set(numbers)
+    assert len(numbers) >= 5 and numbers == sorted(set(numbers))
+    assert len(missing) <= svc.ctx.health.counters()["superseded"], (numbers, missing)
     cal = calibration.get(timeout_s=1.0)
     assert cal is not None
     assert (cal.msg.width, cal.msg.height, cal.msg.frame_id) == (SIZE, SIZE, f"{CAMERA}_optical")

@@ -29,9 +29,11 @@ from hitchview.errors import ConfigError, HitchviewError
 from hitchview.geometry.rotations import wrap_deg
 from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.nodes.can_gateway.gateway import SERVICE_NAME, CanGateway, ZenohBus
+from hitchview.service import CLOSE_LINGER_S
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE, run_command, write_candump
 from hitchview.transport import Publisher, QueueSubscriber, client_config, encoding_for, keys, open_session
+from hitchview.transport.pubsub import ROUTE_SETTLE_S
 from hitchview.transport.testing import free_port, local_router, lossless_publisher, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
@@ -44,6 +46,11 @@ VDS2_DELAY_NS = 2_000_000
 N_CYCLES = 10
 WAIT_S = 5.0  # bound on every wait for delivery
 SETTLE_S = 0.3  # quiet time after which "nothing more arrives" is believed
+# A CLI run's wall time is its parts: waiting for subscribers (each of its publishers, two IMU keys
+# and the frames key, settles ROUTE_SETTLE_S once matched), --max-seconds of input and the close
+# linger; the slack covers connecting, declaring and closing, which a loaded 2-core CI host stretches.
+GATEWAY_PUBLISHERS = 3
+START_STOP_SLACK_S = 1.5
 RAW_RATE_S = 0.02  # probe period while waiting for a route
 ANGLE_PATTERN_CYCLES = 20
 
@@ -159,6 +166,22 @@ def _drain_until(sub: QueueSubscriber, n: int) -> list:
     return out
 
 
+def _batches_until(sub: QueueSubscriber[CanFrameBatch], n_frames: int) -> list[CanFrameBatch]:
+    """Batches received until they hold `n_frames` frames, or WAIT_S passes."""
+    out: list[CanFrameBatch] = []
+    deadline = time.monotonic() + WAIT_S
+    while sum(len(b.frames) for b in out) < n_frames and time.monotonic() < deadline:
+        received = sub.get(timeout_s=0.05)
+        if received is not None:
+            out.append(received.msg)
+    return out
+
+
+def _cli_bound_s(max_seconds: float) -> float:
+    """The longest a CLI run with subscribers up and `--max-seconds` may take (see the constants)."""
+    return GATEWAY_PUBLISHERS * ROUTE_SETTLE_S + max_seconds + CLOSE_LINGER_S + START_STOP_SLACK_S
+
+
 def _stopping_health(sub: QueueSubscriber[ServiceHealth]) -> ServiceHealth:
     deadline = time.monotonic() + WAIT_S
     while time.monotonic() < deadline:
@@ -173,7 +196,8 @@ def test_virtual_bus_to_zenoh(stack: _Stack) -> None:
     samples = _samples()
     sent = _frames(samples)
     channel = f"hitchview-gateway-{uuid.uuid4().hex[:8]}"
-    gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS)
+    # Every sample and frame is compared: block rather than drop (a live bus's default) under congestion.
+    gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS, block_when_congested=True)
     assert gateway.wait_for_subscribers(WAIT_S)
     stop = threading.Event()
     with (
@@ -195,7 +219,9 @@ def test_virtual_bus_to_zenoh(stack: _Stack) -> None:
     assert [(f.stamp_ns, f.arbitration_id, f.is_extended_id, f.data) for f in frames] == [
         (stamp_ns_from_timestamp(m.timestamp), m.arbitration_id, True, bytes(m.data)) for m in sent
     ]
-    assert all(b.frame_id == BUS and b.stamp_ns == b.frames[0].stamp_ns for b in batches)
+    # A batch's stamp is its oldest frame's: not always its first, when a loaded host closes a batch on
+    # its wall-clock age between the tractor's frames and the trailer's VDS (stamped before them).
+    assert all(b.frame_id == BUS and b.stamp_ns == min(f.stamp_ns for f in b.frames) for b in batches)
     # Batches follow the frames' own time: one 10 ms window holds the VDS, VDS2 and the other frame.
     assert all(b.frames[-1].stamp_ns - b.stamp_ns < 10_000_000 for b in batches)
     assert counters["samples_published"] == len(samples)
@@ -215,7 +241,9 @@ def test_rates_from_ari_fill_the_orientation(stack: _Stack) -> None:
         arbitration_id=encode_identifier(PGN_ARI, TRACTOR_SA, priority=3),
         data=b"".join(r.to_bytes(2, "little") for r in raw) + b"\xff\xff",
     )
-    gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS, publish_frames=False)
+    gateway = CanGateway(
+        stack.gateway_session, VEHICLE, MOUNTS, bus=BUS, publish_frames=False, block_when_congested=True
+    )
     assert gateway.wait_for_subscribers(WAIT_S)
     gateway.run([ari, *frames_for_sample(sample, vds2_delay_ns=VDS2_DELAY_NS)])
     (got,) = _drain_until(stack.imu, 1)
@@ -228,6 +256,11 @@ def _probe_batch(i: int) -> CanFrameBatch:
     """A batch with one frame the gateway ignores (a non-IMU group), for waiting on routes."""
     message = can.Message(timestamp=(T0_NS - NS_PER_S) / NS_PER_S + i * 1e-3, arbitration_id=0x0CF00400)
     return batch_from_messages([message], BUS)
+
+
+def _is_probe(batch: CanFrameBatch) -> bool:
+    """Probes are stamped from a second before T0 on; the test's own frames from VDS2_DELAY_NS before."""
+    return batch.stamp_ns < T0_NS - CYCLE_NS
 
 
 def _until_routed(publisher: Publisher[CanFrameBatch], done: Callable[[], bool]) -> int:
@@ -250,11 +283,23 @@ def remote(stack: _Stack) -> Iterator[tuple[ZenohBus, CanGateway, Publisher[CanF
         ZenohBus(stack.gateway_session, VEHICLE, BUS) as bus,
         lossless_publisher(publisher_session, keys.can_frames(VEHICLE, BUS), CanFrameBatch) as publisher,
     ):
-        gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS)  # publish_frames left on
+        # publish_frames left on; the tests compare every orientation: block rather than drop.
+        gateway = CanGateway(stack.gateway_session, VEHICLE, MOUNTS, bus=BUS, block_when_congested=True)
         assert gateway.wait_for_subscribers(WAIT_S)
         stop = threading.Event()
         running = _Running(lambda: gateway.run(bus, stop=stop), stop)
-        _until_routed(publisher, lambda: bus.counters()["batches_received"] > 0 and stack.frames.received > 0)
+        sent = _until_routed(
+            publisher, lambda: bus.counters()["batches_received"] > 0 and stack.frames.received > 0
+        )
+        # Probes put while the route came up may still be on their way (tests count from here on). A
+        # last one: once the gateway's subscription has it, it has every earlier one that will come,
+        # and the gateway has handled them all when it has handled a frame per batch received.
+        last = _probe_batch(sent)
+        publisher.put(last)
+        sub = bus.subscription
+        assert wait_until(
+            lambda: sub.latest() == last and gateway.counters()["frames_received"] == sub.received, WAIT_S
+        )
         yield bus, gateway, publisher, running
         running.stop()
 
@@ -263,16 +308,22 @@ def test_remote_bus_to_orientations_without_echo(stack: _Stack, remote) -> None:
     _bus, _gateway, publisher, running = remote
     samples = _samples()
     sent = _frames(samples)
-    time.sleep(SETTLE_S)  # let straggling probes arrive before counting
-    frames_before = stack.frames.received
     batches = [batch_from_messages(sent[i : i + 3], BUS) for i in range(0, len(sent), 3)]
+    seen: list[CanFrameBatch] = []
+
+    def own_batches_seen() -> int:
+        """Batches on the frames key so far, probes aside."""
+        seen.extend(r.msg for r in stack.frames.drain())
+        return sum(not _is_probe(b) for b in seen)
+
     for batch in batches:
         publisher.put(batch)
     got = _drain_until(stack.imu, len(samples))
     _assert_samples_equal(got, samples)
-    time.sleep(SETTLE_S)
+    assert wait_until(lambda: own_batches_seen() >= len(batches), WAIT_S)
+    time.sleep(SETTLE_S)  # an echo would follow the batches it repeats
     # Only the test's own batches are on the frames key: the gateway did not publish them again.
-    assert stack.frames.received - frames_before == len(batches)
+    assert own_batches_seen() == len(batches)
     counters = running.stop()
     assert counters["batches_published"] == 0 and counters["frames_published"] == 0
     assert counters["samples_published"] == len(samples)
@@ -335,7 +386,9 @@ def test_cli_replays_a_log(stack: _Stack, tmp_path: Path) -> None:
     assert run_command([*argv, "--max-seconds", "5", "--wait-subscribers", str(WAIT_S)]) == 0
     assert time.monotonic() - started < WAIT_S + 2.0
     _assert_samples_equal(_drain_until(stack.imu, len(samples)), samples)
-    assert sum(len(r.msg.frames) for r in stack.frames.drain()) == len(_frames(samples))
+    # The last batch goes out as the run ends: it may still be on its way.
+    frames = len(_frames(samples))
+    assert sum(len(b.frames) for b in _batches_until(stack.frames, frames)) == frames
     assert _stopping_health(stack.health).counters["samples_published"] == len(samples)
 
 
@@ -345,10 +398,11 @@ def test_cli_max_seconds_bounds_a_realtime_replay(stack: _Stack, tmp_path: Path)
     log = tmp_path / "long.log"
     write_candump(log, _frames(samples), BUS)
     argv = ["can", "gateway", "--vehicle", str(SIM_VEHICLE), "--log", str(log), "--realtime"]
-    argv += ["--connect", stack.endpoint, "--max-seconds", "0.8", "--wait-subscribers", "3"]
+    max_seconds = 0.8
+    argv += ["--connect", stack.endpoint, "--max-seconds", str(max_seconds), "--wait-subscribers", "3"]
     started = time.monotonic()
     assert run_command(argv) == 0
-    assert time.monotonic() - started < 0.8 + 3.0 + 1.0
+    assert time.monotonic() - started < _cli_bound_s(max_seconds)
     received = [r.msg for r in stack.imu.drain()]
     assert 0 < len(received) < len(samples)
 
@@ -414,10 +468,12 @@ def test_cli_reads_a_python_can_interface(stack: _Stack) -> None:
             "--channel",
             channel,
         ]
-        argv += ["--bus", BUS, "--connect", stack.endpoint, "--max-seconds", "1.0", "--wait-subscribers", "3"]
+        max_seconds = 1.0
+        argv += ["--bus", BUS, "--connect", stack.endpoint, "--max-seconds", str(max_seconds)]
+        argv += ["--wait-subscribers", "3"]
         started = time.monotonic()
         assert run_command(argv) == 0
-        assert time.monotonic() - started < 3.0
+        assert time.monotonic() - started < _cli_bound_s(max_seconds)
     finally:
         done.set()
         sender.join(timeout=WAIT_S)

@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -45,21 +46,30 @@ EXAMPLE = Path(__file__).resolve().parents[4] / "services" / "recorder" / "setti
 N_IMU = 30
 N_CAN = 20
 WAIT_S = 10.0
+# Every count below is exact: the test's own puts block rather than drop under congestion.
+BLOCK = zenoh.CongestionControl.BLOCK
 
 
 def test_records_what_was_published(
     router_endpoint: str, connect: Callable[[], zenoh.Session], examples: dict[str, Message], tmp_path: Path
 ) -> None:
     out = tmp_path / "rec.mcap"
-    settings = RecorderSettings(vehicle=str(SIM_VEHICLE), router=router_endpoint, output=str(out))
+    imu_key, can_key = keys.imu_orientation(VEHICLE, "tractor"), keys.can_frames(VEHICLE, "can0")
+    # The test's keys and any one-chunk key of the vehicle (the scratch key below), not its health:
+    # messages_written then counts only what the test sends, so the wait below means all of it.
+    settings = RecorderSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        output=str(out),
+        keys=[imu_key, can_key, f"hitchview/{VEHICLE}/*"],
+    )
     session = connect()
     imu_msg = examples["hitchview.v1.ImuOrientation"]
     can_msg = examples["hitchview.v1.CanFrameBatch"]
     assert isinstance(imu_msg, ImuOrientation) and isinstance(can_msg, CanFrameBatch)
-    imu_key, can_key = keys.imu_orientation(VEHICLE, "tractor"), keys.can_frames(VEHICLE, "can0")
     with running_service(RecorderService, settings) as svc:
-        imu = Publisher(session, imu_key, ImuOrientation)
-        can = Publisher(session, can_key, CanFrameBatch)
+        imu = lossless_publisher(session, imu_key, ImuOrientation)
+        can = lossless_publisher(session, can_key, CanFrameBatch)
         assert imu.wait_for_subscribers(WAIT_S) and can.wait_for_subscribers(WAIT_S)
         for i in range(N_IMU):
             imu_msg.stamp_ns += 1
@@ -67,8 +77,9 @@ def test_records_what_was_published(
             if i < N_CAN:
                 can.put(can_msg)
         # A key outside the layout with no schema: counted, not recorded. One outside the vehicle: not seen.
-        session.put(f"hitchview/{VEHICLE}/scratch", b"hello", encoding=zenoh.Encoding.TEXT_PLAIN)
-        session.put(imu_key.replace(VEHICLE, "other-vehicle"), encode(imu_msg))
+        text = zenoh.Encoding.TEXT_PLAIN
+        session.put(f"hitchview/{VEHICLE}/scratch", b"hello", encoding=text, congestion_control=BLOCK)
+        session.put(imu_key.replace(VEHICLE, "other-vehicle"), encode(imu_msg), congestion_control=BLOCK)
         recorder = svc.ctx.health
         assert wait_until(lambda: recorder.counters()["messages_written"] >= N_IMU + N_CAN, WAIT_S)
         assert wait_until(lambda: recorder.counters()["unknown_dropped"] == 1, WAIT_S)
@@ -107,20 +118,23 @@ def test_a_payload_that_does_not_decode_is_dropped_not_recorded(
     assert isinstance(good, ImuOrientation)
     with (
         running_service(RecorderService, settings) as svc,
-        Publisher(session, imu_key, ImuOrientation) as imu,
+        lossless_publisher(session, imu_key, ImuOrientation) as imu,
     ):
         assert imu.wait_for_subscribers(WAIT_S)
-        session.put(imu_key, b"\xff\x00 not protobuf", encoding=encoding_for(ImuOrientation))
+        imu_encoding = encoding_for(ImuOrientation)  # the right schema, not its bytes
+        session.put(imu_key, b"\xff\x00 not protobuf", encoding=imu_encoding, congestion_control=BLOCK)
         session.put(
             imu_key,
             encode(ImuOrientation(frame_id="tractor"), validate=False),
-            encoding=encoding_for(ImuOrientation),
+            encoding=imu_encoding,
+            congestion_control=BLOCK,
         )
         imu.put(good)  # no capture stamp above: protobuf, but not a well-formed ImuOrientation
         health = svc.ctx.health
         assert wait_until(lambda: health.counters()["messages_written"] == 1, WAIT_S)
         assert wait_until(lambda: health.counters()["malformed_dropped"] == 2, WAIT_S)
-        assert health.counters()["dropped_malformed"] == 2
+        # The recorder's own count goes up just before the health's: wait for that one too.
+        assert wait_until(lambda: health.counters()["dropped_malformed"] == 2, WAIT_S)
     with out.open("rb") as stream:
         payloads = [m.data for _, _, m in make_reader(stream).iter_messages(topics=[imu_key])]
     assert payloads == [encode(good)]
@@ -198,11 +212,11 @@ def test_recording_reads_back_with_foxglove_schemas(
     )
     session = connect()
     with running_service(RecorderService, settings) as svc:
-        publishers = {
-            image_key: Publisher(session, image_key, CompressedImage),
-            bev_key: Publisher(session, bev_key, CompressedImage),
-            calibration_key: Publisher(session, calibration_key, CameraCalibration),
-            tf_key: Publisher(session, tf_key, FrameTransforms),
+        publishers: dict[str, Publisher[Any]] = {
+            image_key: lossless_publisher(session, image_key, CompressedImage),
+            bev_key: lossless_publisher(session, bev_key, CompressedImage),
+            calibration_key: lossless_publisher(session, calibration_key, CameraCalibration),
+            tf_key: lossless_publisher(session, tf_key, FrameTransforms),
         }
         assert all(p.wait_for_subscribers(WAIT_S) for p in publishers.values())
         for i in range(N_IMAGES):

@@ -6,6 +6,7 @@ one clear error; a file that is not MCAP is refused before anything is published
 from __future__ import annotations
 
 import itertools
+import statistics
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +32,12 @@ WAIT_S = 15.0
 NS_PER_S = 1_000_000_000
 # Spacing tolerance on a loaded 2-core machine, s.
 TIMING_TOLERANCE_S = 0.1
+# Receive times carry this process's and the replay's stalls (100 ms and more on a loaded 2-core host),
+# so rate 1 is judged on a share of the recorded span, more than rate 2's half, and on the median
+# spacing, which one stall (one late message: one spacing long, the next short) leaves as recorded.
+MIN_SPAN_SHARE = 0.75
+# How much longer than recorded the received span may be: one such stall, generously.
+STALL_SLACK_S = 0.5
 
 
 @pytest.fixture(scope="module")
@@ -97,8 +104,8 @@ def test_replays_the_recorded_bytes_with_the_original_spacing(
     assert got[0][2] == "application/protobuf;foxglove.FrameTransforms"
     recorded_span_s = (truth[-1][3] - truth[0][3]) / NS_PER_S
     spacing_s = [b[3] - a[3] for a, b in itertools.pairwise(got)]
-    assert got[-1][3] - got[0][3] == pytest.approx(recorded_span_s, abs=TIMING_TOLERANCE_S)
-    assert min(spacing_s) > 1.0 / FPS - TIMING_TOLERANCE_S
+    assert MIN_SPAN_SHARE * recorded_span_s < got[-1][3] - got[0][3] < recorded_span_s + STALL_SLACK_S
+    assert statistics.median(spacing_s) == pytest.approx(1.0 / FPS, abs=TIMING_TOLERANCE_S)  # not a burst
 
     fast = _Sink(connect())
     _replay(router_endpoint, recording, fast, len(truth), keys=[keys.truth_tf(VEHICLE)], rate=0.0)
@@ -134,7 +141,7 @@ def test_a_truncated_file_is_one_clear_error(
     with pytest.raises(McapFileError, match=r"cut\.mcap: truncated") as raised:
         svc.stop()
     assert "\n" not in str(raised.value)
-    assert sink.count() > 0  # the complete messages went out first
+    assert zenoh_wait(lambda: sink.count() > 0)  # the complete messages went out first
 
     not_mcap = tmp_path / "not.mcap"
     not_mcap.write_bytes(b"hello, world")

@@ -4,8 +4,9 @@ on truth/tf and truth/bev/image; a finite drive ends by itself; bad settings are
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,9 +25,10 @@ from hitchview.msgs import (
     ns_from_timestamp,
 )
 from hitchview.nodes.sim.service import SimService, SimSettings, natural_lap_s
-from hitchview.service import load_settings, running_service
+from hitchview.service import ServiceContext, load_settings, running_service
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import QueueSubscriber, keys
+from hitchview.transport.testing import wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 EXAMPLE = Path(__file__).resolve().parents[4] / "services" / "sim" / "settings.example.yaml"
@@ -35,22 +37,47 @@ FPS = 5.0
 DURATION_S = 2.0
 IMU_RATE_HZ = 20.0
 END_WAIT_S = 20.0  # the drive plus building the world, on a loaded machine
+DELIVERY_WAIT_S = 5.0  # for the last messages still on their way when the service has ended
 MS = 1_000_000
 NS_PER_S = 1_000_000_000
 
 
-def _drain(sub: QueueSubscriber) -> list:
-    out = []
-    while (received := sub.get(timeout_s=0.0)) is not None:
-        out.append(received.msg)
-    return out
+def _collect(subs: Mapping[str, QueueSubscriber[Any]], expected: Mapping[str, int]) -> dict[str, list[Any]]:
+    """The messages of each subscriber, taken until those named in `expected` hold at least that many
+    (or DELIVERY_WAIT_S passes): a service that has ended has closed its session, but the last
+    frame's images, CAN batch and truth may still be between the router and here."""
+    got: dict[str, list[Any]] = {name: [] for name in subs}
+
+    def complete() -> bool:
+        for name, sub in subs.items():
+            got[name].extend(received.msg for received in sub.drain())
+        return all(len(got[name]) >= n for name, n in expected.items())
+
+    wait_until(complete, DELIVERY_WAIT_S)
+    return got
 
 
+@pytest.fixture
+def blocking_outputs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Services' publishers block rather than drop under congestion, for tests that count every
+    output. The sim publishes live data with zenoh's default DROP (a sensor's policy), and with the
+    router, the sim and the test sharing one process, a loaded host loses some (at a load of 13 on
+    2 cores, 2 of 6 runs lost CAN batches, truth and images even after waiting for them)."""
+    declare = ServiceContext.publisher
+
+    def blocking(ctx: ServiceContext, key: str, schema: Any, **options: Any) -> Any:
+        options.setdefault("congestion_control", zenoh.CongestionControl.BLOCK)
+        return declare(ctx, key, schema, **options)
+
+    monkeypatch.setattr(ServiceContext, "publisher", blocking)
+
+
+@pytest.mark.usefixtures("blocking_outputs")
 def test_a_finite_drive_publishes_what_the_sensors_would(
     router_endpoint: str, connect: Callable[[], zenoh.Session]
 ) -> None:
     session = connect()
-    subs = {
+    subs: dict[str, QueueSubscriber[Any]] = {
         "image": QueueSubscriber(session, keys.camera_image(VEHICLE, "*"), CompressedImage, depth=1000),
         "calibration": QueueSubscriber(
             session, keys.camera_calibration(VEHICLE, "*"), CameraCalibration, depth=1000
@@ -71,12 +98,19 @@ def test_a_finite_drive_publishes_what_the_sensors_would(
     with running_service(SimService, settings) as svc:
         assert svc.join(END_WAIT_S), "a finite drive ends by itself"
         counters = svc.ctx.health.counters()
-    got = {name: _drain(sub) for name, sub in subs.items()}
+    cameras = [cam.id for cam in load_vehicle(VEHICLE).cameras]
+    frames = int(DURATION_S * FPS) + 1
+    expected = {
+        "image": counters["frames_rendered"] * len(cameras),
+        "calibration": len(cameras) * int(DURATION_S),
+        "can": counters["can_batches"],
+        "truth": frames,
+        "truth_bev": counters["truth_bev_images"],
+    }
+    got = _collect(subs, expected)
     for sub in subs.values():
         sub.close()
 
-    cameras = [cam.id for cam in load_vehicle(VEHICLE).cameras]
-    frames = int(DURATION_S * FPS) + 1
     rendered = counters["frames_rendered"]
     assert rendered + counters["frames_skipped"] == frames
     assert rendered >= frames // 2
@@ -127,6 +161,7 @@ def ns_from_batch_span(batch: CanFrameBatch) -> int:
     return max(stamps) - min(stamps)
 
 
+@pytest.mark.usefixtures("blocking_outputs")
 def test_without_cameras_it_publishes_only_the_can_frames_and_the_truth(
     router_endpoint: str, connect: Callable[[], zenoh.Session]
 ) -> None:
@@ -137,22 +172,27 @@ def test_without_cameras_it_publishes_only_the_can_frames_and_the_truth(
         (keys.camera_calibration(VEHICLE, "*"), CameraCalibration),
         (keys.tf(VEHICLE), FrameTransforms),
     )
-    cameras = [QueueSubscriber(session, key, schema, depth=1000) for key, schema in camera_keys]
-    can_sub = QueueSubscriber(session, keys.can_frames(VEHICLE, "can0"), CanFrameBatch, depth=1000)
-    truth_sub = QueueSubscriber(session, keys.truth_tf(VEHICLE), FrameTransforms, depth=1000)
+    subs: dict[str, QueueSubscriber[Any]] = {
+        key: QueueSubscriber(session, key, schema, depth=1000) for key, schema in camera_keys
+    }
+    subs["can"] = QueueSubscriber(session, keys.can_frames(VEHICLE, "can0"), CanFrameBatch, depth=1000)
+    subs["truth"] = QueueSubscriber(session, keys.truth_tf(VEHICLE), FrameTransforms, depth=1000)
     settings = SimSettings(
         vehicle=str(SIM_VEHICLE), router=router_endpoint, fps=FPS, duration_s=DURATION_S, cameras=False
     )
     with running_service(SimService, settings) as svc:
         assert svc.join(END_WAIT_S), "a finite drive ends by itself"
         counters = svc.ctx.health.counters()
-    assert [len(_drain(sub)) for sub in cameras] == [0, 0, 0]
+    frames = int(DURATION_S * FPS) + 1
+    # Once the CAN batches and the truth are all here, a camera message would have come too.
+    got = _collect(subs, {"can": counters["can_batches"], "truth": frames})
+    for sub in subs.values():
+        sub.close()
+    assert [len(got[key]) for key, _ in camera_keys] == [0, 0, 0]
     assert counters["frames_rendered"] == 0
     assert counters["imu_samples"] == pytest.approx(2 * DURATION_S * IMU_RATE_HZ, abs=4)
-    assert sum(len(batch.frames) for batch in _drain(can_sub)) == counters["can_frames"] > 0
-    assert len(_drain(truth_sub)) == int(DURATION_S * FPS) + 1
-    for sub in (*cameras, can_sub, truth_sub):
-        sub.close()
+    assert sum(len(batch.frames) for batch in got["can"]) == counters["can_frames"] > 0
+    assert len(got["truth"]) == frames
 
 
 def test_until_stopped_it_laps_and_stops_within_2_s(router_endpoint: str) -> None:

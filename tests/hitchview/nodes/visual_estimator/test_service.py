@@ -177,6 +177,8 @@ def test_estimates_from_the_simulated_cameras_and_survives_malformed_images(
         # Estimates go on.
         _publish(cameras, second)
         _check(estimates.wait(second.stamp_ns), second)
+        # The service counts an estimate after it puts it: the message can come first.
+        assert wait_until(lambda: svc.ctx.health.counters()["estimates_published"] >= 2, WAIT_S)
         counters = svc.ctx.health.counters()
         assert (counters["dropped_malformed"], counters["dropped_wrong_schema"]) == (5, 1)
         assert counters["images_malformed"] == 3 and counters["errors"] == 0
