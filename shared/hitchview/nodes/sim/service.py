@@ -306,8 +306,11 @@ class SimService(Service[SimSettings]):
             if wait_s > 0.0:
                 stop.wait(min(wait_s, POLL_S))
                 continue
-            # Behind: the newest frame that is due, never a backlog.
+            # Behind: the newest frame that is due, never a backlog (and of a finite drive, none
+            # past its last frame: a stall at its end skips only frames it has).
             due = math.floor(drive.clock.sim_now_ns() / frame_ns + 1e-9)
+            if not drive.looping:
+                due = min(due, math.floor(drive.end_ns / frame_ns + 1e-9) + 1)
             if due > index:
                 self._count("frames_skipped", due - index)
                 index = due

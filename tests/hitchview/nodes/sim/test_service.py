@@ -33,6 +33,7 @@ from hitchview.transport.testing import wait_until
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 EXAMPLE = Path(__file__).resolve().parents[4] / "services" / "sim" / "settings.example.yaml"
 SIZE = (96, 80)  # small: a frame renders in a few ms
+SLOW_SIZE = (640, 480)  # six of these take far longer than a 10 ms frame
 FPS = 5.0
 DURATION_S = 2.0
 IMU_RATE_HZ = 20.0
@@ -193,6 +194,27 @@ def test_without_cameras_it_publishes_only_the_can_frames_and_the_truth(
     assert counters["imu_samples"] == pytest.approx(2 * DURATION_S * IMU_RATE_HZ, abs=4)
     assert sum(len(batch.frames) for batch in got["can"]) == counters["can_frames"] > 0
     assert len(got["truth"]) == frames
+
+
+def test_a_drive_rendered_slower_than_its_frame_rate_counts_only_its_own_frames_skipped(
+    router_endpoint: str,
+) -> None:
+    # Frames far larger than the period allows: the sim is behind at every frame, the last one too.
+    fps, duration_s = 100.0, 0.3
+    settings = SimSettings(
+        vehicle=str(SIM_VEHICLE),
+        router=router_endpoint,
+        fps=fps,
+        duration_s=duration_s,
+        size=SLOW_SIZE,
+        render_threads=1,
+        truth_bev_hz=0.0,
+    )
+    with running_service(SimService, settings) as svc:
+        assert svc.join(END_WAIT_S), "a finite drive ends by itself"
+        counters = svc.ctx.health.counters()
+    assert counters["frames_skipped"] > 0
+    assert counters["frames_rendered"] + counters["frames_skipped"] == int(duration_s * fps) + 1
 
 
 def test_until_stopped_it_laps_and_stops_within_2_s(router_endpoint: str) -> None:
