@@ -113,12 +113,18 @@ def test_a_finite_drive_publishes_what_the_sensors_would(
         sub.close()
 
     rendered = counters["frames_rendered"]
+    # A frame not rendered in its period is skipped and counted (a loaded host skips many: 8 of 11
+    # under six busy loops); how many it keeps up with is for a benchmark, not this test.
     assert rendered + counters["frames_skipped"] == frames
-    assert rendered >= frames // 2
+    assert rendered >= 1
     images = got["image"]
     assert len(images) == rendered * len(cameras)
     stamps = sorted({ns_from_timestamp(msg.timestamp) for msg in images})
-    start_ns = stamps[0]
+    # The truth comes for every frame, from the drive's start (the first frame may be skipped).
+    truth = got["truth"]
+    assert len(truth) == frames
+    start_ns = ns_from_timestamp(truth[0].transforms[0].timestamp)
+    assert len(stamps) == rendered and stamps[0] >= start_ns
     # Every stamp lies on the frame grid of the drive's start.
     for stamp_ns in stamps:
         k = (stamp_ns - start_ns) * FPS / NS_PER_S
@@ -145,14 +151,14 @@ def test_a_finite_drive_publishes_what_the_sensors_would(
         assert batch.frame_id == "can0"
         assert ns_from_batch_span(batch) < 10 * MS
 
-    truth = got["truth"]
-    assert len(truth) == frames
     assert [(t.parent_frame_id, t.child_frame_id) for t in truth[0].transforms] == [
         ("world", "bev"),
         ("bev", "tractor"),
         ("tractor", "trailer"),
     ]
-    assert ns_from_timestamp(truth[0].transforms[0].timestamp) == start_ns
+    truth_stamps = [ns_from_timestamp(t.transforms[0].timestamp) for t in truth]
+    assert np.allclose(np.diff(truth_stamps), NS_PER_S / FPS, atol=MS)
+    assert set(stamps) <= set(truth_stamps)  # each rendered frame has its truth
     assert 1 <= len(got["truth_bev"]) <= int(DURATION_S) + 1  # 1 Hz, not every frame
     assert got["truth_bev"][0].format == "png"
 
