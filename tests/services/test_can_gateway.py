@@ -24,7 +24,13 @@ from hitchview.msgs import CanFrameBatch, ImuOrientation, ServiceHealth
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import QueueSubscriber, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher, wait_until
+from hitchview.transport.testing import (
+    local_router,
+    loopback_endpoint,
+    lossless_publisher,
+    lossless_put,
+    wait_until,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "can-gateway" / "main.py"
@@ -127,12 +133,8 @@ def test_the_gateway_process(
     with lossless_publisher(observer, frames_key, CanFrameBatch) as bus:
         assert bus.wait_for_subscribers(WAIT_S)
         # A malformed payload on the remote-bus input: dropped and counted, the gateway goes on.
-        observer.put(
-            frames_key,
-            b"\xff\x00 not a CanFrameBatch",
-            encoding=encoding_for(CanFrameBatch),
-            congestion_control=zenoh.CongestionControl.BLOCK,  # the counts below are exact
-        )
+        # Lossless: the counts below are exact.
+        lossless_put(observer, frames_key, b"\xff\x00 not a CanFrameBatch", encoding_for(CanFrameBatch))
         # The two counts go up one after the other: a report may fall between them.
         counted = ("dropped_malformed", "batches_malformed")
         report = _health(health, lambda h: all(h.counters[name] >= 1 for name in counted))

@@ -27,7 +27,13 @@ from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.msgs import ArticulationEstimate, FusedOrientation, ImuOrientation, ServiceHealth
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import QueueSubscriber, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher, wait_until
+from hitchview.transport.testing import (
+    local_router,
+    loopback_endpoint,
+    lossless_publisher,
+    lossless_put,
+    wait_until,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 MAIN = REPO / "services" / "orientation-fusion" / "main.py"
@@ -147,11 +153,12 @@ def test_the_fusion_process(fusion: subprocess.Popen[str], observer: zenoh.Sessi
     for publisher in (*imus.values(), visual):
         assert publisher.wait_for_subscribers(WAIT_S)
     # A malformed payload on an IMU input: dropped and counted, the service goes on.
-    observer.put(
+    # Lossless: the counts below are exact.
+    lossless_put(
+        observer,
         keys.imu_orientation(VEHICLE, "tractor"),
         b"\xff\x00 not an ImuOrientation",
-        encoding=encoding_for(ImuOrientation),
-        congestion_control=zenoh.CongestionControl.BLOCK,  # the counts below are exact
+        encoding_for(ImuOrientation),
     )
     report = _first(health, lambda h: h.counters["dropped_malformed"] >= 1)
     assert isinstance(report, ServiceHealth) and report.counters["dropped_malformed"] == 1

@@ -30,6 +30,7 @@ __all__ = [
     "local_router",
     "loopback_endpoint",
     "lossless_publisher",
+    "lossless_put",
     "relays",
     "wait_until",
     "write_credentials_file",
@@ -84,6 +85,14 @@ def lossless_publisher(session: zenoh.Session, key: str, schema: type[M]) -> Pub
     message: zenoh drops a sample after 1 ms of a full queue, which a loaded 2-core host reaches
     (CI lost a burst of a replay and one camera frame of a set that way)."""
     return Publisher(session, key, schema, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def lossless_put(
+    session: zenoh.Session, key: str, payload: bytes, encoding: zenoh.Encoding | None = None
+) -> None:
+    """One raw put (malformed bytes, another schema, a key without one) that blocks rather than
+    drops under congestion, for the same tests as lossless_publisher."""
+    session.put(key, payload, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def relays(from_endpoint: str, to_endpoint: str, key: str, timeout_s: float = DEFAULT_WAIT_S) -> bool:

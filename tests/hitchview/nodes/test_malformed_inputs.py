@@ -74,13 +74,11 @@ from hitchview.service import RunningService, Service, ServiceSettings, running_
 from hitchview.sim.imu import frames_for_sample
 from hitchview.testing import SIM_VEHICLE, recording_subscriptions
 from hitchview.transport import Publisher, client_config, encoding_for, keys, open_session
-from hitchview.transport.testing import local_router, lossless_publisher, wait_until
+from hitchview.transport.testing import local_router, lossless_publisher, lossless_put, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 BUS = "can0"
 TRACTOR_SA = 0x80  # the sim vehicle's tractor IMU
-# The counts below are exact: a put must not be dropped under congestion on a loaded machine.
-BLOCK = zenoh.CongestionControl.BLOCK
 WAIT_S = 10.0  # bound on each wait (a loaded 2-core machine; the first BEV render takes ~0.5 s)
 RANDOM_BYTES = 200
 RANDOM_SEED = 14
@@ -429,7 +427,7 @@ def _send_valid(
         stamp_ns = stamps()
         publisher.put(inp.valid(stamp_ns))  # the table pairs key and schema
         for key, msg in inp.with_valid(stamp_ns) if inp.with_valid is not None else []:
-            session.put(key, encode(msg), encoding=encoding_for(type(msg)), congestion_control=BLOCK)
+            lossless_put(session, key, encode(msg), encoding_for(type(msg)))
         return wait_until(lambda: inp.processed(health.counters()) > before, 0.5)
 
     assert wait_until(went_through, WAIT_S), f"{inp.key}: a valid {inp.schema.__name__} was not processed"
@@ -450,7 +448,7 @@ def test_malformed_input_is_dropped_and_counted_and_the_service_goes_on(
         encoding = encoding_for(inp.schema)
 
         def put(payload: bytes, encoding: zenoh.Encoding = encoding) -> None:
-            session.put(inp.key, payload, encoding=encoding, congestion_control=BLOCK)
+            lossless_put(session, inp.key, payload, encoding)
 
         put(_random_bytes(inp.schema))
         put(_truncated(inp.schema, encode(inp.valid(stamps()))))

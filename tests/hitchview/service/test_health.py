@@ -10,7 +10,7 @@ import hitchview
 from hitchview.msgs import ImuOrientation, ServiceHealth, now_ns
 from hitchview.service import ERROR_DEGRADES_S, Health, HealthStatus
 from hitchview.transport import Publisher, QueueSubscriber, encoding_for, keys
-from hitchview.transport.testing import lossless_publisher, wait_until
+from hitchview.transport.testing import lossless_publisher, lossless_put, wait_until
 
 VEHICLE = "truck1"
 SERVICE = "probe"
@@ -40,12 +40,7 @@ def test_counters_flow_in_from_subscribers_publishers_and_the_service(
         assert source.wait_for_subscribers(WAIT_S)
         for i in range(5):
             source.put(_imu(i))
-        other.put(
-            key_in,
-            b"\xff garbage",
-            encoding=encoding_for(ImuOrientation),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        lossless_put(other, key_in, b"\xff garbage", encoding_for(ImuOrientation))
         # `received` counts a sample before its delivery counts the overflow: wait on both.
         assert wait_until(
             lambda: sub.received == 5 and sub.dropped_overflow == 3 and sub.dropped_malformed == 1, WAIT_S

@@ -31,6 +31,7 @@ from hitchview.transport.testing import (
     local_router,
     loopback_endpoint,
     lossless_publisher,
+    lossless_put,
     wait_until,
     write_credentials_file,
 )
@@ -120,11 +121,8 @@ def test_a_service_end_to_end(router_endpoint: str, connect: Callable[[], zenoh.
             assert source.wait_for_subscribers(WAIT_S)
             for i in range(3):
                 source.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor"))
-            observer.put(
-                keys.imu_orientation(VEHICLE, "tractor"),
-                b"\xff\xfe",
-                encoding=encoding_for(ImuOrientation),
-                congestion_control=zenoh.CongestionControl.BLOCK,
+            lossless_put(
+                observer, keys.imu_orientation(VEHICLE, "tractor"), b"\xff\xfe", encoding_for(ImuOrientation)
             )
             got = [out.get(timeout_s=WAIT_S) for _ in range(3)]
             assert [r.msg.stamp_ns for r in got if r is not None] == [T0_NS, T0_NS + 1, T0_NS + 2]

@@ -39,15 +39,13 @@ from hitchview.recording.recover import recover, scan
 from hitchview.service import load_settings, running_service
 from hitchview.testing import SIM_VEHICLE, mounted_tmpfs
 from hitchview.transport import Publisher, encoding_for, keys
-from hitchview.transport.testing import lossless_publisher, wait_until
+from hitchview.transport.testing import lossless_publisher, lossless_put, wait_until
 
 VEHICLE = "sim-tractor-trailer"  # the name in SIM_VEHICLE
 EXAMPLE = Path(__file__).resolve().parents[4] / "services" / "recorder" / "settings.example.yaml"
 N_IMU = 30
 N_CAN = 20
 WAIT_S = 10.0
-# Every count below is exact: the test's own puts block rather than drop under congestion.
-BLOCK = zenoh.CongestionControl.BLOCK
 
 
 def test_records_what_was_published(
@@ -77,9 +75,8 @@ def test_records_what_was_published(
             if i < N_CAN:
                 can.put(can_msg)
         # A key outside the layout with no schema: counted, not recorded. One outside the vehicle: not seen.
-        text = zenoh.Encoding.TEXT_PLAIN
-        session.put(f"hitchview/{VEHICLE}/scratch", b"hello", encoding=text, congestion_control=BLOCK)
-        session.put(imu_key.replace(VEHICLE, "other-vehicle"), encode(imu_msg), congestion_control=BLOCK)
+        lossless_put(session, f"hitchview/{VEHICLE}/scratch", b"hello", zenoh.Encoding.TEXT_PLAIN)
+        lossless_put(session, imu_key.replace(VEHICLE, "other-vehicle"), encode(imu_msg))
         recorder = svc.ctx.health
         assert wait_until(lambda: recorder.counters()["messages_written"] >= N_IMU + N_CAN, WAIT_S)
         assert wait_until(lambda: recorder.counters()["unknown_dropped"] == 1, WAIT_S)
@@ -122,12 +119,9 @@ def test_a_payload_that_does_not_decode_is_dropped_not_recorded(
     ):
         assert imu.wait_for_subscribers(WAIT_S)
         imu_encoding = encoding_for(ImuOrientation)  # the right schema, not its bytes
-        session.put(imu_key, b"\xff\x00 not protobuf", encoding=imu_encoding, congestion_control=BLOCK)
-        session.put(
-            imu_key,
-            encode(ImuOrientation(frame_id="tractor"), validate=False),
-            encoding=imu_encoding,
-            congestion_control=BLOCK,
+        lossless_put(session, imu_key, b"\xff\x00 not protobuf", imu_encoding)
+        lossless_put(
+            session, imu_key, encode(ImuOrientation(frame_id="tractor"), validate=False), imu_encoding
         )
         imu.put(good)  # no capture stamp above: protobuf, but not a well-formed ImuOrientation
         health = svc.ctx.health
