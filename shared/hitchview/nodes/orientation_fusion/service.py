@@ -342,8 +342,8 @@ class OrientationFusionService(Service[OrientationFusionServiceSettings]):
         before = self._merge.released_by_window
         for due in self._merge.push(sample):
             self.filter.process_imu(due)
-        for _ in range(self._merge.released_by_window - before):
-            self._count("imu_released_by_window")
+        if released := self._merge.released_by_window - before:
+            self._count("imu_released_by_window", released)
         return None
 
     def _feed_visual(self, ctx: ServiceContext, msg: ArticulationEstimate, key: str) -> None:
@@ -450,9 +450,9 @@ class OrientationFusionService(Service[OrientationFusionServiceSettings]):
         self._count("tf_published")
 
     # --- health -------------------------------------------------------------------------------------
-    def _count(self, name: str) -> int:
+    def _count(self, name: str, n: int = 1) -> int:
         with self._lock:
-            self._counters[name] += 1
+            self._counters[name] += n
             return self._counters[name]
 
     def _set_status(self, status: str) -> None:
