@@ -11,8 +11,10 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from dataclasses import dataclass
@@ -156,6 +158,31 @@ def run_command(argv: list[str]) -> int:
 
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
+
+
+# "SIGTERM stops it within 2 s" (the services' READMEs): up to its last (STOPPING) health report,
+# which comes once the service has stopped (the recorder's file finished).
+SERVICE_STOP_BOUND_S = 2.0
+# After that report the process closes its session and the interpreter finalises its modules: about
+# 0.4 s on a quiet host, up to 3.4 s (orientation-fusion) on 2 cores under three busy loops; the exit
+# is bounded by the requirement plus this.
+SERVICE_EXIT_SLACK_S = 3.0
+
+
+def stop_service_process(
+    process: subprocess.Popen[str], timeout_s: float, signum: int = signal.SIGTERM
+) -> int:
+    """Signal a service process and wait for it: asserts that it exits with status 0 (its stderr's
+    end as the message) within SERVICE_STOP_BOUND_S + SERVICE_EXIT_SLACK_S; the signal's time (ns,
+    now_ns), for the test's check of the STOPPING report's stamp against SERVICE_STOP_BOUND_S."""
+    signalled_at, signalled_ns = time.monotonic(), now_ns()
+    process.send_signal(signum)
+    returncode = process.wait(timeout=timeout_s)
+    exit_s = time.monotonic() - signalled_at
+    _, stderr = process.communicate(timeout=timeout_s)
+    assert returncode == 0, stderr[-2000:]
+    assert exit_s < SERVICE_STOP_BOUND_S + SERVICE_EXIT_SLACK_S, f"exited {exit_s:.2f} s after the signal"
+    return signalled_ns
 
 
 def write_candump(path: Path, messages: list[can.Message], channel: str) -> None:

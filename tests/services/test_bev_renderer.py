@@ -8,7 +8,6 @@ counted in its health, and SIGTERM stops it within 2 s with exit status 0.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -20,10 +19,10 @@ import zenoh
 
 from hitchview.adapters.images import compressed_image, decode_image, encode_jpeg
 from hitchview.config.vehicle import load_vehicle
-from hitchview.core.vocabulary import NS_PER_S, now_ns
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.msgs import BevFrameMetadata, CompressedImage, ServiceHealth
 from hitchview.sim.scenario import Scenario, ScenarioConfig
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SERVICE_STOP_BOUND_S, SIM_VEHICLE, stop_service_process
 from hitchview.transport import QueueSubscriber, client_config, keys, open_session
 from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher, wait_until
 
@@ -37,12 +36,6 @@ JPEG_QUALITY = 90
 # A process start imports numpy, OpenCV and zenoh and plans the renderer: generous on 2 loaded cores.
 START_WAIT_S = 30.0
 WAIT_S = 10.0  # bound on each wait for delivery (health comes every second)
-# The requirement: SIGTERM to the last (STOPPING) report, which comes once the service has stopped.
-STOP_BOUND_S = 2.0
-# After that report the process closes its session and the interpreter finalises its modules: about
-# 0.4 s on a quiet host, up to 3.4 s (orientation-fusion) on 2 cores under three busy loops; the exit
-# is bounded by the requirement plus this.
-LOADED_EXIT_SLACK_S = 3.0
 EXIT_WAIT_S = 10.0  # how long to wait for the process before killing it (a failed test, not a hang)
 POLL_S = 0.05
 ERROR_EXIT_STATUS = 2
@@ -170,15 +163,9 @@ def test_the_renderer_process(
         for publisher in cameras.values():
             publisher.close()
 
-    signalled_at, signalled_ns = time.monotonic(), now_ns()
-    renderer.send_signal(signal.SIGTERM)
-    returncode = renderer.wait(timeout=EXIT_WAIT_S)
-    stop_s = time.monotonic() - signalled_at
-    _, stderr = renderer.communicate(timeout=EXIT_WAIT_S)
-    assert returncode == 0, stderr[-2000:]
-    assert stop_s < STOP_BOUND_S + LOADED_EXIT_SLACK_S, f"exited {stop_s:.2f} s after SIGTERM"
+    signalled_ns = stop_service_process(renderer, EXIT_WAIT_S)
     last = _health(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
-    assert last.stamp_ns - signalled_ns < STOP_BOUND_S * NS_PER_S
+    assert last.stamp_ns - signalled_ns < SERVICE_STOP_BOUND_S * NS_PER_S
     assert last.counters["dropped_malformed"] == 1 and last.counters["renders"] >= 1
     assert last.counters["renders_without_orientation"] == last.counters["renders"]
     assert wait_until(lambda: not _alive(observer), WAIT_S)  # the router drops the token on its own time

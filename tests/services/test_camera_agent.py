@@ -8,7 +8,6 @@ camera's key, and SIGTERM stops it within 2 s with exit status 0.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -19,10 +18,10 @@ import cv2
 import numpy as np
 import zenoh
 
-from hitchview.core.vocabulary import NS_PER_S, now_ns
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.msgs import CompressedImage, ServiceHealth
 from hitchview.service import load_service_list
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SERVICE_STOP_BOUND_S, SIM_VEHICLE, stop_service_process
 from hitchview.transport import QueueSubscriber, client_config, keys, open_session
 from hitchview.transport.testing import local_router, loopback_endpoint, wait_until
 
@@ -32,12 +31,6 @@ ENTRY = "camera-agent-cam3"
 SIZE = 480  # the sim vehicle's cameras
 START_WAIT_S = 30.0  # a process start imports numpy, OpenCV and zenoh: generous on 2 loaded cores
 WAIT_S = 5.0
-# The requirement: SIGTERM to the last (STOPPING) report, which comes once the service has stopped.
-STOP_BOUND_S = 2.0
-# After that report the process closes its session and the interpreter finalises its modules: about
-# 0.4 s on a quiet host, up to 3.4 s (orientation-fusion) on 2 cores under three busy loops; the exit
-# is bounded by the requirement plus this.
-LOADED_EXIT_SLACK_S = 3.0
 EXIT_WAIT_S = 10.0
 POLL_S = 0.05
 ERROR_EXIT_STATUS = 2
@@ -95,23 +88,18 @@ def test_the_agent_process_as_its_entry_runs_it(tmp_path: Path) -> None:
             report = health.get(timeout_s=WAIT_S)
             assert report is not None and report.msg.frame_id == ENTRY and report.msg.pid == process.pid
 
-            signalled_at, signalled_ns = time.monotonic(), now_ns()
-            process.send_signal(signal.SIGTERM)
-            returncode = process.wait(timeout=EXIT_WAIT_S)
-            stop_s = time.monotonic() - signalled_at
+            signalled_ns = stop_service_process(process, EXIT_WAIT_S)
         finally:
             if process.poll() is None:
                 process.kill()
-            _, stderr = process.communicate(timeout=EXIT_WAIT_S)
-        assert returncode == 0, stderr[-2000:]
-        assert stop_s < STOP_BOUND_S + LOADED_EXIT_SLACK_S, f"exited {stop_s:.2f} s after SIGTERM"
+                process.communicate(timeout=EXIT_WAIT_S)
         deadline = time.monotonic() + WAIT_S
         last = None
         while time.monotonic() < deadline and (last is None or last.status != ServiceHealth.STATUS_STOPPING):
             received = health.get(timeout_s=POLL_S)
             last = received.msg if received is not None else last
         assert last is not None and last.status == ServiceHealth.STATUS_STOPPING
-        assert last.stamp_ns - signalled_ns < STOP_BOUND_S * NS_PER_S
+        assert last.stamp_ns - signalled_ns < SERVICE_STOP_BOUND_S * NS_PER_S
         assert last.counters["frames_published"] >= 1
         # The router drops the token on its own time.
         assert wait_until(lambda: not _alive(observer, ENTRY), WAIT_S)

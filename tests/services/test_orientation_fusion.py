@@ -9,7 +9,6 @@ it within 2 s with exit status 0; a bad setting is one line and status 2.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -22,10 +21,10 @@ import zenoh
 
 from hitchview.adapters.visual import articulation_estimate
 from hitchview.core.samples import VisualMeasurement
-from hitchview.core.vocabulary import NS_PER_S, now_ns
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.geometry.rotations import matrix_from_rpy_deg
 from hitchview.msgs import ArticulationEstimate, FusedOrientation, ImuOrientation, ServiceHealth
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SERVICE_STOP_BOUND_S, SIM_VEHICLE, stop_service_process
 from hitchview.transport import QueueSubscriber, client_config, encoding_for, keys, open_session
 from hitchview.transport.testing import (
     local_router,
@@ -50,12 +49,6 @@ VISUAL_SIGMAS_DEG = (5.0, 5.0, 0.5)
 # A process start imports numpy, filterpy and zenoh: generous on a loaded 2-core machine.
 START_WAIT_S = 30.0
 WAIT_S = 5.0  # bound on each wait for delivery (health comes every second)
-# The requirement: SIGTERM to the last (STOPPING) report, which comes once the service has stopped.
-STOP_BOUND_S = 2.0
-# After that report the process closes its session and the interpreter finalises its modules: about
-# 0.4 s on a quiet host, up to 3.4 s (orientation-fusion) on 2 cores under three busy loops; the exit
-# is bounded by the requirement plus this.
-LOADED_EXIT_SLACK_S = 3.0
 EXIT_WAIT_S = 10.0  # how long to wait for the process before killing it (a failed test, not a hang)
 POLL_S = 0.05
 ERROR_EXIT_STATUS = 2
@@ -186,16 +179,10 @@ def test_the_fusion_process(fusion: subprocess.Popen[str], observer: zenoh.Sessi
     # every sample fed before the stop, so that the STOPPING report below counts them all.
     _first(health, lambda h: h.counters["imu_samples"] == 2 * IMU_SAMPLES)
 
-    signalled_at, signalled_ns = time.monotonic(), now_ns()
-    fusion.send_signal(signal.SIGTERM)
-    returncode = fusion.wait(timeout=EXIT_WAIT_S)
-    stop_s = time.monotonic() - signalled_at
-    _, stderr = fusion.communicate(timeout=EXIT_WAIT_S)
-    assert returncode == 0, stderr[-2000:]
-    assert stop_s < STOP_BOUND_S + LOADED_EXIT_SLACK_S, f"exited {stop_s:.2f} s after SIGTERM"
+    signalled_ns = stop_service_process(fusion, EXIT_WAIT_S)
     last = _first(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
     assert isinstance(last, ServiceHealth)
-    assert last.stamp_ns - signalled_ns < STOP_BOUND_S * NS_PER_S
+    assert last.stamp_ns - signalled_ns < SERVICE_STOP_BOUND_S * NS_PER_S
     assert last.counters["dropped_malformed"] == 1 and last.counters["imu_samples"] == 2 * IMU_SAMPLES
     assert last.counters["visual_accepted"] == 1
     assert wait_until(lambda: not _alive(observer), WAIT_S)  # the router drops the token on its own time

@@ -22,7 +22,7 @@ from mcap.reader import make_reader
 
 from hitchview.core.vocabulary import NS_PER_S, now_ns
 from hitchview.msgs import ImuOrientation, ServiceHealth
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SERVICE_STOP_BOUND_S, SIM_VEHICLE, stop_service_process
 from hitchview.transport import QueueSubscriber, client_config, keys, open_session
 from hitchview.transport.testing import local_router, lossless_publisher, wait_until
 
@@ -34,12 +34,6 @@ T0_NS = 1_700_000_000_000_000_000
 N_MESSAGES = 10
 START_WAIT_S = 30.0  # a process start imports numpy and zenoh: generous on a loaded 2-core machine
 WAIT_S = 5.0
-# The requirement: SIGTERM to the last (STOPPING) report, which comes once the service has stopped.
-STOP_BOUND_S = 2.0
-# After that report the process closes its session and the interpreter finalises its modules: about
-# 0.4 s on a quiet host, up to 3.4 s (orientation-fusion) on 2 cores under three busy loops; the exit
-# is bounded by the requirement plus this.
-LOADED_EXIT_SLACK_S = 3.0
 EXIT_WAIT_S = 10.0
 POLL_S = 0.05
 
@@ -117,19 +111,13 @@ def test_the_recorder_process(router: str, observer: zenoh.Session, tmp_path: Pa
             for i in range(N_MESSAGES):
                 imu.put(ImuOrientation(stamp_ns=T0_NS + i, frame_id="tractor", source_address=0x80))
             _health(health, lambda h: h.counters["messages_written"] >= N_MESSAGES)
-        signalled_at, signalled_ns = time.monotonic(), now_ns()
-        process.send_signal(signal.SIGTERM)
-        returncode = process.wait(timeout=EXIT_WAIT_S)
-        stop_s = time.monotonic() - signalled_at
-        _, stderr = process.communicate(timeout=EXIT_WAIT_S)
+        signalled_ns = stop_service_process(process, EXIT_WAIT_S)
     finally:
         if process.poll() is None:
             process.kill()
             process.communicate(timeout=EXIT_WAIT_S)
-    assert returncode == 0, stderr[-2000:]
-    assert stop_s < STOP_BOUND_S + LOADED_EXIT_SLACK_S, f"exited {stop_s:.2f} s after SIGTERM"
     last = _health(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
-    assert last.stamp_ns - signalled_ns < STOP_BOUND_S * NS_PER_S  # the file finished before it
+    assert last.stamp_ns - signalled_ns < SERVICE_STOP_BOUND_S * NS_PER_S  # the file finished before it
     assert wait_until(lambda: not _alive(observer), WAIT_S)  # the router drops the token on its own time
     with out.open("rb") as stream:
         reader = make_reader(stream)

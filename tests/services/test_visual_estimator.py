@@ -8,7 +8,6 @@ status 0.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -20,11 +19,11 @@ import zenoh
 
 from hitchview.adapters.images import compressed_image, encode_jpeg
 from hitchview.config.vehicle import load_vehicle
-from hitchview.core.vocabulary import NS_PER_S, now_ns
+from hitchview.core.vocabulary import NS_PER_S
 from hitchview.geometry.rotations import rpy_deg_from_matrix
 from hitchview.msgs import ArticulationEstimate, CompressedImage, ServiceHealth
 from hitchview.sim.scenario import Scenario, ScenarioConfig
-from hitchview.testing import SIM_VEHICLE
+from hitchview.testing import SERVICE_STOP_BOUND_S, SIM_VEHICLE, stop_service_process
 from hitchview.transport import QueueSubscriber, client_config, keys, open_session
 from hitchview.transport.testing import local_router, loopback_endpoint, lossless_publisher, wait_until
 
@@ -40,12 +39,6 @@ YAW_TOLERANCE_DEG = 1.0
 # A process start imports numpy, OpenCV and zenoh: generous on a loaded 2-core machine.
 START_WAIT_S = 30.0
 WAIT_S = 10.0  # bound on each wait for delivery (health comes every second)
-# The requirement: SIGTERM to the last (STOPPING) report, which comes once the service has stopped.
-STOP_BOUND_S = 2.0
-# After that report the process closes its session and the interpreter finalises its modules: about
-# 0.4 s on a quiet host, up to 3.4 s (orientation-fusion) on 2 cores under three busy loops; the exit
-# is bounded by the requirement plus this.
-LOADED_EXIT_SLACK_S = 3.0
 EXIT_WAIT_S = 10.0  # how long to wait for the process before killing it (a failed test, not a hang)
 POLL_S = 0.05
 ERROR_EXIT_STATUS = 2
@@ -166,15 +159,9 @@ def test_the_estimator_process(
         for publisher in cameras.values():
             publisher.close()
 
-    signalled_at, signalled_ns = time.monotonic(), now_ns()
-    estimator.send_signal(signal.SIGTERM)
-    returncode = estimator.wait(timeout=EXIT_WAIT_S)
-    stop_s = time.monotonic() - signalled_at
-    _, stderr = estimator.communicate(timeout=EXIT_WAIT_S)
-    assert returncode == 0, stderr[-2000:]
-    assert stop_s < STOP_BOUND_S + LOADED_EXIT_SLACK_S, f"exited {stop_s:.2f} s after SIGTERM"
+    signalled_ns = stop_service_process(estimator, EXIT_WAIT_S)
     last = _health(health, lambda h: h.status == ServiceHealth.STATUS_STOPPING)
-    assert last.stamp_ns - signalled_ns < STOP_BOUND_S * NS_PER_S
+    assert last.stamp_ns - signalled_ns < SERVICE_STOP_BOUND_S * NS_PER_S
     assert last.counters["dropped_malformed"] == 1 and last.counters["estimates_published"] == 1
     assert wait_until(lambda: not _alive(observer), WAIT_S)  # the router drops the token on its own time
 
