@@ -3,11 +3,12 @@
 Six 1920x1080 fisheye cameras (the wheel loader), a 1000x1000 px BEV, seams, blending and gain
 compensation on. The orientation sweep moves every body angle by a fixed step each frame (so every
 camera moves past the reuse threshold every frame, whatever the number of frames), the trailer
-tilting relative to the tractor. Measured in one run: each plane mode against the seed's method
-(their frames alternate in a few rounds), a floor (a renderer holding poses of the sweep still,
-every table reused: what a rigid vehicle's surround view costs; its frames alternate with the
-headline mode's sweep), and the frame cost with
-decoding six JPEG frames at full scale and at the decode scales the renderer chose.
+tilting relative to the tractor. Measured in one run: each plane mode on the same sweep against
+the seed's method in that mode (their frames alternate in a few rounds, and each mode's ratio is
+taken against the seed's frames of its own rounds: the host's speed drifts by up to 2x within
+minutes), a floor (a renderer holding poses of the sweep still, every table reused: what a rigid
+vehicle's surround view costs; its frames alternate with the headline mode's sweep), and the frame
+cost with decoding six JPEG frames at full scale and at the decode scales the renderer chose.
 """
 
 from __future__ import annotations
@@ -201,10 +202,9 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     modes = [options.plane, *(m for m in PLANE_MODES if m != options.plane)]
     # The seed's method in each mode too.
     baseline = SeedBevRenderer(vehicle)
-    base = _Timed([], [])
+    base: dict[str, _Timed] = {}
     timed: dict[str, _Timed] = {}
     reused = 0
-    k = 0
     # The floor: another renderer holding each of FLOOR_POSES poses of the headline sweep still for
     # a share of its frames (the first frame at a pose makes its tables and is not timed), so that
     # it renders what the sweep renders with every table reused. Its frames alternate with the
@@ -230,21 +230,22 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
             # The seed's frames alternate with the renderer's in BENCH_ROUNDS rounds in every mode,
             # each round long enough to reach the steady state (short rounds run cold: measured).
             schedule = baseline_schedule(frames, max(options.baseline_frames, 1), BENCH_ROUNDS)
-            timed[mode] = _Timed([], [])
+            timed[mode], base[mode] = _Timed([], []), _Timed([], [])
             with BevRenderer(vehicle, BevSettings(plane_mode=mode)) as renderer:
                 # One frame before the sweep makes the one-off tables (plane tables, views).
-                renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k - 1)))
+                renderer.render(images, BodyPoses.from_imu_rpy_deg(vehicle, *orientation(-1)))
                 for f in range(frames):
-                    poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(k))
-                    k += 1
+                    poses = BodyPoses.from_imu_rpy_deg(vehicle, *orientation(f))
                     before = _tables_built(renderer)
                     _timed(functools.partial(renderer.render, images, poses), timed[mode])
                     reused += _reused(before, _tables_built(renderer), renderer)
                     if mode == options.plane:
                         floor_frame(f)
                     for _ in range(schedule[f]):
-                        _timed(functools.partial(baseline.render, images, poses, mode), base)
+                        _timed(functools.partial(baseline.render, images, poses, mode), base[mode])
     headline = timed[options.plane]
+    # The decoding measurement's poses continue the sweep.
+    k = frames
     # Decoding six JPEG frames, at full scale and at the renderer's decode scales, plus the render;
     # on stderr only, for comparison, everything at COMPARISON_SCALE whatever the rule says.
     decode_frames = max(round(frames * DECODE_FRAMES_FRACTION), 1)
@@ -277,7 +278,7 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     with_full, with_scaled = with_decode["full"], with_decode["chosen"]
     decode_full, decode_scaled = decode_only["full"], decode_only["chosen"]
     host_after_ns = host_remap_ns_per_px()
-    baseline_fps = MS_PER_S / base.median_ms
+    baseline_fps = base[options.plane].fps
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     cam0 = vehicle.cameras[0]
     figures = {
@@ -290,7 +291,11 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
         "floor_fps": round(floor.fps, 1),
         "efficiency": round(headline.fps / floor.fps, 2),
         "modes": {
-            mode: {"fps": round(timed[mode].fps, 1), "ratio": round(timed[mode].fps / baseline_fps, 1)}
+            mode: {
+                "fps": round(timed[mode].fps, 1),
+                "ratio": round(timed[mode].fps / base[mode].fps, 1),
+                "baseline_fps": round(base[mode].fps, 2),
+            }
             for mode in PLANE_MODES
         },
         "decode": {
@@ -309,12 +314,12 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
         f"renderer ({mode}): median {timed[mode].median_ms:.1f} ms/frame ({timed[mode].fps:.1f} fps, p90 "
         f"{timed[mode].p90_ms:.1f} ms, CPU {MS_PER_S * np.median(timed[mode].cpu_seconds):.1f} ms on "
         f"{BevSettings().worker_threads} worker threads) over {frames} frames, ratio "
-        f"{timed[mode].fps / baseline_fps:.1f}x"
+        f"{timed[mode].fps / base[mode].fps:.1f}x against the seed's method beside it (median "
+        f"{base[mode].median_ms:.1f} ms/frame, {base[mode].fps:.2f} fps, over {len(base[mode].seconds)} "
+        "frames)"
         for mode in modes
     ]
     lines += [
-        f"seed's method: median {base.median_ms:.1f} ms/frame ({baseline_fps:.2f} fps) over "
-        f"{len(base.seconds)} frames",
         f"tables reused on the sweep: {reused} (of {len(modes) * frames} frames x "
         f"{len(vehicle.cameras)} cameras)",
         f"floor ({options.plane}, {FLOOR_POSES} poses held): median {floor.median_ms:.1f} ms/frame "

@@ -66,15 +66,19 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
     assert figures["p90_ms"] >= figures["median_ms"] > 0
     assert set(figures["modes"]) == set(PLANE_MODES)
     assert figures["modes"]["tilted"]["fps"] == figures["fps"]
+    assert figures["modes"]["tilted"]["baseline_fps"] == figures["baseline_fps"]
     for mode in figures["modes"].values():
-        assert set(mode) == {"fps", "ratio"} and mode["fps"] > 0
+        # Each mode against the seed's method in its own rounds.
+        assert set(mode) == {"fps", "ratio", "baseline_fps"} and mode["fps"] > 0
+        assert mode["ratio"] == pytest.approx(mode["fps"] / mode["baseline_fps"], abs=0.11)
     decode = figures["decode"]
     assert set(decode) == {"full_ms", "scaled_ms", "scale_by_camera", "fps_with_decode"}
     assert set(decode["scale_by_camera"]) == {f"cam{k}" for k in range(1, 7)}
     assert decode["fps_with_decode"] == pytest.approx(1000.0 / decode["scaled_ms"], rel=0.01)
     # Three baseline frames per plane mode; one floor frame after each of the headline mode's six
     # (its FLOOR_POSES poses held in turn), every one of the six cameras' tables reused.
-    assert "over 9 frames" in captured.err
+    assert captured.err.count("against the seed's method beside it") == len(PLANE_MODES)
+    assert captured.err.count("over 3 frames)") == len(PLANE_MODES)
     assert f"floor (tilted, {FLOOR_POSES} poses held)" in captured.err
     assert f"{6 * 6} tables reused" in captured.err
     assert "host: bilinear remap" in captured.err
