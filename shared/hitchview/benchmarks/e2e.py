@@ -19,6 +19,11 @@ Figures, over the measurement window (after the first BEV and a warm-up):
   utime + stime over the window / wall time * 100 (200 is both cores); the bench's own process (the
   player and the monitor) is left out and reported apart as bench_process_cpu_percent;
 - rss_mb: the stack's processes' VmRSS summed at the end of the window;
+- renderer_ms_per_bev: the bev-renderer's CPU per BEV (ms; its utime + stime over the window / the
+  BEVs in it) and, from its health counters, the wall time per render of its stages (decode,
+  render, publish); cores_at_target_estimate: the cores the stack would need at TARGET_BEV_FPS,
+  the renderer's CPU per BEV times that rate plus the other services' CPU as measured (what they do
+  does not follow the BEV rate). An estimate: it leaves out the contention more load would add;
 - shm: whether the images travelled through zenoh's shared memory: the bev-renderer's process maps
   a shared-memory segment (/dev/shm/*.zenoh) of the bench's own process, the images' publisher (a
   subscriber maps a publisher's segment only to read buffers it received in it).
@@ -103,6 +108,10 @@ PERCENTILES = (50.0, 99.0)
 TARGET_BEV_FPS = 15.0
 TARGET_LATENCY_MS_P99 = 150.0
 TARGET_DROPPED_FRACTION = 0.01
+# The bev-renderer's stages, timed by its health counters `<stage>_us`.
+RENDERER_STAGES = ("decode", "render", "publish")
+MS_PER_S = 1000.0
+US_PER_MS = 1000.0
 # Where zenoh's POSIX shared-memory provider keeps its segments, and their names' ending.
 SHM_FOLDER = "/dev/shm/"
 ZENOH_SHM_SUFFIX = ".zenoh"
@@ -435,6 +444,40 @@ class SensorPlayer:
             self._stop.wait(delay_ns / NS_PER_S)
 
 
+def cpu_ms_per_bev(
+    ticks0: Mapping[str, int | None],
+    ticks1: Mapping[str, int | None],
+    pids0: Mapping[str, int],
+    pids1: Mapping[str, int],
+    hz: int,
+    bev_frames: int,
+) -> float | None:
+    """The bev-renderer's CPU time per BEV over the window (ms); None without BEVs, or when it was
+    restarted in the window (another pid)."""
+    t0, t1 = ticks0.get(BEV_RENDERER), ticks1.get(BEV_RENDERER)
+    if t0 is None or t1 is None or bev_frames == 0 or pids0.get(BEV_RENDERER) != pids1.get(BEV_RENDERER):
+        return None
+    return round((t1 - t0) / hz * MS_PER_S / bev_frames, 1)
+
+
+def renderer_stage_ms(
+    before: Mapping[str, int] | None, after: Mapping[str, int] | None
+) -> dict[str, float | None]:
+    """Per render between two of the bev-renderer's health reports, the wall time (ms) of each stage
+    (its counters `decode_us`, `render_us`, `publish_us`); None where a report or a render is missing."""
+    out: dict[str, float | None] = dict.fromkeys(RENDERER_STAGES)
+    if before is None or after is None:
+        return out
+    renders = after.get("renders", 0) - before.get("renders", 0)
+    if renders <= 0:
+        return out
+    for stage in RENDERER_STAGES:
+        counter = f"{stage}_us"
+        if counter in after and counter in before:
+            out[stage] = round((after[counter] - before[counter]) / renders / US_PER_MS, 1)
+    return out
+
+
 def _cpu_ticks(pid: int) -> int | None:
     """utime + stime of a process, clock ticks (/proc/<pid>/stat fields 14 and 15)."""
     try:
@@ -527,9 +570,12 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
         pids = _stack_pids(launcher)
         ticks0 = {name: _cpu_ticks(pid) for name, pid in pids.items()}
         own0 = _cpu_ticks(os.getpid())
+        assert launcher.monitor is not None
+        stages0 = launcher.monitor.health_counters(BEV_RENDERER)
         window_start_ns, window_s0 = now_ns(), time.monotonic()
         _step_for(launcher, options.seconds)
         window_end_ns, wall_s = now_ns(), time.monotonic() - window_s0
+        stages1 = launcher.monitor.health_counters(BEV_RENDERER)
         pids_end = _stack_pids(launcher)
         ticks1 = {name: _cpu_ticks(pid) for name, pid in pids_end.items()}
         own1 = _cpu_ticks(os.getpid())
@@ -599,6 +645,17 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             "shm_config_enabled": zenoh_shm_enabled(),
             "shm_segments_shared_with_renderer": len(shared_segments),
         }
+        renderer_cpu_ms = cpu_ms_per_bev(ticks0, ticks1, pids, pids_end, hz, len(in_window))
+        figures["renderer_ms_per_bev"] = {
+            "cpu": renderer_cpu_ms,
+            **renderer_stage_ms(stages0, stages1),
+        }
+        # The CPU the stack would need at the target rate: the renderer's per BEV, the rest as measured
+        # (their work does not follow the BEV rate: cameras, IMUs, the estimator at its own rate).
+        others = sum(v for name, v in cpu_percent_by_service.items() if name != BEV_RENDERER) / 100.0
+        figures["cores_at_target_estimate"] = (
+            round(others + renderer_cpu_ms * TARGET_BEV_FPS / MS_PER_S, 2) if renderer_cpu_ms else None
+        )
         figures["meets_target"] = {
             "bev_fps": bev_fps is not None and bev_fps >= TARGET_BEV_FPS,
             "latency_ms_p99": figures["latency_ms_p99"] is not None

@@ -98,6 +98,8 @@ class _State:
     truth_stamps_ns: list[int] = field(default_factory=list)
     truth_yaw_deg: list[float] = field(default_factory=list)
     health: dict[str, str] = field(default_factory=dict)
+    # Each service's counters in its newest health report.
+    health_counters: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -340,8 +342,10 @@ class StackMonitor:
     def _on_health(self, received: Received[codec.ServiceHealth]) -> None:
         service = received.key.rsplit("/", 1)[-1]
         status = codec.ServiceHealth.Status.Name(received.msg.status).removeprefix("STATUS_").lower()
+        counters = dict(received.msg.counters)
         with self._lock:
             self._state.health[service] = status
+            self._state.health_counters[service] = counters
 
     def summary(self, restarts: dict[str, int]) -> dict[str, Any]:
         """The run's figures (see the module docstring); None where nothing arrived."""
@@ -391,6 +395,12 @@ class StackMonitor:
         """The BEV metadata received at or after `since_ns` (wall clock), in arrival order."""
         with self._lock:
             return [record for record in self._state.bev_records if record.received_ns >= since_ns]
+
+    def health_counters(self, service: str) -> dict[str, int] | None:
+        """The counters of the service's newest health report (None before its first)."""
+        with self._lock:
+            counters = self._state.health_counters.get(service)
+            return None if counters is None else dict(counters)
 
     def bev_frames_since(self, since_ns: int) -> int:
         with self._lock:

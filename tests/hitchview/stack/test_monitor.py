@@ -14,7 +14,7 @@ from hitchview.adapters.images import compressed_image, encode_jpeg
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.config.vehicle import VehicleConfig, load_vehicle
 from hitchview.evaluation.bev_quality import render_frame
-from hitchview.msgs import BevFrameMetadata, CompressedImage, FrameTransforms
+from hitchview.msgs import BevFrameMetadata, CompressedImage, FrameTransforms, ServiceHealth
 from hitchview.sim.recording import encode_truth_png, truth_transforms_at
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame
 from hitchview.stack.monitor import MARKS_FIGURES, MARKS_THREAD, MarksTruth, StackMonitor
@@ -118,6 +118,33 @@ def test_off_the_simulator_the_marks_figures_are_none(router_endpoint: str) -> N
         monitor.close()
     assert all(summary[name] is None for name in MARKS_FIGURES)
     assert monitor.marks_checked_ns() == []
+
+
+def test_the_newest_health_report_s_status_and_counters_are_kept_per_service(
+    router_endpoint: str, connect: Callable[[], zenoh.Session]
+) -> None:
+    vehicle_name = "sim-tractor-trailer"
+    monitor = StackMonitor(router_endpoint, vehicle_name)
+    session = connect()
+    try:
+        assert monitor.health_counters("bev-renderer") is None
+        health = lossless_publisher(session, keys.health(vehicle_name, "bev-renderer"), ServiceHealth)
+        assert health.wait_for_subscribers(WAIT_S)
+        for renders, status in ((1, ServiceHealth.STATUS_STARTING), (4, ServiceHealth.STATUS_OK)):
+            health.put(
+                ServiceHealth(
+                    stamp_ns=renders,
+                    frame_id="bev-renderer",
+                    status=status,
+                    counters={"renders": renders, "render_us": 1000 * renders},
+                )
+            )
+        assert wait_until(lambda: (monitor.health_counters("bev-renderer") or {}).get("renders") == 4, WAIT_S)
+        assert monitor.health_counters("bev-renderer") == {"renders": 4, "render_us": 4000}
+        assert monitor.summary({})["health"] == {"bev-renderer": "ok"}
+        assert monitor.health_counters("recorder") is None
+    finally:
+        monitor.close()
 
 
 def test_a_monitor_that_cannot_connect_leaves_no_check_running() -> None:

@@ -64,7 +64,7 @@ from hitchview.bev.poses import PlaneMode
 from hitchview.bev.renderer import BevRenderer, BevSettings
 from hitchview.config.vehicle import VehicleConfig
 from hitchview.core.poses import BodyPoses
-from hitchview.core.vocabulary import NS_PER_MS, NS_PER_S
+from hitchview.core.vocabulary import NS_PER_MS, NS_PER_S, NS_PER_US
 from hitchview.errors import DecodeError
 from hitchview.msgs import (
     BevFrameMetadata,
@@ -227,6 +227,10 @@ class BevRendererService(Service[BevRendererServiceSettings]):
                 "renders_with_cameras_missing",
                 "ticks_without_new_frames",
                 "render_errors",
+                # Wall time of each stage of the renders, summed (us): where a frame's time goes.
+                "decode_us",
+                "render_us",
+                "publish_us",
             ),
             0,
         )
@@ -378,7 +382,9 @@ class BevRendererService(Service[BevRendererServiceSettings]):
             self._count("ticks_without_new_frames")
             return None
         cams = list(pending)
+        decode_start_ns = time.perf_counter_ns()
         results = list(self._decoders.map(self._try_decode, cams, [pending[cam] for cam in cams]))
+        self._count("decode_us", (time.perf_counter_ns() - decode_start_ns) // NS_PER_US)
         for cam, result in zip(cams, results, strict=True):
             if isinstance(result, Frame):
                 self._frames[cam] = result
@@ -419,7 +425,10 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         else:
             poses = orientation.poses(self.vehicle)
             plane_mode, orientation_stamp_ns = self.settings.plane_mode, orientation.stamp_ns
+        render_start_ns = time.perf_counter_ns()
         frame = self.renderer.render(images, poses, plane_mode, stamps)
+        publish_start_ns = time.perf_counter_ns()
+        self._count("render_us", (publish_start_ns - render_start_ns) // NS_PER_US)
         stamp_ns = min(used)  # the schema: the oldest frame used
         image, metadata = bev_messages(
             frame,
@@ -434,6 +443,7 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         assert self._image_out is not None and self._metadata_out is not None, "setup() runs before run()"
         self._image_out.put(image)
         self._metadata_out.put(metadata)
+        self._count("publish_us", (time.perf_counter_ns() - publish_start_ns) // NS_PER_US)
         ctx.count_output()
         ctx.record_latency(stamp_ns)
         self._count("renders")
@@ -461,9 +471,9 @@ class BevRendererService(Service[BevRendererServiceSettings]):
         return "; ".join(notes)
 
     # --- health -------------------------------------------------------------------------------------
-    def _count(self, name: str) -> int:
+    def _count(self, name: str, n: int = 1) -> int:
         with self._lock:
-            self._counters[name] += 1
+            self._counters[name] += n
             return self._counters[name]
 
     def counters(self) -> Mapping[str, int]:

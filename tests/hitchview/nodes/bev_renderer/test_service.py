@@ -305,6 +305,10 @@ def test_renders_the_simulated_cameras_interpolates_and_survives_malformed_input
         assert _counted(svc.ctx.health, lambda c: c["renders_orientation_nearest"] >= 1)
         # One per BEV frame (image + metadata), once the last render's counts are in.
         assert _counted(svc.ctx.health, lambda c: c["published"] == c["renders"])
+        # Every render's stages took time, and the render more than a microsecond a frame.
+        stages = svc.ctx.health.counters()
+        assert stages["render_us"] > stages["renders"] and stages["decode_us"] > 0
+        assert stages["publish_us"] > 0
 
         # Health says why this BEV is less than whole, at its next report.
         reports: list[ServiceHealth] = []
