@@ -74,7 +74,8 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
     decode = figures["decode"]
     assert set(decode) == {"full_ms", "scaled_ms", "scale_by_camera", "fps_with_decode"}
     assert set(decode["scale_by_camera"]) == {f"cam{k}" for k in range(1, 7)}
-    assert decode["fps_with_decode"] == pytest.approx(1000.0 / decode["scaled_ms"], rel=0.01)
+    # Rounded to 0.1 fps: a relative bound fails at a loaded host's few fps.
+    assert decode["fps_with_decode"] == pytest.approx(1000.0 / decode["scaled_ms"], abs=0.051)
     # Three baseline frames per plane mode; one floor frame after each of the headline mode's six
     # (its FLOOR_POSES poses held in turn), every one of the six cameras' tables reused.
     assert captured.err.count("against the seed's method beside it") == len(PLANE_MODES)
