@@ -25,10 +25,12 @@ def test_strips_cover_every_polygon_pixel_and_little_more() -> None:
     triangle = np.array([[20.0, 10.0], [280.0, 60.0], [90.0, 190.0]])
     sliver = np.array([[150.0, -50.0], [160.0, -50.0], [160.0, 500.0], [150.0, 500.0]])
     outside = np.array([[400.0, 10.0], [500.0, 10.0], [450.0, 90.0]])
-    c0, c1 = polygon_spans([[triangle], [sliver, triangle], [outside]], WIDTH, HEIGHT, 2.0, STRIP_ROWS_PX)
-    assert c0.shape == (3, -(-HEIGHT // STRIP_ROWS_PX))
+    # Bands a sixth of the triangle's height (the renderer's are a sixteenth of its grid's).
+    rows_px = 32
+    c0, c1 = polygon_spans([[triangle], [sliver, triangle], [outside]], WIDTH, HEIGHT, 2.0, rows_px)
+    assert c0.shape == (3, -(-HEIGHT // rows_px))
     for group, polygons in enumerate(([triangle], [sliver, triangle])):
-        covered = _strip_mask(strips_from_spans(c0[group], c1[group], HEIGHT, STRIP_ROWS_PX))
+        covered = _strip_mask(strips_from_spans(c0[group], c1[group], HEIGHT, rows_px))
         filled = np.zeros((HEIGHT, WIDTH), np.uint8)
         for poly in polygons:
             cv2.fillConvexPoly(filled, np.round(poly).astype(np.int32), 1)
@@ -36,8 +38,8 @@ def test_strips_cover_every_polygon_pixel_and_little_more() -> None:
         assert covered[cv2.dilate(filled, np.ones((5, 5), np.uint8)) > 0].all()
         # Strips span the polygons row band by row band, not their bounding box.
         assert covered.sum() < 1.5 * (cv2.dilate(filled, np.ones((5, 5), np.uint8)) > 0).sum()
-    assert strips_from_spans(c0[2], c1[2], HEIGHT, STRIP_ROWS_PX) is None
-    assert polygon_spans([], WIDTH, HEIGHT, 2.0, STRIP_ROWS_PX)[0].shape == (0, c0.shape[1])
+    assert strips_from_spans(c0[2], c1[2], HEIGHT, rows_px) is None
+    assert polygon_spans([], WIDTH, HEIGHT, 2.0, rows_px)[0].shape == (0, c0.shape[1])
 
 
 def test_row_blocks_partition_the_strips() -> None:

@@ -16,7 +16,7 @@ import pytest
 from hitchview import testing
 from hitchview.adapters.images import decode_image, encode_jpeg, encode_png
 from hitchview.bev.baseline import SeedBevRenderer, homography_bev_from_image
-from hitchview.bev.lut import Roi, compute_lut
+from hitchview.bev.lut import STRIP_ROWS_PX, Roi, compute_lut
 from hitchview.bev.poses import planes_for_mode
 from hitchview.bev.renderer import BAND_LABEL, BevRenderer, BevSettings
 from hitchview.bev.seams import band_polygon
@@ -315,11 +315,11 @@ def test_row_blocks_do_not_change_the_picture() -> None:
     images = {k: v.image for k, v in casts.items()}
     poses = BodyPoses.from_imu_rpy_deg(vehicle, (1, 2, 0), (0, 0, 20.0))
     frames = {}
-    for block_rows_px in (32, 256, 1024):
+    for block_rows_px in (STRIP_ROWS_PX, 256, 1024):
         settings = BevSettings(block_rows_px=block_rows_px, gain_compensation=False)
         with BevRenderer(vehicle, settings) as renderer:
             frames[block_rows_px] = renderer.render(images, poses)
-    for block_rows_px in (32, 1024):
+    for block_rows_px in (STRIP_ROWS_PX, 1024):
         assert np.array_equal(frames[block_rows_px].valid, frames[256].valid)
         assert np.array_equal(frames[block_rows_px].labels, frames[256].labels)
         difference = np.abs(frames[block_rows_px].image.astype(int) - frames[256].image).max(axis=2)
@@ -452,7 +452,8 @@ def test_settings_are_validated() -> None:
     with pytest.raises(ValueError, match="lut_step_px"):
         BevSettings(lut_step_px=0)
     for rows_px in (0, 100):
-        with pytest.raises(ValueError, match="block_rows_px: expected a positive multiple of 32"):
+        expected = f"block_rows_px: expected a positive multiple of {STRIP_ROWS_PX}"
+        with pytest.raises(ValueError, match=expected):
             BevSettings(block_rows_px=rows_px)
 
 
