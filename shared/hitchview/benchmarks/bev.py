@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitchview.adapters.images import decode_image, encode_jpeg
+from hitchview.benchmarks.host import cpu_times, steal_share
 from hitchview.bev.baseline import SeedBevRenderer
 from hitchview.bev.poses import PLANE_MODES, PlaneMode
 from hitchview.bev.renderer import BevRenderer, BevSettings, opencv_thread_limit
@@ -198,6 +199,7 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     images = _bench_images(vehicle)
     jpegs = {cam_id: encode_jpeg(image, JPEG_QUALITY) for cam_id, image in images.items()}
     host_before_ns = host_remap_ns_per_px()
+    times_before = cpu_times()
     frames = max(options.frames, 1)
     modes = [options.plane, *(m for m in PLANE_MODES if m != options.plane)]
     # The seed's method in each mode too.
@@ -278,6 +280,7 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     with_full, with_scaled = with_decode["full"], with_decode["chosen"]
     decode_full, decode_scaled = decode_only["full"], decode_only["chosen"]
     host_after_ns = host_remap_ns_per_px()
+    stolen = steal_share(times_before, cpu_times())
     baseline_fps = base[options.plane].fps
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     cam0 = vehicle.cameras[0]
@@ -332,7 +335,12 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
         f"{with_decode['comparison'].median_ms:.1f} ms",
         f"peak RSS {peak_rss_mb:.0f} MB",
         f"host: bilinear remap {host_before_ns:.2f} ns/px before, {host_after_ns:.2f} ns/px after "
-        f"(one thread, in cache; compare figures only between runs on hosts alike in this)",
+        f"(one thread, in cache; compare figures only between runs on hosts alike in this); "
+        + (
+            "CPU time taken by the hypervisor (steal): unknown"
+            if stolen is None
+            else f"CPU time taken by the hypervisor (steal): {100.0 * stolen:.0f} % of the run"
+        ),
     ]
     print("\n".join(lines), file=log)
     if options.json:

@@ -24,6 +24,8 @@ Figures, over the measurement window (after the first BEV and a warm-up):
   render, publish); cores_at_target_estimate: the cores the stack would need at TARGET_BEV_FPS,
   the renderer's CPU per BEV times that rate plus the other services' CPU as measured (what they do
   does not follow the BEV rate). An estimate: it leaves out the contention more load would add;
+- host_steal_percent: the share of the machine's CPU time the hypervisor took over the window
+  (/proc/stat's steal; None off Linux): a host that loses a quarter of it runs everything slower;
 - shm: whether the images travelled through zenoh's shared memory: the bev-renderer's process maps
   a shared-memory segment (/dev/shm/*.zenoh) of the bench's own process, the images' publisher (a
   subscriber maps a publisher's segment only to read buffers it received in it).
@@ -55,6 +57,7 @@ from mcap.reader import make_reader
 from hitchview.adapters.calibration import camera_calibration, camera_frame_id
 from hitchview.adapters.images import compressed_image, encode_jpeg
 from hitchview.adapters.transforms import camera_transforms
+from hitchview.benchmarks.host import cpu_times, steal_share
 from hitchview.can.j1939 import frame_stamp_ns
 from hitchview.config.vehicle import WHEEL_LOADER_NAME, VehicleConfig, load_vehicle
 from hitchview.core.vocabulary import CAN_BATCH_PERIOD_NS, DEFAULT_CAN_BUS, NS_PER_MS, NS_PER_S, now_ns
@@ -570,12 +573,14 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
         pids = _stack_pids(launcher)
         ticks0 = {name: _cpu_ticks(pid) for name, pid in pids.items()}
         own0 = _cpu_ticks(os.getpid())
+        times0 = cpu_times()
         assert launcher.monitor is not None
         stages0 = launcher.monitor.health_counters(BEV_RENDERER)
         window_start_ns, window_s0 = now_ns(), time.monotonic()
         _step_for(launcher, options.seconds)
         window_end_ns, wall_s = now_ns(), time.monotonic() - window_s0
         stages1 = launcher.monitor.health_counters(BEV_RENDERER)
+        stolen = steal_share(times0, cpu_times())
         pids_end = _stack_pids(launcher)
         ticks1 = {name: _cpu_ticks(pid) for name, pid in pids_end.items()}
         own1 = _cpu_ticks(os.getpid())
@@ -638,6 +643,7 @@ def run_bench(options: E2eBenchOptions) -> dict[str, Any]:
             if own0 is not None and own1 is not None
             else None,
             "cpu_count": os.cpu_count(),
+            "host_steal_percent": None if stolen is None else round(100.0 * stolen, 1),
             "restarts": summary.get("restarts"),
             "fusion_status": summary.get("fusion_status"),
             "fusion_status_counts": summary.get("fusion_status_counts"),

@@ -83,6 +83,7 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
     assert f"floor (tilted, {FLOOR_POSES} poses held)" in captured.err
     assert f"{6 * 6} tables reused" in captured.err
     assert "host: bilinear remap" in captured.err
+    assert "CPU time taken by the hypervisor (steal): " in captured.err
 
 
 def test_the_sweep_moves_every_angle_by_a_fixed_step_whatever_the_frames() -> None:
