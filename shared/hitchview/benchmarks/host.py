@@ -1,7 +1,7 @@
 """The host's state over a benchmark: how much of the machine's CPU time the hypervisor took.
 
 On a virtual machine, `steal` in /proc/stat is time a virtual CPU was ready to run but the host
-ran something else. Our 2-core hosts have shown 0-28 % of it within one session, enough to halve a
+ran something else. Our 2-core hosts have lost up to 28 % of their CPU time to it, enough to halve a
 renderer's parallel speed-up, so benchmarks print it beside their figures. Linux only; elsewhere
 the share is None.
 """
