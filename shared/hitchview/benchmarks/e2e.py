@@ -71,7 +71,7 @@ from hitchview.msgs import (
 from hitchview.sim.recording import CALIBRATION_PERIOD_NS, can_batches
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.stack.launcher import Launcher, LaunchOptions
-from hitchview.stack.monitor import BevRecord
+from hitchview.stack.monitor import BEV_RENDERER, BevRecord, renderer_stage_ms
 from hitchview.transport import Publisher, keys
 from hitchview.transport.config import client_config, open_session
 from hitchview.transport.testing import loopback_endpoint
@@ -104,17 +104,13 @@ DRAIN_S = 1.5
 # The player's camera thread looks at its stop at least this often, s.
 POLL_S = 0.05
 JOIN_TIMEOUT_S = 2.0
-BEV_RENDERER = "bev-renderer"
 KB_PER_MB = 1024
 PERCENTILES = (50.0, 99.0)
 # Targets of issue 14, reported beside the figures.
 TARGET_BEV_FPS = 15.0
 TARGET_LATENCY_MS_P99 = 150.0
 TARGET_DROPPED_FRACTION = 0.01
-# The bev-renderer's stages, timed by its health counters `<stage>_us`.
-RENDERER_STAGES = ("decode", "render", "publish")
 MS_PER_S = 1000.0
-US_PER_MS = 1000.0
 # Where zenoh's POSIX shared-memory provider keeps its segments, and their names' ending.
 SHM_FOLDER = "/dev/shm/"
 ZENOH_SHM_SUFFIX = ".zenoh"
@@ -461,24 +457,6 @@ def cpu_ms_per_bev(
     if t0 is None or t1 is None or bev_frames == 0 or pids0.get(BEV_RENDERER) != pids1.get(BEV_RENDERER):
         return None
     return round((t1 - t0) / hz * MS_PER_S / bev_frames, 1)
-
-
-def renderer_stage_ms(
-    before: Mapping[str, int] | None, after: Mapping[str, int] | None
-) -> dict[str, float | None]:
-    """Per render between two of the bev-renderer's health reports, the wall time (ms) of each stage
-    (its counters `decode_us`, `render_us`, `publish_us`); None where a report or a render is missing."""
-    out: dict[str, float | None] = dict.fromkeys(RENDERER_STAGES)
-    if before is None or after is None:
-        return out
-    renders = after.get("renders", 0) - before.get("renders", 0)
-    if renders <= 0:
-        return out
-    for stage in RENDERER_STAGES:
-        counter = f"{stage}_us"
-        if counter in after and counter in before:
-            out[stage] = round((after[counter] - before[counter]) / renders / US_PER_MS, 1)
-    return out
 
 
 def _cpu_ticks(pid: int) -> int | None:

@@ -129,10 +129,17 @@ def _summary_text(figures: dict[str, object]) -> str:
         f"({figures.get('articulation_compared')} outputs)",
         f"  ground marks found in the BEV: {_share(figures.get('marks_found_share'))}, median error "
         f"{figures.get('marks_error_cm_median')} cm ({figures.get('marks_frames')} BEVs checked)",
+        f"  bev-renderer per frame (wall, mean over the run): {_stages(figures.get('renderer_ms_per_bev'))}",
         f"  restarts: {figures.get('restarts')}",
         f"  health: {figures.get('health')}",
     ]
     return "\n".join(lines)
+
+
+def _stages(value: object) -> str:
+    if not isinstance(value, dict) or all(ms is None for ms in value.values()):
+        return "none yet"
+    return ", ".join(f"{stage} {ms} ms" for stage, ms in value.items())
 
 
 def _share(value: object) -> str:

@@ -14,6 +14,9 @@ have come. On a thread of its own it searches the world's ground marks near the 
 vehicle at its true pose) in that BEV (`evaluation.bev_quality.find_marks`, ~0.2 s a frame):
 `marks_found_share` is the share of candidate marks found, over all BEVs checked, and
 `marks_error_cm_median` the median distance of the found ones from where they truly are.
+
+From the bev-renderer's health counters, `renderer_ms_per_bev` is the wall time per render of each
+of its stages (decode, render, publish) over the run (`renderer_stage_ms`).
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ from hitchview.transport.config import client_config, open_session
 from hitchview.transport.pubsub import Received, Subscriber
 from hitchview.transport.security import BusCredentials
 
-__all__ = ["BevRecord", "MarksTruth", "StackMonitor"]
+__all__ = ["BEV_RENDERER", "RENDERER_STAGES", "BevRecord", "MarksTruth", "StackMonitor", "renderer_stage_ms"]
 
 _log = logging.getLogger(__name__)
 
@@ -68,6 +71,10 @@ MARKS_PENDING_COMPLETE = 64
 MARKS_THREAD = "monitor-marks"
 MARKS_POLL_S = 0.1
 # The summary's ground-marks figures (None where not on the simulator or none checked yet).
+# The bev-renderer's health name and its stages, timed by its counters `<stage>_us`.
+BEV_RENDERER = "bev-renderer"
+RENDERER_STAGES = ("decode", "render", "publish")
+US_PER_MS = 1000.0
 MARKS_FIGURES = ("marks_frames", "marks_found_share", "marks_error_cm_median", "marks_check_failures")
 _FUSION_STATUS = {
     codec.FusedOrientation.STATUS_OK: "ok",
@@ -370,6 +377,7 @@ class StackMonitor:
                 "articulation_compared": len(errors),
                 "health": dict(state.health),
                 "restarts": dict(restarts),
+                "renderer_ms_per_bev": renderer_stage_ms({}, state.health_counters.get(BEV_RENDERER)),
             }
         marks = self._marks.summary() if self._marks is not None else {}
         out |= {name: marks.get(name) for name in MARKS_FIGURES}
@@ -412,6 +420,23 @@ class StackMonitor:
         self._session.close()
         if self._marks is not None:
             self._marks.close()
+
+
+def renderer_stage_ms(before: dict[str, int] | None, after: dict[str, int] | None) -> dict[str, float | None]:
+    """Per render between two of the bev-renderer's health reports (`before` {}: since its start),
+    the wall time (ms) of each stage (its counters `decode_us`, `render_us`, `publish_us`); None
+    where a report or a render is missing."""
+    out: dict[str, float | None] = dict.fromkeys(RENDERER_STAGES)
+    if before is None or after is None:
+        return out
+    renders = after.get("renders", 0) - before.get("renders", 0)
+    if renders <= 0:
+        return out
+    for stage in RENDERER_STAGES:
+        counter = f"{stage}_us"
+        if counter in after:
+            out[stage] = round((after[counter] - before.get(counter, 0)) / renders / US_PER_MS, 1)
+    return out
 
 
 def _rate(stamps_ns: list[int]) -> float | None:

@@ -24,7 +24,6 @@ from hitchview.benchmarks.e2e import (
     count_unrecorded,
     cpu_ms_per_bev,
     load_clip,
-    renderer_stage_ms,
     save_clip,
     shm_segments,
 )
@@ -69,16 +68,6 @@ def test_dropped_frames_are_the_sent_stamps_no_bev_used() -> None:
     # cam1: 2 dropped; cam2: 2 and 3 dropped.
     assert count_dropped(sent, records) == 3
     assert count_dropped(sent, []) == 6
-
-
-def test_the_renderer_s_stages_per_bev_come_from_two_health_reports() -> None:
-    before = {"renders": 10, "decode_us": 100_000, "render_us": 300_000, "publish_us": 20_000}
-    after = {"renders": 30, "decode_us": 500_000, "render_us": 1_100_000, "publish_us": 60_000}
-    assert renderer_stage_ms(before, after) == {"decode": 20.0, "render": 40.0, "publish": 2.0}
-    # No report yet, no render between them, or a renderer without the counters: nothing to say.
-    assert renderer_stage_ms(None, after) == dict.fromkeys(("decode", "render", "publish"))
-    assert set(renderer_stage_ms(after, after).values()) == {None}
-    assert renderer_stage_ms({"renders": 1}, {"renders": 2})["render"] is None
 
 
 def test_the_renderer_s_cpu_per_bev_leaves_out_a_restarted_renderer() -> None:

@@ -103,6 +103,8 @@ def stack_run(tmp_path_factory: pytest.TempPathFactory) -> StackRun:
             assert resumed_s <= RESUME_WITHIN_S, f"BEV resumed {resumed_s:.1f} s after the kill"
             _wait(launcher, lambda: visual.received >= VISUAL_ESTIMATES_MIN, VISUAL_ESTIMATES_TIMEOUT_S)
             seen = visual.received
+            # The restarted renderer's stages, once a health report of it counts a render.
+            _wait(launcher, lambda: monitor.summary({})["renderer_ms_per_bev"]["render"] is not None, 30.0)
         summary = launcher.summary()
     finally:
         stopped = launcher.stop()
@@ -113,6 +115,8 @@ def test_the_stack_runs_and_a_killed_service_is_restarted_and_the_bev_resumes(st
     summary, stopped = stack_run.summary, stack_run.stopped
     assert summary["bev_frames"] > 0 and summary["restarts"]["bev-renderer"] == 1
     assert summary["fusion_status"] in ("ok", "degraded", "initialising")
+    stages = summary["renderer_ms_per_bev"]
+    assert set(stages) == {"decode", "render", "publish"} and stages["render"] > 0
     # Every process stopped cleanly on SIGTERM.
     assert all(code == 0 for code in stopped["exit_codes"].values()), repr(stopped["exit_codes"])
     assert stack_run.record.is_file() and stack_run.record.stat().st_size > 0

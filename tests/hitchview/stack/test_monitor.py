@@ -17,7 +17,7 @@ from hitchview.evaluation.bev_quality import render_frame
 from hitchview.msgs import BevFrameMetadata, CompressedImage, FrameTransforms, ServiceHealth
 from hitchview.sim.recording import encode_truth_png, truth_transforms_at
 from hitchview.sim.scenario import Scenario, ScenarioConfig, SimFrame
-from hitchview.stack.monitor import MARKS_FIGURES, MARKS_THREAD, MarksTruth, StackMonitor
+from hitchview.stack.monitor import MARKS_FIGURES, MARKS_THREAD, MarksTruth, StackMonitor, renderer_stage_ms
 from hitchview.testing import SIM_VEHICLE
 from hitchview.transport import keys
 from hitchview.transport.testing import loopback_endpoint, lossless_publisher, wait_until
@@ -145,6 +145,19 @@ def test_the_newest_health_report_s_status_and_counters_are_kept_per_service(
         assert monitor.health_counters("recorder") is None
     finally:
         monitor.close()
+
+
+def test_the_renderer_s_stages_per_bev_come_from_two_health_reports() -> None:
+    before = {"renders": 10, "decode_us": 100_000, "render_us": 300_000, "publish_us": 20_000}
+    after = {"renders": 30, "decode_us": 500_000, "render_us": 1_100_000, "publish_us": 60_000}
+    assert renderer_stage_ms(before, after) == {"decode": 20.0, "render": 40.0, "publish": 2.0}
+    # Since the renderer's start: 30 renders.
+    assert renderer_stage_ms({}, after) == {"decode": 16.7, "render": 36.7, "publish": 2.0}
+    # No report yet, no render between them, or a renderer without the counters: nothing to say.
+    assert renderer_stage_ms(None, after) == dict.fromkeys(("decode", "render", "publish"))
+    assert renderer_stage_ms({}, None) == dict.fromkeys(("decode", "render", "publish"))
+    assert set(renderer_stage_ms(after, after).values()) == {None}
+    assert renderer_stage_ms({"renders": 1}, {"renders": 2})["render"] is None
 
 
 def test_a_monitor_that_cannot_connect_leaves_no_check_running() -> None:
