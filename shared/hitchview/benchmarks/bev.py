@@ -34,6 +34,7 @@ from hitchview.bev.poses import PLANE_MODES, PlaneMode
 from hitchview.bev.renderer import BevRenderer, BevSettings, opencv_thread_limit
 from hitchview.config.vehicle import WHEEL_LOADER_NAME, VehicleConfig, load_vehicle
 from hitchview.core.poses import BodyPoses
+from hitchview.core.vocabulary import MS_PER_S
 from hitchview.sim.plane_scenes import marker_grid, raycast_plane_image, true_body_transforms
 
 DEFAULT_FRAMES = 120
@@ -57,7 +58,6 @@ JPEG_QUALITY = 90
 DECODE_FRAMES_FRACTION = 0.25
 # Every camera decoded at this scale too, reported on stderr beside the chosen scales.
 COMPARISON_SCALE = 2
-MS_PER_S = 1000.0
 # The host's speed at the renderer's core operation, printed beside the figures: the same code's fps
 # has differed twofold between hosts of one 2-core machine kind, and within minutes on one host.
 HOST_REFERENCE_SOURCE_PX = (480, 640)

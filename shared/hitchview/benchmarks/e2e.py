@@ -60,7 +60,14 @@ from hitchview.adapters.transforms import camera_transforms
 from hitchview.benchmarks.host import cpu_times, steal_share
 from hitchview.can.j1939 import frame_stamp_ns
 from hitchview.config.vehicle import WHEEL_LOADER_NAME, VehicleConfig, load_vehicle
-from hitchview.core.vocabulary import CAN_BATCH_PERIOD_NS, DEFAULT_CAN_BUS, NS_PER_MS, NS_PER_S, now_ns
+from hitchview.core.vocabulary import (
+    CAN_BATCH_PERIOD_NS,
+    DEFAULT_CAN_BUS,
+    MS_PER_S,
+    NS_PER_MS,
+    NS_PER_S,
+    now_ns,
+)
 from hitchview.msgs import (
     CameraCalibration,
     CanFrameBatch,
@@ -110,7 +117,6 @@ PERCENTILES = (50.0, 99.0)
 TARGET_BEV_FPS = 15.0
 TARGET_LATENCY_MS_P99 = 150.0
 TARGET_DROPPED_FRACTION = 0.01
-MS_PER_S = 1000.0
 # Where zenoh's POSIX shared-memory provider keeps its segments, and their names' ending.
 SHM_FOLDER = "/dev/shm/"
 ZENOH_SHM_SUFFIX = ".zenoh"

@@ -28,6 +28,7 @@ import numpy as np
 
 from hitchview.adapters.images import decode_image, encode_jpeg
 from hitchview.config.vehicle import SIM_VEHICLE_NAME, WHEEL_LOADER_NAME, load_vehicle
+from hitchview.core.vocabulary import MS_PER_S
 from hitchview.geometry.rotations import rpy_deg_from_matrix, wrap_deg
 from hitchview.sim.scenario import Scenario, ScenarioConfig
 from hitchview.visual.estimator import VisualEstimator, VisualEstimatorSettings
@@ -42,7 +43,6 @@ DEFAULT_FRAMES_PER_S = 3.0
 JPEG_QUALITY = 90
 FALSE_CONFIDENT_DEG = 2.0
 SEED = 3
-MS_PER_S = 1000.0
 
 
 @dataclass(frozen=True)

@@ -22,9 +22,11 @@ __all__ = [
     "J1939_GLOBAL_ADDRESS",
     "J1939_MAX_SOURCE_ADDRESS",
     "J1939_NULL_ADDRESS",
+    "MS_PER_S",
     "NS_PER_MS",
     "NS_PER_S",
     "NS_PER_US",
+    "US_PER_MS",
     "US_PER_S",
     "BodyName",
     "now_ns",
@@ -48,6 +50,8 @@ NS_PER_S: Final = 1_000_000_000
 NS_PER_MS: Final = 1_000_000
 NS_PER_US: Final = 1_000
 US_PER_S: Final = 1_000_000
+US_PER_MS: Final = 1_000
+MS_PER_S: Final = 1_000
 
 
 def now_ns() -> int:

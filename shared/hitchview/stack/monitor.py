@@ -37,11 +37,12 @@ import numpy as np
 from hitchview.adapters.images import decode_image
 from hitchview.adapters.transforms import matrix_from_rotation
 from hitchview.config.vehicle import VehicleConfig
-from hitchview.core.vocabulary import FRAME_TRACTOR, FRAME_TRAILER, NS_PER_MS, NS_PER_S
+from hitchview.core.vocabulary import FRAME_TRACTOR, FRAME_TRAILER, NS_PER_MS, NS_PER_S, US_PER_MS
 from hitchview.errors import DecodeError
 from hitchview.evaluation.bev_quality import MarksFound, find_marks
 from hitchview.geometry.rotations import matrix_from_quaternion_xyzw, rpy_deg_from_matrix, wrap_deg
 from hitchview.msgs import codec, ns_from_timestamp
+from hitchview.nodes.bev_renderer.service import SERVICE_NAME as BEV_RENDERER
 from hitchview.sim.motion import VehiclePose
 from hitchview.sim.recording import decode_truth_png, pose_from_truth_transforms
 from hitchview.sim.worlds import make_world
@@ -70,11 +71,9 @@ MARKS_PENDING_COMPLETE = 64
 # The marks thread (its name), looking at its stop this often while idle, s.
 MARKS_THREAD = "monitor-marks"
 MARKS_POLL_S = 0.1
-# The summary's ground-marks figures (None where not on the simulator or none checked yet).
-# The bev-renderer's health name and its stages, timed by its counters `<stage>_us`.
-BEV_RENDERER = "bev-renderer"
+# The bev-renderer's stages, timed by its health counters `<stage>_us`.
 RENDERER_STAGES = ("decode", "render", "publish")
-US_PER_MS = 1000.0
+# The summary's ground-marks figures (None where not on the simulator or none checked yet).
 MARKS_FIGURES = ("marks_frames", "marks_found_share", "marks_error_cm_median", "marks_check_failures")
 _FUSION_STATUS = {
     codec.FusedOrientation.STATUS_OK: "ok",
