@@ -168,6 +168,16 @@ class _Timed:
     def fps(self) -> float:
         return MS_PER_S / self.median_ms
 
+    @property
+    def cpu_median_ms(self) -> float:
+        """Median CPU time of the process (all its threads) over the frames."""
+        return MS_PER_S * float(np.median(self.cpu_seconds))
+
+    @property
+    def cores_used(self) -> float:
+        """CPU time over wall time, summed over the frames: how many cores the work kept busy."""
+        return sum(self.cpu_seconds) / sum(self.seconds)
+
 
 def _timed(work: Callable[[], Any], into: _Timed) -> None:
     t0, c0 = time.perf_counter(), time.process_time()
@@ -315,11 +325,13 @@ def run_bench(options: BevBenchOptions, out: TextIO | None = None, err: TextIO |
     jpeg_kb = sum(len(data) for data in jpegs.values()) / len(jpegs) / 1024.0
     lines = [
         f"renderer ({mode}): median {timed[mode].median_ms:.1f} ms/frame ({timed[mode].fps:.1f} fps, p90 "
-        f"{timed[mode].p90_ms:.1f} ms, CPU {MS_PER_S * np.median(timed[mode].cpu_seconds):.1f} ms on "
+        f"{timed[mode].p90_ms:.1f} ms, CPU {timed[mode].cpu_median_ms:.1f} ms on "
         f"{BevSettings().worker_threads} worker threads) over {frames} frames, ratio "
         f"{timed[mode].fps / base[mode].fps:.1f}x against the seed's method beside it (median "
-        f"{base[mode].median_ms:.1f} ms/frame, {base[mode].fps:.2f} fps, over {len(base[mode].seconds)} "
-        "frames)"
+        f"{base[mode].median_ms:.1f} ms/frame, {base[mode].fps:.2f} fps, CPU {base[mode].cpu_median_ms:.1f} "
+        f"ms, over {len(base[mode].seconds)} frames); CPU per frame "
+        f"{base[mode].cpu_median_ms / timed[mode].cpu_median_ms:.1f}x less than the seed's, cores used "
+        f"{timed[mode].cores_used:.2f} against its {base[mode].cores_used:.2f}"
         for mode in modes
     ]
     lines += [

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import cv2
 import numpy as np
@@ -79,7 +80,14 @@ def test_bench_bev_prints_its_figures_as_one_json_line(capsys: pytest.CaptureFix
     # Three baseline frames per plane mode; one floor frame after each of the headline mode's six
     # (its FLOOR_POSES poses held in turn), every one of the six cameras' tables reused.
     assert captured.err.count("against the seed's method beside it") == len(PLANE_MODES)
-    assert captured.err.count("over 3 frames)") == len(PLANE_MODES)
+    assert captured.err.count("ms, over 3 frames)") == len(PLANE_MODES)
+    # Each mode's CPU per frame against the seed's, and the cores each kept busy.
+    assert len(
+        re.findall(
+            r"CPU per frame \d+\.\dx less than the seed's, cores used \d\.\d\d against its \d\.\d\d",
+            captured.err,
+        )
+    ) == len(PLANE_MODES)
     assert f"floor (tilted, {FLOOR_POSES} poses held)" in captured.err
     assert f"{6 * 6} tables reused" in captured.err
     assert "host: bilinear remap" in captured.err
