@@ -34,7 +34,7 @@ IMAGE_EDGE_MARGIN_PX = 0.0
 # Work is split into strips of this many rows around what is needed, widened by a margin for
 # bilinear interpolation's neighbours. 64 rather than 32: half the OpenCV calls and planning per
 # frame for a few more pixels at slanted edges (A/B in one process, frames alternating: wall -6 to
-# -8 %, CPU -1 to -3 % on the bench's sweep; 128 cost more CPU than it saved).
+# -12 % in five runs of six, CPU -1 to -3 % on the bench's sweep; 128 cost more CPU than it saved).
 STRIP_ROWS_PX = 64
 STRIP_MARGIN_PX = 2
 # The upsampled table may differ from the exact mapping by at most this much (image pixels).
