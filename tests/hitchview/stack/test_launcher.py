@@ -31,6 +31,8 @@ RESUME_WITHIN_S = 5.0
 # Visual estimates to wait for before stopping (the estimator is the slowest service), and how long.
 VISUAL_ESTIMATES_MIN = 2
 VISUAL_ESTIMATES_TIMEOUT_S = 30.0
+# The restarted renderer's first health report that counts a render (one every HEALTH_PERIOD_S).
+RENDERER_STAGES_TIMEOUT_S = 30.0
 # The sim vehicle's cameras (the six camera image channels).
 SIM_CAMERAS = 6
 RERUN_TIMEOUT_S = 60.0
@@ -104,7 +106,11 @@ def stack_run(tmp_path_factory: pytest.TempPathFactory) -> StackRun:
             _wait(launcher, lambda: visual.received >= VISUAL_ESTIMATES_MIN, VISUAL_ESTIMATES_TIMEOUT_S)
             seen = visual.received
             # The restarted renderer's stages, once a health report of it counts a render.
-            _wait(launcher, lambda: monitor.summary({})["renderer_ms_per_bev"]["render"] is not None, 30.0)
+            _wait(
+                launcher,
+                lambda: monitor.summary({})["renderer_ms_per_bev"]["render"] is not None,
+                RENDERER_STAGES_TIMEOUT_S,
+            )
         summary = launcher.summary()
     finally:
         stopped = launcher.stop()
